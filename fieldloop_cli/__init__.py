@@ -1,0 +1,1 @@
+"""The thin command-line layer over design/, simplant/ and runtime/ (click)."""

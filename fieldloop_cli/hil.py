@@ -1,0 +1,201 @@
+"""Hardware-in-the-loop run in one process: plant node and runtime on one CAN bus.
+
+Virtual time: the runtime's clock advances the plant in lock-step (deterministic, as fast
+as the CPU allows). Wall time: the plant runs free on its own thread and clock, the runtime
+on absolute deadlines; ``time_scale`` compresses plant time (a 6 s controller at 50 Hz is
+scale 300).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import can
+import numpy as np
+
+from protocol.coefficients import CoefficientSet
+from runtime.can_io import CanIO
+from runtime.clock import VirtualClock, WallClock
+from runtime.core import LoopCore
+from runtime.executor import Executor, OverrunPolicy, RunStats
+from runtime.record import CycleLog
+from simplant.node import LoadStep, PlantNode, Scenario
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """A python-can bus: ``virtual`` in one process, ``socketcan``/``vcan0`` on Linux, ..."""
+
+    interface: str = "virtual"
+    channel: str = "fieldloop"
+
+    def open(self) -> can.BusABC:
+        return can.Bus(interface=self.interface, channel=self.channel)
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    minutes: float = 60.0
+    load_step_kpph: float = 30.0
+    load_step_minute: float = 10.0
+    clock: str = "virtual"  # or "wall"
+    rate_hz: float | None = None  # wall clock only: cycles per wall second
+    spin_s: float = 0.0
+    overrun_policy: str = "skip"
+    plant_step_s: float = 0.5
+    timeout_cycles: int = 3
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    name: str
+    setpoint: float
+    iae: float  # integral of |setpoint - y| dt over the run, unit * s
+    max_abs_error: float
+    final_error: float
+
+
+@dataclass(frozen=True)
+class HilReport:
+    cycles: int
+    overruns: int
+    integrity_errors: int
+    frames_tx: int
+    frames_rx: int
+    plant_time_s: float
+    wall_time_s: float
+    coeffs_sha256: str
+    loops: list[LoopFigures]
+    lateness_p50_s: float
+    lateness_p99_s: float
+    lateness_max_s: float
+    clock: str
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tuple[HilReport, CycleLog]:
+    """Run the boiler plant against ``coeffs``; return the figures and the cycle log."""
+    n_cycles = int(round(config.minutes * 60.0 / coeffs.Ts)) + 1
+    scenario = Scenario((LoadStep(config.load_step_minute * 60.0, config.load_step_kpph),))
+    plant_bus, runtime_bus = bus.open(), bus.open()
+    try:
+        plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
+        io = CanIO(runtime_bus, db, coeffs, timeout_cycles=config.timeout_cycles)
+        core = LoopCore(coeffs)
+        log = CycleLog(n_cycles, [b.name for b in coeffs.inputs], [b.name for b in coeffs.outputs])
+        policy = OverrunPolicy(config.overrun_policy)
+        wall0 = time.perf_counter()
+        if config.clock == "virtual":
+            stats = Executor(core, io, VirtualClock(plant.advance_to), log, policy).run(n_cycles)
+        elif config.clock == "wall":
+            stats = _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config)
+        else:
+            raise ValueError(f"clock must be 'virtual' or 'wall', got {config.clock!r}")
+        wall = time.perf_counter() - wall0
+    finally:
+        plant_bus.shutdown()
+        runtime_bus.shutdown()
+    return _report(coeffs, stats, io, plant, log, wall, config.clock), log
+
+
+def _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config) -> RunStats:
+    rate = config.rate_hz or 1.0 / coeffs.Ts
+    scale = coeffs.Ts * rate
+    stop = threading.Event()
+    plant_clock = WallClock(time_scale=scale)
+    # The plant samples half a period before each runtime deadline, so a fresh sensor frame
+    # waits for every cycle despite the two free-running clocks.
+    offset = 0.5 * coeffs.Ts
+    horizon = n_cycles * coeffs.Ts
+    thread = threading.Thread(
+        target=_plant_wall_loop, args=(plant, plant_clock, coeffs.Ts, offset, horizon, stop),
+        name="plant", daemon=True,
+    )
+    runtime_clock = WallClock(time_scale=scale, spin_s=config.spin_s)
+    plant.advance_to(0.0)
+    thread.start()
+    try:
+        return Executor(core, io, runtime_clock, log, policy).run(n_cycles)
+    finally:
+        stop.set()
+        thread.join(timeout=5.0)
+
+
+def _plant_wall_loop(plant, clock, period, offset, horizon, stop) -> None:
+    clock.start()
+    k = 1
+    while not stop.is_set() and k * period - offset <= horizon:
+        t = k * period - offset
+        clock.wait_until(t)
+        plant.advance_to(t)
+        k += 1
+
+
+def _report(coeffs, stats: RunStats, io: CanIO, plant: PlantNode, log: CycleLog, wall: float, clock: str) -> HilReport:
+    t = log.view("t")
+    y, sp = log.view("y"), log.view("setpoint")
+    err = sp - y
+    loops = []
+    for i, binding in enumerate(coeffs.inputs):
+        e = err[:, i]
+        iae = float(np.sum(np.abs(e[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+        loops.append(
+            LoopFigures(
+                name=binding.name,
+                setpoint=float(coeffs.setpoints[i]),
+                iae=iae,
+                max_abs_error=float(np.max(np.abs(e))) if e.size else 0.0,
+                final_error=float(e[-1]) if e.size else 0.0,
+            )
+        )
+    rt, pl = io.counters(), plant.counters()
+    return HilReport(
+        cycles=stats.cycles,
+        overruns=stats.overruns,
+        integrity_errors=rt.integrity_errors + pl.integrity_errors,
+        frames_tx=rt.frames_tx,
+        frames_rx=rt.frames_rx,
+        plant_time_s=float(t[-1]) if t.size else 0.0,
+        wall_time_s=wall,
+        coeffs_sha256=coeffs.sha256,
+        loops=loops,
+        lateness_p50_s=stats.lateness_p50_s,
+        lateness_p99_s=stats.lateness_p99_s,
+        lateness_max_s=stats.lateness_max_s,
+        clock=clock,
+    )
+
+
+def plot(log: CycleLog, path: str | Path, title: str) -> None:
+    """The three outputs with setpoints and the three inputs against plant time, PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = log.view("t") / 60.0
+    p, m = len(log.input_names), len(log.output_names)
+    fig, axes = plt.subplots(max(p, m), 2, figsize=(11, 2.4 * max(p, m)), sharex=True, squeeze=False)
+    for i, name in enumerate(log.input_names):
+        ax = axes[i, 0]
+        ax.plot(t, log.view("y")[:, i], label=name)
+        ax.plot(t, log.view("setpoint")[:, i], "--", label="setpoint")
+        ax.set_ylabel(name)
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for j, name in enumerate(log.output_names):
+        ax = axes[j, 1]
+        ax.step(t, log.view("u")[:, j], where="post")
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("plant time, min")
+    axes[-1, 1].set_xlabel("plant time, min")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

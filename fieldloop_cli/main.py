@@ -1,0 +1,140 @@
+"""``fieldloop`` command line: thin wrappers over the library (cantools style)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from protocol.coefficients import CoefficientError, load_coefficients
+from protocol.database import load_database
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_COEFFS = "examples/boiler_pi.json"
+
+
+def _default_coeffs_path() -> Path:
+    here = Path(DEFAULT_COEFFS)
+    return here if here.exists() else REPO_ROOT / DEFAULT_COEFFS
+
+
+@click.group()
+@click.version_option(package_name="fieldloop")
+def cli() -> None:
+    """Design controllers offline and prove them on a fieldbus."""
+
+
+@cli.command()
+@click.option("--coeffs", "coeffs_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help=f"Coefficient file [default: {DEFAULT_COEFFS}].")
+@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
+              help="Plant time to simulate.")
+@click.option("--load-step", "load_step_kpph", type=float, default=30.0, show_default=True,
+              help="Header load step, kpph.")
+@click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True,
+              help="Plant time of the load step, min.")
+@click.option("--bus", "interface", default="virtual", show_default=True,
+              help="python-can interface (virtual, socketcan, ...).")
+@click.option("--channel", default="fieldloop", show_default=True, help="python-can channel (e.g. vcan0).")
+@click.option("--clock", type=click.Choice(["virtual", "wall"]), default="virtual", show_default=True,
+              help="virtual: lock-step, deterministic; wall: absolute deadlines on the monotonic clock.")
+@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Wall clock only: cycles per wall second (plant time is scaled to match).")
+@click.option("--spin", "spin_s", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="Wall clock only: final busy-wait before each deadline, s.")
+@click.option("--overrun", "overrun_policy", type=click.Choice(["skip", "late"]), default="skip",
+              show_default=True, help="What a cycle that misses the next deadline does.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("hil-out"),
+              show_default=True, help="Directory for cycles.csv and hil.png.")
+@click.option("--no-plot", is_flag=True, help="Skip the PNG.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
+def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
+        spin_s, overrun_policy, out_dir, no_plot, as_json) -> None:
+    """Boiler plant + coefficient file over CAN in one process (the main job)."""
+    from fieldloop_cli.hil import BusConfig, HilConfig, plot, run_hil
+
+    db = load_database()
+    path = coeffs_path or _default_coeffs_path()
+    try:
+        coeffs = load_coefficients(path, db=db)
+    except CoefficientError as exc:
+        raise click.ClickException(f"{path}: {exc}") from exc
+    config = HilConfig(
+        minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute,
+        clock=clock, rate_hz=rate_hz, spin_s=spin_s, overrun_policy=overrun_policy,
+    )
+    report, log = run_hil(coeffs, db, BusConfig(interface, channel), config)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log.write_csv(out_dir / "cycles.csv")
+    if not no_plot:
+        plot(log, out_dir / "hil.png", f"fieldloop hil: {path.name}, {load_step_kpph:g} kpph step")
+    if as_json:
+        click.echo(json.dumps(report.as_dict()))
+        return
+    _print_table(report, out_dir, no_plot)
+
+
+def _print_table(report, out_dir: Path, no_plot: bool) -> None:
+    click.echo(f"{'loop':<20} {'setpoint':>10} {'IAE':>12} {'max |e|':>10} {'final e':>11}")
+    for loop in report.loops:
+        click.echo(f"{loop.name:<20} {loop.setpoint:>10.4g} {loop.iae:>12.5g} {loop.max_abs_error:>10.4g} "
+                   f"{loop.final_error:>11.3e}")
+    click.echo("")
+    click.echo(f"cycles {report.cycles}   overruns {report.overruns}   integrity errors {report.integrity_errors}")
+    click.echo(f"frames tx {report.frames_tx}   rx {report.frames_rx}")
+    speed = report.plant_time_s / report.wall_time_s if report.wall_time_s > 0 else float("inf")
+    click.echo(f"plant time {report.plant_time_s:.0f} s   wall time {report.wall_time_s:.3f} s   ({speed:.0f}x real time)")
+    if report.clock == "wall":
+        click.echo(f"lateness p50 {report.lateness_p50_s * 1e6:.0f} us   p99 {report.lateness_p99_s * 1e6:.0f} us   "
+                   f"max {report.lateness_max_s * 1e6:.0f} us")
+    click.echo(f"coefficients sha256 {report.coeffs_sha256}")
+    click.echo(f"wrote {out_dir / 'cycles.csv'}" + ("" if no_plot else f" and {out_dir / 'hil.png'}"))
+
+
+@cli.group()
+def design() -> None:
+    """Offline design tools that emit coefficient files."""
+
+
+@design.command("pid")
+@click.option("--plant", type=click.Choice(["boiler_header"]), default="boiler_header", show_default=True)
+@click.option("--loop", "loops", multiple=True, metavar="NAME:KP,TI[,TD[,N]]",
+              help="Tuning of one loop (Ti, Td in s; Ti=inf for no integral). Repeat per loop; "
+                   "default: the shipped baseline.")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
+              help="Sample period, s.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def design_pid(plant, loops, Ts, output) -> None:
+    """Discrete PI/PID loops as one state-space coefficient file."""
+    from design.boiler_pi import BASELINE, build_boiler_pid_document
+    from design.pid import PidTuning
+    from protocol.coefficients import dump_coefficients
+
+    tunings = dict(BASELINE)
+    for spec in loops:
+        name, _, values = spec.partition(":")
+        if name not in tunings:
+            raise click.BadParameter(f"unknown loop {name!r}; loops: {', '.join(tunings)}", param_hint="--loop")
+        try:
+            numbers = [float(v) for v in values.split(",")]
+            tunings[name] = PidTuning(*numbers)
+        except (TypeError, ValueError) as exc:
+            raise click.BadParameter(f"{spec!r}: {exc}", param_hint="--loop") from exc
+    try:
+        document = build_boiler_pid_document(tunings, Ts)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from exc
+    digest = dump_coefficients(document, output)
+    checks = document["metadata"]["design"]["checks"]
+    click.echo(f"wrote {output} (sha256 {digest[:16]}...); closed-loop spectral radius "
+               f"{checks['closed_loop_spectral_radius']:.6f} on the linearized plant")
+
+
+def main() -> None:  # pragma: no cover - console entry for `python -m`
+    cli(prog_name="fieldloop")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""The fixed-rate cycle manager: wait for the deadline, read, update, write, record.
+
+Deadlines are absolute, ``t_k = k * Ts`` in loop time. A cycle that finishes after the next
+deadline is an overrun; the policy decides what follows:
+
+- ``skip``: drop the deadlines already missed and resume on the next future one (the loop
+  keeps its phase; the plant sees a held output for the missed periods);
+- ``late``: run the next cycle immediately, once; if that one is also late, skip.
+
+Virtual and wall time run this same code; only the :class:`~runtime.clock.Clock` differs.
+"""
+
+from __future__ import annotations
+
+import enum
+import gc
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from runtime.can_io import CanIO
+from runtime.clock import Clock
+from runtime.core import LoopCore
+from runtime.record import CycleLog
+
+
+class OverrunPolicy(enum.Enum):
+    SKIP = "skip"
+    LATE = "late"
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """Figures of one run. Lateness in wall seconds (all zero in virtual time)."""
+
+    cycles: int
+    overruns: int
+    skipped_deadlines: int
+    loop_time_s: float
+    wall_time_s: float
+    lateness_p50_s: float
+    lateness_p99_s: float
+    lateness_max_s: float
+
+
+class Executor:
+    """Runs one :class:`LoopCore` against one :class:`CanIO` on one clock."""
+
+    def __init__(
+        self,
+        core: LoopCore,
+        io: CanIO,
+        clock: Clock,
+        log: CycleLog,
+        overrun_policy: OverrunPolicy = OverrunPolicy.SKIP,
+        disable_gc: bool = True,
+    ):
+        self.core, self.io, self.clock, self.log = core, io, clock, log
+        self.policy = overrun_policy
+        self.disable_gc = disable_gc
+        self.Ts = core.coeffs.Ts
+        p = len(core.coeffs.inputs)
+        self._y = np.array(core.coeffs.y0)  # until a first good frame arrives
+        self._valid = np.zeros(p, dtype=bool)
+
+    def run(self, n_cycles: int) -> RunStats:
+        """Run ``n_cycles`` deadlines (fewer cycles execute if some are skipped)."""
+        if n_cycles > self.log.capacity:
+            raise ValueError(f"log capacity {self.log.capacity} < {n_cycles} cycles")
+        gc_was_enabled = gc.isenabled()
+        if self.disable_gc and not self.clock.virtual:
+            # A collection in the loop is a latency spike; collect before and after instead.
+            gc.collect()
+            gc.disable()
+        overruns = skipped = 0
+        late_once = False
+        wall0 = time.perf_counter()
+        self.clock.start()
+        k = 0
+        try:
+            while k < n_cycles:
+                deadline = k * self.Ts
+                lateness = self.clock.wait_until(deadline)
+                self._cycle(k, deadline, lateness)
+                next_k = k + 1
+                if not self.clock.virtual and self.clock.now() > next_k * self.Ts:
+                    overruns += 1
+                    self.log.overrun[self.log.rows - 1] = True
+                    if self.policy is OverrunPolicy.LATE and not late_once:
+                        late_once = True
+                    else:
+                        resume = math.floor(self.clock.now() / self.Ts) + 1
+                        skipped += resume - next_k
+                        next_k = resume
+                        late_once = False
+                else:
+                    late_once = False
+                k = next_k
+        finally:
+            if self.disable_gc and gc_was_enabled:
+                gc.enable()
+        wall = time.perf_counter() - wall0
+        late = self.log.view("lateness")
+        return RunStats(
+            cycles=self.log.rows,
+            overruns=overruns,
+            skipped_deadlines=skipped,
+            loop_time_s=n_cycles * self.Ts,
+            wall_time_s=wall,
+            lateness_p50_s=float(np.percentile(late, 50)) if late.size else 0.0,
+            lateness_p99_s=float(np.percentile(late, 99)) if late.size else 0.0,
+            lateness_max_s=float(late.max()) if late.size else 0.0,
+        )
+
+    def _cycle(self, k: int, t: float, lateness: float) -> None:
+        t0 = time.perf_counter()
+        io = self.io
+        io.read(self._y)
+        t1 = time.perf_counter()
+        core = self.core
+        u = core.update(self._y, io.input_valid, io.input_integrity_error, io.input_timeout)
+        t2 = time.perf_counter()
+        io.write(u, core.modes, core.faults, k)
+        t3 = time.perf_counter()
+        log = self.log
+        r = log.rows
+        log.k[r] = k
+        log.t[r] = t
+        log.lateness[r] = lateness
+        log.compute[r] = t2 - t1
+        log.io[r] = (t1 - t0) + (t3 - t2)
+        log.y[r] = self._y
+        log.setpoint[r] = core.setpoints
+        log.input_valid[r] = io.input_valid
+        log.input_integrity[r] = io.input_integrity_error
+        log.u[r] = u
+        log.mode[r] = core.modes
+        log.faults[r] = core.faults
+        log.rows = r + 1

@@ -1,0 +1,58 @@
+"""The discrete LTI controller kernel: one stacked matrix-vector product per cycle.
+
+``[x(k+1)-; u_dev] = [[A, B], [C, D]] @ [x(k); e(k)]`` in one BLAS call into preallocated
+buffers, then the anti-windup correction ``x(k+1) = x(k+1)- + Kaw (u_applied - u_raw)`` once
+the runtime has clamped the output. Nothing is allocated after construction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from protocol.coefficients import CoefficientSet
+
+
+class LtiKernel:
+    """Runs one coefficient set's controller. Not thread-safe: one cycle manager owns it."""
+
+    def __init__(self, coeffs: CoefficientSet):
+        c = coeffs.controller
+        n, p, m = c.A.shape[0], c.B.shape[1], c.C.shape[0]
+        self.n_states, self.n_inputs, self.n_outputs = n, p, m
+        self._M = np.ascontiguousarray(np.block([[c.A, c.B], [c.C, c.D]]))
+        self._Kaw = np.ascontiguousarray(c.Kaw)
+        self._u0 = np.array(coeffs.u0)
+        self._z = np.zeros(n + p)  # [x; e]
+        self._w = np.zeros(n + m)  # [x_next_before_aw; u_dev]
+        self._u_raw = np.zeros(m)
+        self._corr = np.zeros(n)
+        self._delta = np.zeros(m)
+
+    @property
+    def state(self) -> np.ndarray:
+        """A read-only view of the controller state x(k)."""
+        view = self._z[: self.n_states]
+        view = view.view()
+        view.setflags(write=False)
+        return view
+
+    def reset(self, x: np.ndarray | None = None) -> None:
+        """Set the state (zero by default: u_raw = u0 at zero error)."""
+        self._z[: self.n_states] = 0.0 if x is None else x
+
+    def step(self, e: np.ndarray) -> np.ndarray:
+        """Compute u_raw(k) = u0 + C x + D e for error ``e``; returns an internal buffer."""
+        n = self.n_states
+        self._z[n:] = e
+        np.dot(self._M, self._z, out=self._w)
+        np.add(self._u0, self._w[n:], out=self._u_raw)
+        return self._u_raw
+
+    def commit(self, u_applied: np.ndarray) -> None:
+        """Advance the state with the output actually applied (anti-windup correction)."""
+        n = self.n_states
+        if n == 0:
+            return
+        np.subtract(u_applied, self._u_raw, out=self._delta)
+        np.dot(self._Kaw, self._delta, out=self._corr)
+        np.add(self._w[:n], self._corr, out=self._z[:n])

@@ -1,0 +1,25 @@
+"""Loop modes and fault bits, as carried by the RuntimeStatus frame."""
+
+from __future__ import annotations
+
+import enum
+
+
+class LoopMode(enum.IntEnum):
+    """Per-loop mode (the DBC's LoopNMode value table)."""
+
+    OFF = 0
+    MANUAL = 1
+    AUTO = 2
+    FALLBACK = 3
+
+
+class Fault(enum.IntFlag):
+    """Per-loop fault bits (the DBC's LoopNFaults)."""
+
+    NONE = 0
+    SENSOR_TIMEOUT = 1
+    INTEGRITY = 2
+    OUT_OF_RANGE = 4
+    ACTUATOR_MISMATCH = 8
+    NUMERICAL = 16

@@ -1,0 +1,163 @@
+"""The boiler-header plant as a CAN node: actuator frames in, sensor frames and heartbeat out.
+
+Between bus exchanges the node integrates the model with RK4 at a fixed step (default
+0.5 s; halving it changes the outputs of the standard HIL run by far less than 0.1 %, see
+tests/simplant/test_integration_accuracy.py), holding the last good actuator values (a drive
+holds its last command). Sensors saturate at their DBC ranges, as a transmitter does.
+Scripted disturbances: header load steps in kpph at given plant times.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from protocol.codec import MessageCodec, Receiver
+from protocol.database import resolve_signal
+from protocol.e2e import E2EStatus
+from protocol.errors import DecodeError
+from simplant.boiler_header import KPPH_TO_KG_S, BoilerHeader
+from simplant.integrate import rk4_step
+
+SENSOR_MESSAGE = "BoilerSensors"
+ACTUATOR_MESSAGE = "BoilerActuators"
+HEARTBEAT_MESSAGE = "Heartbeat_Plant"
+NODE_OPERATIONAL = 5
+# Model input index <- actuator signal; sensor signal <- model output index.
+ACTUATOR_SIGNALS = ("FeedwaterFlow", "FiringRate", "SprayFlow")
+SENSOR_SIGNALS = ("DrumLevel", "HeaderPressure", "SteamTemp")
+LOAD_SIGNAL = "HeaderLoad"
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """A step of ``delta_kpph`` in header steam demand at plant time ``time_s``."""
+
+    time_s: float
+    delta_kpph: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Scripted disturbances of one run."""
+
+    load_steps: tuple[LoadStep, ...] = ()
+
+    def header_load(self, t: float, nominal_kg_s: float) -> float:
+        """Header steam demand at plant time ``t``, kg/s."""
+        delta = sum(s.delta_kpph for s in self.load_steps if t >= s.time_s)
+        return nominal_kg_s + delta * KPPH_TO_KG_S
+
+
+@dataclass(frozen=True)
+class PlantCounters:
+    frames_tx: int
+    frames_rx: int
+    integrity_errors: int
+    sensor_saturations: int
+
+
+class PlantNode:
+    """One simulated boiler-header plant on one bus."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        db,
+        model: BoilerHeader | None = None,
+        scenario: Scenario = Scenario(),
+        step_s: float = 0.5,
+    ):
+        if not step_s > 0:
+            raise ValueError(f"integration step must be > 0 s, got {step_s}")
+        self.model = model or BoilerHeader()
+        self.bus = bus
+        self.scenario = scenario
+        self.step_s = step_s
+        op = self.model.operating_point()
+        self.x = np.array(op.x)
+        self.u = np.array(op.u)
+        self._load0 = op.d[0]
+        self.t = 0.0
+        self._sensor = MessageCodec(db, SENSOR_MESSAGE)
+        self._actuator = Receiver(MessageCodec(db, ACTUATOR_MESSAGE), timeout_cycles=1_000_000)
+        self._heartbeat = MessageCodec(db, HEARTBEAT_MESSAGE)
+        self._ranges = {
+            name: (ref.minimum, ref.maximum)
+            for name in SENSOR_SIGNALS + (LOAD_SIGNAL,)
+            for ref in (resolve_signal(db, f"{SENSOR_MESSAGE}.{name}"),)
+        }
+        self._counter = 0
+        self._tx = self._rx = self._bad = self._saturated = 0
+
+    def header_load(self, t: float | None = None) -> float:
+        """Header demand at ``t`` (default now), kg/s."""
+        return self.scenario.header_load(self.t if t is None else t, self._load0)
+
+    def outputs(self) -> np.ndarray:
+        """Model outputs now: level m, header MPa, steam degC."""
+        return self.model.h(self.x, self.u, np.array((self.header_load(),)))
+
+    def advance_to(self, t: float) -> None:
+        """Apply the latest actuator frame, integrate to plant time ``t``, send sensors."""
+        self._poll_actuators()
+        while self.t < t - 1e-12:
+            h = min(self.step_s, t - self.t)
+            d = np.array((self.header_load(),))
+            self.x = rk4_step(self.model, self.x, self.u, d, h)
+            self.t += h
+        self.t = max(self.t, t)
+        self._send_sensors()
+
+    def run_wall(self, clock, period_s: float, until_s: float, stop: threading.Event) -> None:
+        """Free-running: every ``period_s`` of loop time on ``clock``, advance and send."""
+        clock.start()
+        k = 0
+        while not stop.is_set() and k * period_s <= until_s:
+            clock.wait_until(k * period_s)
+            self.advance_to(k * period_s)
+            k += 1
+
+    def _poll_actuators(self) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            self._rx += 1
+            if msg.arbitration_id != self._actuator.codec.frame_id:
+                continue
+            try:
+                reception = self._actuator.receive(bytes(msg.data))
+            except DecodeError:
+                self._bad += 1
+                continue
+            if reception.status is not E2EStatus.OK:
+                self._bad += 1
+                continue
+            for i, name in enumerate(ACTUATOR_SIGNALS):
+                self.u[i] = reception.values[name]
+
+    def _send_sensors(self) -> None:
+        y = self.outputs()
+        values = {name: self._saturate(name, float(v)) for name, v in zip(SENSOR_SIGNALS, y)}
+        values[LOAD_SIGNAL] = self._saturate(LOAD_SIGNAL, self.header_load() / KPPH_TO_KG_S)
+        self._send(self._sensor.frame_id, self._sensor.encode(values, self._counter))
+        self._send(self._heartbeat.frame_id, self._heartbeat.encode({"NodeState": NODE_OPERATIONAL}))
+        self._counter = (self._counter + 1) & 0xF
+
+    def _saturate(self, name: str, value: float) -> float:
+        lo, hi = self._ranges[name]
+        if value < lo or value > hi or value != value:
+            self._saturated += 1
+            return lo if not value > lo else hi
+        return value
+
+    def _send(self, frame_id: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self._tx += 1
+
+    def counters(self) -> PlantCounters:
+        return PlantCounters(self._tx, self._rx, self._bad, self._saturated)

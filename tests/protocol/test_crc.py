@@ -1,0 +1,36 @@
+"""CRC-8 SAE J1850 as used by AUTOSAR E2E profile 1."""
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol.crc import crc8_j1850, crc8_j1850_update
+
+DETERMINISTIC = settings(derandomize=True, database=None, deadline=None)
+
+
+def test_check_value_of_123456789_is_0x4b():
+    assert crc8_j1850(b"123456789") == 0x4B
+
+
+# Test vectors of the AUTOSAR CRC library specification (Crc_CalculateCRC8).
+@pytest.mark.parametrize(
+    ("data", "crc"),
+    [
+        ("00000000", 0x59),
+        ("F20183", 0x37),
+        ("0FAA0055", 0x79),
+        ("00FF5511", 0xB8),
+        ("332255AABBCCDDEEFF", 0xCB),
+        ("926B55", 0x8C),
+        ("FFFFFFFF", 0x74),
+    ],
+)
+def test_matches_autosar_crc8_test_vectors(data, crc):
+    assert crc8_j1850(bytes.fromhex(data)) == crc
+
+
+@DETERMINISTIC
+@given(st.binary(max_size=16), st.binary(max_size=16))
+def test_update_continues_a_crc_over_concatenated_data(head, tail):
+    assert crc8_j1850_update(crc8_j1850(head), tail) == crc8_j1850(head + tail)
