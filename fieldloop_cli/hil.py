@@ -33,7 +33,14 @@ class BusConfig:
     channel: str = "fieldloop"
 
     def open(self) -> can.BusABC:
-        return can.Bus(interface=self.interface, channel=self.channel)
+        try:
+            return can.Bus(interface=self.interface, channel=self.channel)
+        except (can.CanError, OSError, ImportError, ValueError) as exc:
+            raise BusOpenError(f"cannot open CAN bus {self.interface}/{self.channel}: {exc}") from exc
+
+
+class BusOpenError(RuntimeError):
+    """The configured python-can bus could not be opened."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,7 @@ class LoopFigures:
 class HilReport:
     cycles: int
     overruns: int
+    skipped_deadlines: int
     integrity_errors: int
     frames_tx: int
     frames_rx: int
@@ -82,7 +90,12 @@ def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tu
     """Run the boiler plant against ``coeffs``; return the figures and the cycle log."""
     n_cycles = int(round(config.minutes * 60.0 / coeffs.Ts)) + 1
     scenario = Scenario((LoadStep(config.load_step_minute * 60.0, config.load_step_kpph),))
-    plant_bus, runtime_bus = bus.open(), bus.open()
+    plant_bus = bus.open()
+    try:
+        runtime_bus = bus.open()
+    except BusOpenError:
+        plant_bus.shutdown()
+        raise
     try:
         plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
         io = CanIO(runtime_bus, db, coeffs, timeout_cycles=config.timeout_cycles)
@@ -157,6 +170,7 @@ def _report(coeffs, stats: RunStats, io: CanIO, plant: PlantNode, log: CycleLog,
     return HilReport(
         cycles=stats.cycles,
         overruns=stats.overruns,
+        skipped_deadlines=stats.skipped_deadlines,
         integrity_errors=rt.integrity_errors + pl.integrity_errors,
         frames_tx=rt.frames_tx,
         frames_rx=rt.frames_rx,

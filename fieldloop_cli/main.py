@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from protocol.coefficients import CoefficientError, load_coefficients
-from protocol.database import load_database
+from protocol.database import load_database, resolve_signal
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_COEFFS = "examples/boiler_pi.json"
@@ -53,7 +53,7 @@ def cli() -> None:
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
         spin_s, overrun_policy, out_dir, no_plot, as_json) -> None:
     """Boiler plant + coefficient file over CAN in one process (the main job)."""
-    from fieldloop_cli.hil import BusConfig, HilConfig, plot, run_hil
+    from fieldloop_cli.hil import BusConfig, BusOpenError, HilConfig, plot, run_hil
 
     db = load_database()
     path = coeffs_path or _default_coeffs_path()
@@ -65,7 +65,10 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
         minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute,
         clock=clock, rate_hz=rate_hz, spin_s=spin_s, overrun_policy=overrun_policy,
     )
-    report, log = run_hil(coeffs, db, BusConfig(interface, channel), config)
+    try:
+        report, log = run_hil(coeffs, db, BusConfig(interface, channel), config)
+    except BusOpenError as exc:
+        raise click.ClickException(str(exc)) from exc
     out_dir.mkdir(parents=True, exist_ok=True)
     log.write_csv(out_dir / "cycles.csv")
     if not no_plot:
@@ -73,14 +76,15 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     if as_json:
         click.echo(json.dumps(report.as_dict()))
         return
-    _print_table(report, out_dir, no_plot)
+    units = [resolve_signal(db, b.signal).unit or "1" for b in coeffs.inputs]
+    _print_table(report, units, out_dir, no_plot)
 
 
-def _print_table(report, out_dir: Path, no_plot: bool) -> None:
-    click.echo(f"{'loop':<20} {'setpoint':>10} {'IAE':>12} {'max |e|':>10} {'final e':>11}")
-    for loop in report.loops:
-        click.echo(f"{loop.name:<20} {loop.setpoint:>10.4g} {loop.iae:>12.5g} {loop.max_abs_error:>10.4g} "
-                   f"{loop.final_error:>11.3e}")
+def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None:
+    click.echo(f"{'loop':<20} {'unit':<6} {'setpoint':>10} {'IAE (unit s)':>13} {'max |e|':>10} {'final e':>11}")
+    for loop, unit in zip(report.loops, units):
+        click.echo(f"{loop.name:<20} {unit:<6} {loop.setpoint:>10.4g} {loop.iae:>13.5g} "
+                   f"{loop.max_abs_error:>10.4g} {loop.final_error:>11.3e}")
     click.echo("")
     click.echo(f"cycles {report.cycles}   overruns {report.overruns}   integrity errors {report.integrity_errors}")
     click.echo(f"frames tx {report.frames_tx}   rx {report.frames_rx}")

@@ -71,6 +71,7 @@ _BINDING_FIELDS = ("inputs", "outputs")
 _BINDING_ENTRY_FIELDS = ("name", "signal")
 _METADATA_FIELDS = ("plant", "method", "design", "created", "tool_version")
 _SCHUR_MARGIN = 1.0 - 1e-12
+_FLOAT_MAX = 1.7976931348623157e308
 
 
 class CoefficientError(ProtocolError, ValueError):
@@ -151,6 +152,7 @@ def seal(document: Mapping[str, Any]) -> dict[str, Any]:
 
 def dump_coefficients(document: Mapping[str, Any], path: str | Path) -> str:
     """Seal, validate (without a DBC) and write ``document``; return its sha256."""
+    _reject_non_finite(document, "$")
     sealed = seal(document)
     parse_coefficients(sealed, db=None, source=str(path))
     Path(path).write_text(_readable_json(sealed) + "\n", encoding="utf-8")
@@ -177,12 +179,25 @@ def load_coefficients(path: str | Path, db=None) -> CoefficientSet:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise CoefficientError("$", f"cannot read {path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise CoefficientError("$", f"not UTF-8 text: {exc.reason} at byte {exc.start}") from exc
     try:
         # NaN and Infinity parse here so that validation can name the field that holds them.
-        document = json.loads(text, parse_constant=float)
+        document = json.loads(text, parse_constant=float, object_pairs_hook=_no_duplicate_keys)
     except json.JSONDecodeError as exc:
         raise CoefficientError("$", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
+    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
+        raise CoefficientError("$", f"not valid JSON: {exc}") from exc
     return parse_coefficients(document, db=db, source=str(path))
+
+
+def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise CoefficientError("$", f"duplicate key {key!r} in one object")
+        out[key] = value
+    return out
 
 
 def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> CoefficientSet:
@@ -239,7 +254,11 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> Coef
             raise CoefficientError(
                 "$.controller.A", f"declared stable but its spectral radius is {rho:.6g} (>= 1)"
             )
-        rho_aw = float(np.max(np.abs(np.linalg.eigvals(A - Kaw @ C))))
+        with np.errstate(over="ignore", invalid="ignore"):
+            a_aw = A - Kaw @ C
+        if not np.all(np.isfinite(a_aw)):
+            raise CoefficientError("$.controller.Kaw", "A - Kaw C overflows: coefficients out of range")
+        rho_aw = float(np.max(np.abs(np.linalg.eigvals(a_aw))))
         if rho_aw >= _SCHUR_MARGIN:
             raise CoefficientError(
                 "$.controller.Kaw",
@@ -303,10 +322,16 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> Coef
 
 
 def _reject_non_finite(value: Any, path: str) -> None:
+    """Reject NaN/inf, integers beyond float range and non-string keys, naming the path."""
     if isinstance(value, float) and not math.isfinite(value):
         raise CoefficientError(path, f"non-finite number {value!r}")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > _FLOAT_MAX:
+        raise CoefficientError(path, "integer too large for a float")
     if isinstance(value, dict):
         for key, item in value.items():
+            if not isinstance(key, str):
+                # JSON keys are strings; a non-string key would hash differently once written.
+                raise CoefficientError(f"{path}.{key}", f"object keys must be strings, got {type(key).__name__}")
             _reject_non_finite(item, f"{path}.{key}")
     elif isinstance(value, list):
         for i, item in enumerate(value):

@@ -17,7 +17,7 @@ import numpy as np
 from protocol.codec import MessageCodec, Receiver
 from protocol.coefficients import Binding, CoefficientSet
 from protocol.e2e import E2EStatus
-from protocol.errors import ConfigurationError, DecodeError
+from protocol.errors import ConfigurationError
 
 STATUS_MESSAGE = "RuntimeStatus"
 HEARTBEAT_MESSAGE = "Heartbeat_Runtime"
@@ -50,7 +50,17 @@ class _InputMessage:
 class CanIO:
     """Runtime side of one CAN bus for one coefficient set."""
 
-    def __init__(self, bus: can.BusABC, db, coeffs: CoefficientSet, timeout_cycles: int = 3):
+    def __init__(
+        self,
+        bus: can.BusABC,
+        db,
+        coeffs: CoefficientSet,
+        timeout_cycles: int = 3,
+        max_delta_counter: int = 1,
+    ):
+        """``timeout_cycles``: cycles without a good frame before an input is invalid.
+        ``max_delta_counter``: alive-counter jumps accepted as OK (1: any lost frame makes
+        the next one WRONG_SEQUENCE, so one corrupted frame costs two)."""
         self._bus = bus
         self._inputs: dict[int, _InputMessage] = {}
         for index, binding in enumerate(coeffs.inputs):
@@ -61,7 +71,8 @@ class CanIO:
                 )
             entry = self._inputs.get(codec.frame_id)
             if entry is None:
-                entry = _InputMessage(Receiver(codec, timeout_cycles=timeout_cycles), [])
+                receiver = Receiver(codec, max_delta_counter=max_delta_counter, timeout_cycles=timeout_cycles)
+                entry = _InputMessage(receiver, [])
                 self._inputs[codec.frame_id] = entry
             entry.slots.append((binding.signal_name, index))
         self._outputs = _output_messages(db, coeffs.outputs)
@@ -92,11 +103,7 @@ class CanIO:
             entry = self._inputs.get(msg.arbitration_id)
             if entry is None or msg.is_remote_frame or msg.is_error_frame:
                 continue
-            try:
-                reception = entry.receiver.receive(bytes(msg.data))
-            except DecodeError:
-                entry.errors += 1
-                continue
+            reception = entry.receiver.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
             if reception.status is E2EStatus.OK:
                 entry.values = reception.values
                 entry.fresh = True

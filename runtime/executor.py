@@ -91,7 +91,8 @@ class Executor:
                     if self.policy is OverrunPolicy.LATE and not late_once:
                         late_once = True
                     else:
-                        resume = math.floor(self.clock.now() / self.Ts) + 1
+                        # The first deadline not yet passed (on time if exactly now).
+                        resume = math.ceil(self.clock.now() / self.Ts)
                         skipped += resume - next_k
                         next_k = resume
                         late_once = False

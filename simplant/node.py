@@ -18,7 +18,6 @@ import numpy as np
 from protocol.codec import MessageCodec, Receiver
 from protocol.database import resolve_signal
 from protocol.e2e import E2EStatus
-from protocol.errors import DecodeError
 from simplant.boiler_header import KPPH_TO_KG_S, BoilerHeader
 from simplant.integrate import rk4_step
 
@@ -129,11 +128,7 @@ class PlantNode:
             self._rx += 1
             if msg.arbitration_id != self._actuator.codec.frame_id:
                 continue
-            try:
-                reception = self._actuator.receive(bytes(msg.data))
-            except DecodeError:
-                self._bad += 1
-                continue
+            reception = self._actuator.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
             if reception.status is not E2EStatus.OK:
                 self._bad += 1
                 continue

@@ -253,10 +253,12 @@ def test_frames_encoded_with_a_running_cycle_count_stay_ok_across_the_wrap():
     ] == ([E2EStatus.OK] * 40)
 
 
+def maximum_values(message):
+    return {s: ref(message, s).maximum for s in CODECS[message].signal_names}
+
+
 def test_unused_bits_are_sent_as_zero():
-    frame = CODECS["BoilerActuators"].encode(
-        {"FeedwaterFlow": 163.83, "FiringRate": 1.6383, "SprayFlow": 16.383}, counter=15
-    )
+    frame = CODECS["BoilerActuators"].encode(maximum_values("BoilerActuators"), counter=15)
     assert int.from_bytes(frame, "little") >> 54 == 0
 
 

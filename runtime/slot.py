@@ -1,0 +1,30 @@
+"""The active coefficient set of a runtime, replaced only by a file that passes the loader."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from protocol.coefficients import CoefficientError, CoefficientSet, load_coefficients
+
+
+class CoefficientSlot:
+    """Holds the coefficient set in force. A rejected file never replaces it."""
+
+    def __init__(self, db, active: CoefficientSet | None = None):
+        self._db = db
+        self._active = active
+        self.rejections: list[CoefficientError] = []
+
+    @property
+    def active(self) -> CoefficientSet | None:
+        return self._active
+
+    def load(self, path: str | Path) -> CoefficientSet:
+        """Validate ``path`` and make it active; on rejection keep the old set and re-raise."""
+        try:
+            candidate = load_coefficients(path, db=self._db)
+        except CoefficientError as exc:
+            self.rejections.append(exc)
+            raise
+        self._active = candidate
+        return candidate
