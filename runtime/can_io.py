@@ -23,6 +23,8 @@ STATUS_MESSAGE = "RuntimeStatus"
 HEARTBEAT_MESSAGE = "Heartbeat_Runtime"
 NODE_OPERATIONAL = 5
 _MAX_STATUS_LOOPS = 3
+_MODE_KEYS = tuple(f"Loop{i + 1}Mode" for i in range(_MAX_STATUS_LOOPS))
+_FAULT_KEYS = tuple(f"Loop{i + 1}Faults" for i in range(_MAX_STATUS_LOOPS))
 
 
 @dataclass(frozen=True)
@@ -57,10 +59,16 @@ class CanIO:
         coeffs: CoefficientSet,
         timeout_cycles: int = 3,
         max_delta_counter: int = 1,
+        max_frames_per_cycle: int = 64,
     ):
         """``timeout_cycles``: cycles without a good frame before an input is invalid.
         ``max_delta_counter``: alive-counter jumps accepted as OK (1: any lost frame makes
-        the next one WRONG_SEQUENCE, so one corrupted frame costs two)."""
+        the next one WRONG_SEQUENCE, so one corrupted frame costs two).
+        ``max_frames_per_cycle``: bound on the frames one read drains (bounded work per cycle
+        even when a babbling node floods the bus); the rest wait for the next cycle."""
+        if max_frames_per_cycle < 1:
+            raise ConfigurationError("max_frames_per_cycle", "must be >= 1")
+        self._max_frames = max_frames_per_cycle
         self._bus = bus
         self._inputs: dict[int, _InputMessage] = {}
         for index, binding in enumerate(coeffs.inputs):
@@ -87,6 +95,11 @@ class CanIO:
         self._input_integrity = np.zeros(len(coeffs.inputs), dtype=bool)
         self._input_timeout = np.zeros(len(coeffs.inputs), dtype=bool)
         self._send_values: list[dict[str, float]] = [dict() for _ in self._outputs]
+        # Loops beyond the status frame's three are not reported there (the log has them).
+        self._status_values: dict[str, float] = {"CycleCounter": 0}
+        for loop in range(_MAX_STATUS_LOOPS):
+            self._status_values[_MODE_KEYS[loop]] = 0  # OFF: no loop of this controller
+            self._status_values[_FAULT_KEYS[loop]] = 0
 
     # --- read ----------------------------------------------------------------------------
 
@@ -95,7 +108,7 @@ class CanIO:
         for entry in self._inputs.values():
             entry.fresh = False
             entry.errors = 0
-        while True:
+        for _ in range(self._max_frames):
             msg = self._bus.recv(timeout=0.0)
             if msg is None:
                 break
@@ -145,10 +158,11 @@ class CanIO:
             for signal, index in slots:
                 values[signal] = float(u[index])
             self._send(codec.frame_id, codec.encode(values, counter))
-        status = {"CycleCounter": cycle & 0xFFFF}
-        for loop in range(_MAX_STATUS_LOOPS):
-            status[f"Loop{loop + 1}Mode"] = int(modes[loop]) if loop < len(modes) else 0
-            status[f"Loop{loop + 1}Faults"] = int(faults[loop]) if loop < len(faults) else 0
+        status = self._status_values
+        status["CycleCounter"] = cycle & 0xFFFF
+        for loop in range(min(len(modes), _MAX_STATUS_LOOPS)):
+            status[_MODE_KEYS[loop]] = int(modes[loop])
+            status[_FAULT_KEYS[loop]] = int(faults[loop])
         self._send(self._status.frame_id, self._status.encode(status, counter))
         self._send(self._heartbeat.frame_id, self._heartbeat.encode({"NodeState": NODE_OPERATIONAL}))
         self._tx_counter = (counter + 1) & 0xF

@@ -1,7 +1,8 @@
 """The control update of one cycle, with no I/O: measurements in, applied outputs out.
 
-Per output (loop) the mode is AUTO while every input it depends on is valid, FALLBACK (hold
-the last applied output) otherwise or when the controller produced a non-finite value.
+Per output (loop) the mode is AUTO while every input it depends on is valid (a good frame
+within the timeout and a finite value), FALLBACK (hold the last applied output) otherwise or
+when the controller produced a non-finite value.
 A held loop still drives its controller with zero error and its held output through the
 anti-windup path, so the controller state tracks the applied output and the return to AUTO
 is bumpless. Loop failure handling in full (MANUAL, safe values, fallback controllers,
@@ -46,38 +47,62 @@ class LoopCore:
         self._e = np.zeros(p)
         self._u_next = np.zeros(m)
         self._held = np.zeros(m, dtype=bool)
+        self._nonfinite = np.zeros(m, dtype=bool)
         self._bad_in = np.zeros(p, dtype=bool)
+        self._bad_y = np.zeros(p, dtype=bool)
+        self._dep_hit = np.zeros((m, p), dtype=bool)
+        self._flag = np.zeros(m, dtype=bool)
 
     def update(
         self, y: np.ndarray, valid: np.ndarray, integrity_error: np.ndarray, timeout: np.ndarray
     ) -> np.ndarray:
-        """One control update; returns the applied outputs (an internal buffer)."""
+        """One control update; returns the applied outputs (an internal buffer).
+
+        Allocation-free: every intermediate lives in a buffer made at construction.
+        """
         np.subtract(self.setpoints, y, out=self._e)
+        # A non-finite measurement is an invalid input (OUT_OF_RANGE), never a NaN error.
+        np.isfinite(y, out=self._bad_y)
+        np.logical_not(self._bad_y, out=self._bad_y)
         np.logical_not(valid, out=self._bad_in)
-        self._e[self._bad_in] = 0.0
-        u_raw = self.kernel.step(self._e)
-        self.limiter.apply(u_raw, self.u, out=self._u_next)
+        np.logical_or(self._bad_in, self._bad_y, out=self._bad_in)
+        np.copyto(self._e, 0.0, where=self._bad_in)
+        # Overflow or NaN is detected below and handled as a NUMERICAL fault; numpy must not
+        # turn it into a warning (or, under -W error, an exception) inside the loop.
+        with np.errstate(over="ignore", invalid="ignore"):
+            u_raw = self.kernel.step(self._e)
+            self.limiter.apply(u_raw, self.u, out=self._u_next)
         # A loop holds when an input it depends on is invalid or its output is not finite.
-        np.any(self._dep & self._bad_in, axis=1, out=self._held)
-        nonfinite = ~np.isfinite(u_raw)
-        self._held |= nonfinite
-        self._u_next[self._held] = self.u[self._held]
-        if nonfinite.any():
+        self._any_dependency(self._bad_in, self._held)
+        np.isfinite(u_raw, out=self._nonfinite)
+        np.logical_not(self._nonfinite, out=self._nonfinite)
+        np.logical_or(self._held, self._nonfinite, out=self._held)
+        np.copyto(self._u_next, self.u, where=self._held)
+        if self._nonfinite.any():
             # The state may already be poisoned; restart it from zero (u0 at zero error)
-            # rather than let NaN propagate through the anti-windup path.
+            # rather than let NaN propagate through the anti-windup path. The held output
+            # and the rate limit bound what the restart does to the plant.
             self.kernel.reset()
         else:
-            self.kernel.commit(self._u_next)
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.kernel.commit(self._u_next)
         self.u[:] = self._u_next
-        self._update_status(timeout, integrity_error, nonfinite)
+        self._update_status(timeout, integrity_error)
         return self.u
 
-    def _update_status(self, timeout, integrity_error, nonfinite) -> None:
-        self.modes[:] = np.where(self._held, LoopMode.FALLBACK, LoopMode.AUTO)
-        t = np.any(self._dep & timeout, axis=1)
-        i = np.any(self._dep & integrity_error, axis=1)
-        self.faults[:] = (
-            np.where(t, int(Fault.SENSOR_TIMEOUT), 0)
-            | np.where(i, int(Fault.INTEGRITY), 0)
-            | np.where(nonfinite, int(Fault.NUMERICAL), 0)
-        )
+    def _any_dependency(self, per_input: np.ndarray, out: np.ndarray) -> None:
+        """out[j] = any input i with dep[j, i] and per_input[i]."""
+        np.logical_and(self._dep, per_input, out=self._dep_hit)
+        np.any(self._dep_hit, axis=1, out=out)
+
+    def _update_status(self, timeout: np.ndarray, integrity_error: np.ndarray) -> None:
+        self.modes.fill(LoopMode.AUTO)
+        np.copyto(self.modes, LoopMode.FALLBACK, where=self._held)
+        self.faults.fill(0)
+        self._any_dependency(timeout, self._flag)
+        np.bitwise_or(self.faults, Fault.SENSOR_TIMEOUT, out=self.faults, where=self._flag)
+        self._any_dependency(integrity_error, self._flag)
+        np.bitwise_or(self.faults, Fault.INTEGRITY, out=self.faults, where=self._flag)
+        self._any_dependency(self._bad_y, self._flag)
+        np.bitwise_or(self.faults, Fault.OUT_OF_RANGE, out=self.faults, where=self._flag)
+        np.bitwise_or(self.faults, Fault.NUMERICAL, out=self.faults, where=self._nonfinite)

@@ -81,3 +81,20 @@ def test_silence_beyond_the_timeout_holds_every_loop_and_recovers(db, baseline_c
     assert np.array_equal(u[12], u[15])  # outputs held
     assert (modes[16:] == LoopMode.AUTO).all()  # back with the first good frame
     assert io.counters().timeouts == 4
+
+
+def test_a_flooded_bus_is_drained_at_a_bounded_rate(db, baseline_coeffs):
+    flood_bus = can.Bus(interface="virtual", channel="faults-flood")
+    runtime_bus = can.Bus(interface="virtual", channel="faults-flood")
+    try:
+        for _ in range(200):
+            flood_bus.send(can.Message(arbitration_id=0x123, data=b"\x00" * 8, is_extended_id=False))
+        io = CanIO(runtime_bus, db, baseline_coeffs, max_frames_per_cycle=64)
+        y = np.zeros(3)
+        io.read(y)
+        assert io.counters().frames_rx == 64
+        io.read(y)
+        assert io.counters().frames_rx == 128
+    finally:
+        flood_bus.shutdown()
+        runtime_bus.shutdown()

@@ -109,3 +109,28 @@ def test_held_loop_state_tracks_the_held_output(baseline_coeffs):
 
 def test_decentralized_dependency_is_diagonal(baseline_coeffs):
     assert (input_dependency(baseline_coeffs) == np.eye(3, dtype=bool)).all()
+
+
+def test_a_non_finite_measurement_holds_its_loop_as_out_of_range(baseline_coeffs):
+    core = LoopCore(baseline_coeffs)
+    ok, no = np.ones(3, dtype=bool), np.zeros(3, dtype=bool)
+    core.update(np.array(baseline_coeffs.setpoints), ok, no, no)
+    before = core.u.copy()
+    y = np.array(baseline_coeffs.setpoints)
+    y[2] = np.nan
+    u = core.update(y, ok, no, no)
+    assert np.all(np.isfinite(u)) and u[2] == before[2]
+    assert core.modes[2] == LoopMode.FALLBACK and core.faults[2] == Fault.OUT_OF_RANGE
+    assert core.modes[0] == LoopMode.AUTO and core.faults[0] == 0
+    assert np.all(np.isfinite(core.kernel.state))
+
+
+def test_a_non_finite_controller_output_is_a_numerical_fault_and_is_held(baseline_coeffs):
+    core = LoopCore(baseline_coeffs)
+    ok, no = np.ones(3, dtype=bool), np.zeros(3, dtype=bool)
+    core.update(np.array(baseline_coeffs.setpoints), ok, no, no)
+    before = core.u.copy()
+    core.kernel._z[0] = np.inf  # a poisoned state, as an overflow would leave it
+    u = core.update(np.array(baseline_coeffs.setpoints), ok, no, no)
+    assert u[0] == before[0] and core.faults[0] == Fault.NUMERICAL
+    assert np.all(np.isfinite(core.kernel.state))  # restarted, not propagated
