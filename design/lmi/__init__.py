@@ -1,0 +1,1 @@
+"""LMI synthesis (cvxpy): decentralized, observer-based and overlapping designs."""

@@ -1,0 +1,174 @@
+"""What every LMI synthesis shares: structured variables, solving with a fallback, results.
+
+Subsystems are index sets (0-based) into the plant's states, inputs and outputs; a
+decentralized variable is the sum of one block per subsystem scattered by selection
+matrices, ``Y = sum_i E_i Y_i E_i'``, so subsystems need not be contiguous.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import cvxpy as cp
+import numpy as np
+
+EPS = 1e-7  # strictness margin of every "< 0" and "> 0" in the LMIs
+SOLVED = ("optimal", "optimal_inaccurate")
+
+
+class SynthesisError(ValueError):
+    """A synthesis could not produce a controller (bad input or an infeasible problem)."""
+
+
+class SynthesisCheckError(SynthesisError):
+    """The solver returned a result that the independent checks refuse."""
+
+
+@dataclass(frozen=True)
+class Partition:
+    """Subsystem index sets over states, inputs and outputs (each a partition)."""
+
+    states: tuple[tuple[int, ...], ...]
+    inputs: tuple[tuple[int, ...], ...]
+    outputs: tuple[tuple[int, ...], ...]
+
+    @classmethod
+    def single(cls, n: int, m: int, p: int) -> "Partition":
+        return cls((tuple(range(n)),), (tuple(range(m)),), (tuple(range(p)),))
+
+    @property
+    def count(self) -> int:
+        return len(self.states)
+
+    def validate(self, n: int, m: int, p: int) -> None:
+        if not (len(self.states) == len(self.inputs) == len(self.outputs)) or not self.states:
+            raise SynthesisError("subsystems: states, inputs and outputs need one entry per subsystem")
+        for name, groups, size in (("states", self.states, n), ("inputs", self.inputs, m), ("outputs", self.outputs, p)):
+            flat = sorted(i for g in groups for i in g)
+            if flat != list(range(size)):
+                raise SynthesisError(f"subsystems.{name}: must partition 0..{size - 1} (each index exactly once)")
+
+
+def selector(indices: Sequence[int], size: int) -> np.ndarray:
+    """size x len(indices) matrix whose columns are the unit vectors of ``indices``."""
+    E = np.zeros((size, len(indices)))
+    E[list(indices), range(len(indices))] = 1.0
+    return E
+
+
+def block_symmetric(groups, size: int, name: str) -> tuple[cp.Expression, list[cp.Variable]]:
+    """A block-diagonal symmetric variable over ``groups`` of indices."""
+    blocks = [cp.Variable((len(g), len(g)), symmetric=True, name=f"{name}{i}") for i, g in enumerate(groups)]
+    return _scatter(blocks, groups, groups, size, size), blocks
+
+
+def block_matrix(row_groups, col_groups, rows: int, cols: int, name: str):
+    """A block-diagonal (by subsystem) rectangular variable: rows of group i see cols of group i."""
+    blocks = [
+        cp.Variable((len(r), len(c)), name=f"{name}{i}") if len(r) and len(c) else None
+        for i, (r, c) in enumerate(zip(row_groups, col_groups))
+    ]
+    present = [(b, r, c) for b, r, c in zip(blocks, row_groups, col_groups) if b is not None]
+    if not present:
+        return cp.Constant(np.zeros((rows, cols))), blocks
+    return _scatter([b for b, _, _ in present], [r for _, r, _ in present], [c for _, _, c in present], rows, cols), blocks
+
+
+def _scatter(blocks, row_groups, col_groups, rows, cols):
+    terms = [selector(r, rows) @ b @ selector(c, cols).T for b, r, c in zip(blocks, row_groups, col_groups)]
+    total = terms[0]
+    for t in terms[1:]:
+        total = total + t
+    return total
+
+
+def sym(x):
+    return (x + x.T) / 2
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    status: str
+    solver: str
+    solve_time_s: float
+    attempts: tuple[str, ...] = field(default_factory=tuple)
+
+
+def solve(problem: cp.Problem, solver: str = "CLARABEL", fallback: str | None = "SCS") -> SolveInfo:
+    """Solve with ``solver``; on failure or an unsolved status, retry with ``fallback``."""
+    attempts = []
+    t0 = time.perf_counter()
+    for name in (solver, fallback):
+        if name is None:
+            continue
+        try:
+            problem.solve(solver=name)
+        except cp.error.SolverError as exc:
+            attempts.append(f"{name}: {exc}")
+            continue
+        attempts.append(f"{name}: {problem.status}")
+        if problem.status in SOLVED or problem.status in ("infeasible", "infeasible_inaccurate"):
+            return SolveInfo(problem.status, name, time.perf_counter() - t0, tuple(attempts))
+    return SolveInfo(problem.status or "solver_error", attempts[-1].split(":")[0], time.perf_counter() - t0, tuple(attempts))
+
+
+def max_eig_sym(x: np.ndarray) -> float:
+    """Largest eigenvalue of the symmetric part of a numpy matrix."""
+    return float(np.linalg.eigvalsh((x + x.T) / 2).max())
+
+
+def eig_pairs(matrix: np.ndarray) -> list[list[float]]:
+    """Eigenvalues as [re, im] pairs sorted by real part (report format)."""
+    ev = np.linalg.eigvals(matrix)
+    ev = ev[np.lexsort((ev.imag, ev.real))]
+    return [[float(e.real), float(e.imag)] for e in ev]
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """One synthesis run, with the independent checks that accepted it.
+
+    ``controller`` holds numpy arrays: ``K`` for static feedback, or ``Ak, Bk, Ck, Dk`` for
+    a dynamic controller (continuous time, ``xk' = Ak xk + Bk y``, ``u = Ck xk + Dk y``),
+    plus method-specific extras. ``alpha`` has one entry per subsystem (None where the
+    plant declares no interconnection bound).
+    """
+
+    method: str
+    status: str
+    controller: dict
+    alpha: tuple[float | None, ...]
+    gamma: tuple[float | None, ...]
+    closed_loop_eigenvalues: list[list[float]]
+    iterations: int
+    solver: str
+    solve_time_s: float
+    checks: dict
+    message: str = ""
+
+    def report(self) -> dict:
+        """The report JSON (issue keys: method, status, alpha, gamma, ...)."""
+        return {
+            "method": self.method,
+            "status": self.status,
+            "message": self.message,
+            "alpha": list(self.alpha),
+            "gamma": list(self.gamma),
+            "closed_loop_eigenvalues": self.closed_loop_eigenvalues,
+            "iterations": self.iterations,
+            "solver": self.solver,
+            "solve_time_s": self.solve_time_s,
+            "controller": {k: np.asarray(v).tolist() for k, v in self.controller.items()},
+            "checks": self.checks,
+        }
+
+
+def failed(method: str, status: str, info: SolveInfo | None, message: str, n_sub: int) -> SynthesisResult:
+    """A result that carries no controller (infeasible, solver failure)."""
+    return SynthesisResult(
+        method=method, status=status, controller={}, alpha=(None,) * n_sub, gamma=(None,) * n_sub,
+        closed_loop_eigenvalues=[], iterations=1, solver=info.solver if info else "",
+        solve_time_s=info.solve_time_s if info else 0.0, checks={}, message=message,
+    )
