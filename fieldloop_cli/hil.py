@@ -22,7 +22,8 @@ from runtime.clock import VirtualClock, WallClock
 from runtime.core import LoopCore
 from runtime.executor import Executor, OverrunPolicy, RunStats
 from runtime.record import CycleLog
-from simplant.node import LoadStep, PlantNode, Scenario
+from runtime.modes import LoopMode
+from simplant.node import SENSOR_MESSAGE, SENSOR_SIGNALS, LoadStep, PlantNode, Scenario
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ class HilReport:
     cycles: int
     overruns: int
     skipped_deadlines: int
+    fallback_cycles: int  # cycles with at least one loop in FALLBACK
     integrity_errors: int
     frames_tx: int
     frames_rx: int
@@ -99,89 +101,98 @@ def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tu
     try:
         plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
         io = CanIO(runtime_bus, db, coeffs, timeout_cycles=config.timeout_cycles)
-        core = LoopCore(coeffs)
+        core = LoopCore(coeffs, output_grid=io.output_grid)
         log = CycleLog(n_cycles, [b.name for b in coeffs.inputs], [b.name for b in coeffs.outputs])
         policy = OverrunPolicy(config.overrun_policy)
-        wall0 = time.perf_counter()
         if config.clock == "virtual":
             stats = Executor(core, io, VirtualClock(plant.advance_to), log, policy).run(n_cycles)
         elif config.clock == "wall":
             stats = _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config)
         else:
             raise ValueError(f"clock must be 'virtual' or 'wall', got {config.clock!r}")
-        wall = time.perf_counter() - wall0
     finally:
         plant_bus.shutdown()
         runtime_bus.shutdown()
-    return _report(coeffs, stats, io, plant, log, wall, config.clock), log
+    return _report(coeffs, stats, io, plant, log, config.clock), log
 
 
 def _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config) -> RunStats:
     rate = config.rate_hz or 1.0 / coeffs.Ts
     scale = coeffs.Ts * rate
+    # One epoch for both clocks, a little in the future so both threads are ready for it.
+    epoch = time.monotonic_ns() + 100_000_000
+    plant_clock = WallClock(time_scale=scale, epoch_ns=epoch)
+    runtime_clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
     stop = threading.Event()
-    plant_clock = WallClock(time_scale=scale)
     # The plant samples half a period before each runtime deadline, so a fresh sensor frame
-    # waits for every cycle despite the two free-running clocks.
+    # waits for every cycle despite the two free-running loops.
     offset = 0.5 * coeffs.Ts
     horizon = n_cycles * coeffs.Ts
     thread = threading.Thread(
         target=_plant_wall_loop, args=(plant, plant_clock, coeffs.Ts, offset, horizon, stop),
         name="plant", daemon=True,
     )
-    runtime_clock = WallClock(time_scale=scale, spin_s=config.spin_s)
     plant.advance_to(0.0)
     thread.start()
     try:
         return Executor(core, io, runtime_clock, log, policy).run(n_cycles)
     finally:
         stop.set()
-        thread.join(timeout=5.0)
+        thread.join()
 
 
-def _plant_wall_loop(plant, clock, period, offset, horizon, stop) -> None:
-    clock.start()
+def _plant_wall_loop(plant, clock: WallClock, period, offset, horizon, stop: threading.Event) -> None:
+    """The plant's own free-running loop; waits on ``stop`` so a shutdown never hangs."""
     k = 1
-    while not stop.is_set() and k * period - offset <= horizon:
+    while k * period - offset <= horizon:
         t = k * period - offset
-        clock.wait_until(t)
+        if stop.wait(max(clock.wall_remaining(t), 0.0)):
+            return
         plant.advance_to(t)
         k += 1
 
 
-def _report(coeffs, stats: RunStats, io: CanIO, plant: PlantNode, log: CycleLog, wall: float, clock: str) -> HilReport:
-    t = log.view("t")
-    y, sp = log.view("y"), log.view("setpoint")
-    err = sp - y
+def _report(coeffs, stats: RunStats, io: CanIO, plant: PlantNode, log: CycleLog, clock: str) -> HilReport:
+    """Figures from the plant's true outputs (not what the runtime saw, which a dead sensor
+    would freeze at zero error), sampled at the plant's exchanges."""
+    t_true = np.array(plant.history_t)
+    y_true = np.array(plant.history_y)
     loops = []
     for i, binding in enumerate(coeffs.inputs):
-        e = err[:, i]
-        iae = float(np.sum(np.abs(e[:-1]) * np.diff(t))) if t.size > 1 else 0.0
-        loops.append(
-            LoopFigures(
-                name=binding.name,
-                setpoint=float(coeffs.setpoints[i]),
-                iae=iae,
-                max_abs_error=float(np.max(np.abs(e))) if e.size else 0.0,
-                final_error=float(e[-1]) if e.size else 0.0,
-            )
-        )
+        if binding.message == SENSOR_MESSAGE and binding.signal_name in SENSOR_SIGNALS:
+            t, y = t_true, y_true[:, SENSOR_SIGNALS.index(binding.signal_name)]
+        else:  # not a plant output (e.g. a feedforward measurement): what the runtime saw
+            t, y = log.view("t"), log.view("y")[:, i]
+        loops.append(loop_figures(binding.name, float(coeffs.setpoints[i]), t, y))
     rt, pl = io.counters(), plant.counters()
     return HilReport(
         cycles=stats.cycles,
         overruns=stats.overruns,
         skipped_deadlines=stats.skipped_deadlines,
+        fallback_cycles=int(np.any(log.view("mode") == LoopMode.FALLBACK, axis=1).sum()),
         integrity_errors=rt.integrity_errors + pl.integrity_errors,
         frames_tx=rt.frames_tx,
         frames_rx=rt.frames_rx,
-        plant_time_s=float(t[-1]) if t.size else 0.0,
-        wall_time_s=wall,
+        plant_time_s=float(log.view("t")[-1]) if log.rows else 0.0,
+        wall_time_s=stats.wall_time_s,
         coeffs_sha256=coeffs.sha256,
         loops=loops,
         lateness_p50_s=stats.lateness_p50_s,
         lateness_p99_s=stats.lateness_p99_s,
         lateness_max_s=stats.lateness_max_s,
         clock=clock,
+    )
+
+
+def loop_figures(name: str, setpoint: float, t: np.ndarray, y: np.ndarray) -> LoopFigures:
+    """IAE = sum |e_k| (t_k+1 - t_k) (the error held over each sample interval, unit s);
+    max |e| over all samples; final error at the last sample. e = setpoint - y."""
+    e = setpoint - y
+    iae = float(np.sum(np.abs(e[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+    return LoopFigures(
+        name=name, setpoint=setpoint, iae=iae,
+        max_abs_error=float(np.max(np.abs(e))) if e.size else 0.0,
+        final_error=float(e[-1]) if e.size else 0.0,
     )
 
 

@@ -10,6 +10,7 @@ import click
 
 from protocol.coefficients import CoefficientError, load_coefficients
 from protocol.database import load_database, resolve_signal
+from protocol.errors import ProtocolError
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_COEFFS = "examples/boiler_pi.json"
@@ -55,6 +56,13 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     """Boiler plant + coefficient file over CAN in one process (the main job)."""
     from fieldloop_cli.hil import BusConfig, BusOpenError, HilConfig, plot, run_hil
 
+    if rate_hz is not None and clock != "wall":
+        raise click.UsageError("--rate needs --clock wall (virtual time runs as fast as it can)")
+    if spin_s and clock != "wall":
+        raise click.UsageError("--spin needs --clock wall")
+    if load_step_kpph and load_step_minute >= minutes:
+        click.echo(f"warning: the load step at minute {load_step_minute:g} is at or after the end of "
+                   f"the run ({minutes:g} min); no disturbance will act (see --load-step-at)", err=True)
     db = load_database()
     path = coeffs_path or _default_coeffs_path()
     try:
@@ -67,7 +75,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     )
     try:
         report, log = run_hil(coeffs, db, BusConfig(interface, channel), config)
-    except BusOpenError as exc:
+    except (BusOpenError, ProtocolError) as exc:
         raise click.ClickException(str(exc)) from exc
     out_dir.mkdir(parents=True, exist_ok=True)
     log.write_csv(out_dir / "cycles.csv")
@@ -86,7 +94,8 @@ def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None
         click.echo(f"{loop.name:<20} {unit:<6} {loop.setpoint:>10.4g} {loop.iae:>13.5g} "
                    f"{loop.max_abs_error:>10.4g} {loop.final_error:>11.3e}")
     click.echo("")
-    click.echo(f"cycles {report.cycles}   overruns {report.overruns}   integrity errors {report.integrity_errors}")
+    click.echo(f"cycles {report.cycles}   overruns {report.overruns} (skipped {report.skipped_deadlines})   "
+               f"fallback cycles {report.fallback_cycles}   integrity errors {report.integrity_errors}")
     click.echo(f"frames tx {report.frames_tx}   rx {report.frames_rx}")
     speed = report.plant_time_s / report.wall_time_s if report.wall_time_s > 0 else float("inf")
     click.echo(f"plant time {report.plant_time_s:.0f} s   wall time {report.wall_time_s:.3f} s   ({speed:.0f}x real time)")

@@ -35,10 +35,16 @@ evolves with ``A - Kaw C``, which the loader requires to be Schur stable, so it 
 up. ``Kaw = B D^-1`` is the Hanus conditioning technique (the state becomes what it would be
 had the controller produced the applied output).
 
-Canonical serialization (for ``sha256``): the parsed JSON object without ``sha256``, written
-by Python's ``json.dumps`` with ``sort_keys=True``, ``separators=(",", ":")``,
-``ensure_ascii=False``, ``allow_nan=False`` and encoded as UTF-8. Numbers therefore hash as
-Python writes them (shortest round-trip repr; ``6`` and ``6.0`` differ).
+Canonical serialization (for ``sha256``): the parsed JSON object without ``sha256`` in the
+JSON Canonicalization Scheme, RFC 8785 (sorted keys, no whitespace, ECMAScript number
+formatting, UTF-8), so any language with a JCS implementation can seal and verify a file;
+``6`` and ``6.0`` hash alike. Integers beyond +/-2^53 are not representable and are refused.
+
+Bindings follow the DBC's directions: an input is an application signal of an E2E-protected
+message that the runtime does not send; an output is an application signal of an
+E2E-protected message sent by the ``Runtime`` node (not its status or heartbeat frames), and
+every application signal of an output message must be bound (a frame always carries all of
+them, and guessing an unbound actuator's command would command it).
 
 :func:`load_coefficients` is the only way in: it returns a frozen :class:`CoefficientSet` or
 raises :class:`CoefficientError` naming the JSON path and the reason.
@@ -55,7 +61,9 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+import rfc8785
 
+from protocol.database import E2E_SIGNALS, e2e_data_id
 from protocol.errors import ProtocolError
 
 FORMAT_V1 = "fieldloop.coeffs/1"
@@ -71,7 +79,10 @@ _BINDING_FIELDS = ("inputs", "outputs")
 _BINDING_ENTRY_FIELDS = ("name", "signal")
 _METADATA_FIELDS = ("plant", "method", "design", "created", "tool_version")
 _SCHUR_MARGIN = 1.0 - 1e-12
-_FLOAT_MAX = 1.7976931348623157e308
+TS_MIN, TS_MAX = 1e-4, 86400.0  # s: 10 kHz to one sample a day
+RUNTIME_NODE = "Runtime"
+RESERVED_OUTPUT_MESSAGES = ("RuntimeStatus", "Heartbeat_Runtime")
+_SAFE_INTEGER = 2**53  # RFC 8785 / IEEE double exact-integer range
 
 
 class CoefficientError(ProtocolError, ValueError):
@@ -136,11 +147,12 @@ class CoefficientSet:
 
 
 def canonical_bytes(document: Mapping[str, Any]) -> bytes:
-    """The canonical serialization of a document, without its ``sha256`` field."""
+    """The RFC 8785 (JCS) serialization of a document, without its ``sha256`` field."""
     body = {k: v for k, v in document.items() if k != "sha256"}
-    return json.dumps(
-        body, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
-    ).encode("utf-8")
+    try:
+        return rfc8785.dumps(body)
+    except rfc8785.CanonicalizationError as exc:
+        raise CoefficientError("$", f"cannot canonicalize: {exc}") from exc
 
 
 def seal(document: Mapping[str, Any]) -> dict[str, Any]:
@@ -188,6 +200,8 @@ def load_coefficients(path: str | Path, db=None) -> CoefficientSet:
         raise CoefficientError("$", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
     except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
         raise CoefficientError("$", f"not valid JSON: {exc}") from exc
+    except RecursionError:
+        raise CoefficientError("$", "not valid JSON: nested too deeply") from None
     return parse_coefficients(document, db=db, source=str(path))
 
 
@@ -224,6 +238,8 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> Coef
     ts = _number(document["Ts"], "$.Ts")
     if ts <= 0:
         raise CoefficientError("$.Ts", f"sample period must be > 0 s, got {ts!r}")
+    if not TS_MIN <= ts <= TS_MAX:
+        raise CoefficientError("$.Ts", f"sample period {ts!r} s outside the supported [{TS_MIN}, {TS_MAX}] s")
 
     bindings = document["bindings"]
     _require_object(bindings, "$.bindings")
@@ -300,6 +316,7 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> Coef
     if db is not None:
         _check_against_dbc(db, inputs, "$.bindings.inputs", setpoints, "$.operating_point.setpoints")
         _check_against_dbc(db, outputs, "$.bindings.outputs", None, None)
+        _check_directions(db, inputs, outputs)
         _check_limits_against_dbc(db, outputs, u_min, u_max)
 
     return CoefficientSet(
@@ -325,8 +342,8 @@ def _reject_non_finite(value: Any, path: str) -> None:
     """Reject NaN/inf, integers beyond float range and non-string keys, naming the path."""
     if isinstance(value, float) and not math.isfinite(value):
         raise CoefficientError(path, f"non-finite number {value!r}")
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > _FLOAT_MAX:
-        raise CoefficientError(path, "integer too large for a float")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > _SAFE_INTEGER:
+        raise CoefficientError(path, "integer beyond +/-2^53 (not exactly representable, cannot be hashed)")
     if isinstance(value, dict):
         for key, item in value.items():
             if not isinstance(key, str):
@@ -430,6 +447,36 @@ def _check_against_dbc(db, bindings, path, setpoints, sp_path) -> None:
                 f"{sp_path}[{i}]",
                 f"setpoint {setpoints[i]!r} is outside {binding.signal}'s range [{signal.minimum}, {signal.maximum}]",
             )
+
+
+def _check_directions(db, inputs, outputs) -> None:
+    for i, binding in enumerate(inputs):
+        path = f"$.bindings.inputs[{i}].signal"
+        message = db.get_message_by_name(binding.message)
+        if binding.signal_name in E2E_SIGNALS:
+            raise CoefficientError(path, f"{binding.signal} is an integrity field, not a measurement")
+        if RUNTIME_NODE in message.senders:
+            raise CoefficientError(path, f"{binding.message} is sent by the runtime itself; an input must come from another node")
+        if e2e_data_id(message) is None:
+            raise CoefficientError(path, f"{binding.message} is not E2E protected; inputs need integrity checks")
+    bound: dict[str, set[str]] = {}
+    for i, binding in enumerate(outputs):
+        path = f"$.bindings.outputs[{i}].signal"
+        message = db.get_message_by_name(binding.message)
+        if binding.signal_name in E2E_SIGNALS:
+            raise CoefficientError(path, f"{binding.signal} is an integrity field, not a command")
+        if binding.message in RESERVED_OUTPUT_MESSAGES:
+            raise CoefficientError(path, f"{binding.message} is the runtime's own status frame, not an actuator")
+        if RUNTIME_NODE not in message.senders:
+            raise CoefficientError(path, f"{binding.message} is not sent by the {RUNTIME_NODE} node (DBC senders {message.senders})")
+        if e2e_data_id(message) is None:
+            raise CoefficientError(path, f"{binding.message} is not E2E protected; actuator frames need integrity checks")
+        bound.setdefault(binding.message, set()).add(binding.signal_name)
+    for name, signals in bound.items():
+        message = db.get_message_by_name(name)
+        missing = sorted(s.name for s in message.signals if s.name not in E2E_SIGNALS and s.name not in signals)
+        if missing:
+            raise CoefficientError("$.bindings.outputs", f"{name} has unbound signals {missing}: every command in a frame must be bound")
 
 
 def _check_limits_against_dbc(db, outputs, u_min, u_max) -> None:

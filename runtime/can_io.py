@@ -16,6 +16,7 @@ import numpy as np
 
 from protocol.codec import MessageCodec, Receiver
 from protocol.coefficients import Binding, CoefficientSet
+from protocol.database import resolve_signal
 from protocol.e2e import E2EStatus
 from protocol.errors import ConfigurationError
 
@@ -84,6 +85,8 @@ class CanIO:
                 self._inputs[codec.frame_id] = entry
             entry.slots.append((binding.signal_name, index))
         self._outputs = _output_messages(db, coeffs.outputs)
+        refs = [resolve_signal(db, b.signal) for b in coeffs.outputs]
+        self._grid = (np.array([r.scale for r in refs]), np.array([r.offset for r in refs]))
         self._status = MessageCodec(db, STATUS_MESSAGE)
         self._heartbeat = MessageCodec(db, HEARTBEAT_MESSAGE)
         self._tx_counter = 0
@@ -170,6 +173,11 @@ class CanIO:
     def _send(self, frame_id: int, data: bytes) -> None:
         self._bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         self._frames_tx += 1
+
+    @property
+    def output_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(scale, offset) per output: the values the actuator frames can carry."""
+        return self._grid
 
     def counters(self) -> IoCounters:
         return IoCounters(self._frames_tx, self._frames_rx, self._integrity, self._timeouts)

@@ -69,17 +69,20 @@ class WallClock(Clock):
 
     virtual = False
 
-    def __init__(self, time_scale: float = 1.0, spin_s: float = 0.0):
+    def __init__(self, time_scale: float = 1.0, spin_s: float = 0.0, epoch_ns: int | None = None):
+        """``epoch_ns``: a fixed ``time.monotonic_ns()`` for loop time 0, so clocks of several
+        nodes (threads, processes on one host) share one time base; default: at ``start()``."""
         if not time_scale > 0:
             raise ValueError(f"time_scale must be > 0, got {time_scale}")
         if spin_s < 0:
             raise ValueError(f"spin_s must be >= 0 s, got {spin_s}")
         self._scale = time_scale
         self._spin_ns = int(spin_s * 1e9)
-        self._t0_ns = time.monotonic_ns()
+        self._epoch_ns = epoch_ns
+        self._t0_ns = time.monotonic_ns() if epoch_ns is None else epoch_ns
 
     def start(self) -> None:
-        self._t0_ns = time.monotonic_ns()
+        self._t0_ns = time.monotonic_ns() if self._epoch_ns is None else self._epoch_ns
 
     def now(self) -> float:
         return (time.monotonic_ns() - self._t0_ns) * 1e-9 * self._scale
@@ -97,3 +100,7 @@ class WallClock(Clock):
 
     def wall_seconds(self, loop_seconds: float) -> float:
         return loop_seconds / self._scale
+
+    def wall_remaining(self, t: float) -> float:
+        """Wall seconds from now until loop time ``t`` (negative when past)."""
+        return (self._t0_ns + int(t / self._scale * 1e9) - time.monotonic_ns()) * 1e-9

@@ -34,8 +34,15 @@ def input_dependency(coeffs: CoefficientSet) -> np.ndarray:
 class LoopCore:
     """Controller kernel + limits + per-loop modes for one coefficient set."""
 
-    def __init__(self, coeffs: CoefficientSet):
+    def __init__(self, coeffs: CoefficientSet, output_grid: tuple[np.ndarray, np.ndarray] | None = None):
+        """``output_grid``: per output, the actuator signal's (scale, offset) from the DBC;
+        applied outputs are rounded to that grid. None: no rounding."""
         self.coeffs = coeffs
+        if output_grid is None:
+            self._quantum = self._offset = None
+        else:
+            self._quantum = np.array(output_grid[0], dtype=float)
+            self._offset = np.array(output_grid[1], dtype=float)
         self.kernel = LtiKernel(coeffs)
         self.limiter = OutputLimiter(coeffs.u_min, coeffs.u_max, coeffs.du_max)
         self._dep = input_dependency(coeffs)
@@ -52,6 +59,7 @@ class LoopCore:
         self._bad_y = np.zeros(p, dtype=bool)
         self._dep_hit = np.zeros((m, p), dtype=bool)
         self._flag = np.zeros(m, dtype=bool)
+        self._poisoned = np.zeros(m, dtype=bool)
 
     def update(
         self, y: np.ndarray, valid: np.ndarray, integrity_error: np.ndarray, timeout: np.ndarray
@@ -67,6 +75,9 @@ class LoopCore:
         np.logical_not(valid, out=self._bad_in)
         np.logical_or(self._bad_in, self._bad_y, out=self._bad_in)
         np.copyto(self._e, 0.0, where=self._bad_in)
+        # A state poisoned by an earlier overflow restarts at zero (its loops hold this cycle)
+        # before the stacked product could spread it to the healthy loops.
+        self.kernel.repair_states(self._poisoned)
         # Overflow or NaN is detected below and handled as a NUMERICAL fault; numpy must not
         # turn it into a warning (or, under -W error, an exception) inside the loop.
         with np.errstate(over="ignore", invalid="ignore"):
@@ -76,16 +87,19 @@ class LoopCore:
         self._any_dependency(self._bad_in, self._held)
         np.isfinite(u_raw, out=self._nonfinite)
         np.logical_not(self._nonfinite, out=self._nonfinite)
+        np.logical_or(self._nonfinite, self._poisoned, out=self._nonfinite)
         np.logical_or(self._held, self._nonfinite, out=self._held)
         np.copyto(self._u_next, self.u, where=self._held)
-        if self._nonfinite.any():
-            # The state may already be poisoned; restart it from zero (u0 at zero error)
-            # rather than let NaN propagate through the anti-windup path. The held output
-            # and the rate limit bound what the restart does to the plant.
-            self.kernel.reset()
-        else:
-            with np.errstate(over="ignore", invalid="ignore"):
-                self.kernel.commit(self._u_next)
+        if self._quantum is not None:
+            # What the actuator frame can carry: the applied value is exactly the sent one,
+            # and the anti-windup path sees the quantization like any other clamp.
+            np.subtract(self._u_next, self._offset, out=self._u_next)
+            np.divide(self._u_next, self._quantum, out=self._u_next)
+            np.rint(self._u_next, out=self._u_next)
+            np.multiply(self._u_next, self._quantum, out=self._u_next)
+            np.add(self._u_next, self._offset, out=self._u_next)
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.kernel.commit(self._u_next)
         self.u[:] = self._u_next
         self._update_status(timeout, integrity_error)
         return self.u

@@ -92,7 +92,7 @@ class Executor:
                         late_once = True
                     else:
                         # The first deadline not yet passed (on time if exactly now).
-                        resume = math.ceil(self.clock.now() / self.Ts)
+                        resume = min(math.ceil(self.clock.now() / self.Ts), n_cycles)
                         skipped += resume - next_k
                         next_k = resume
                         late_once = False

@@ -27,6 +27,10 @@ class LtiKernel:
         self._u_raw = np.zeros(m)
         self._corr = np.zeros(n)
         self._delta = np.zeros(m)
+        self._finite = np.zeros(m, dtype=bool)
+        self._state_ok = np.zeros(n, dtype=bool)
+        # Which outputs each state feeds (C column pattern), to isolate a numerical fault.
+        self._state_feeds = np.abs(c.C.T) > 0  # n x m
 
     @property
     def state(self) -> np.ndarray:
@@ -49,10 +53,34 @@ class LtiKernel:
         return self._u_raw
 
     def commit(self, u_applied: np.ndarray) -> None:
-        """Advance the state with the output actually applied (anti-windup correction)."""
+        """Advance the state with the output actually applied (anti-windup correction).
+
+        A non-finite raw output contributes no correction: a NaN times a zero in ``Kaw``
+        would otherwise poison every state through the matrix product.
+        """
         n = self.n_states
         if n == 0:
             return
         np.subtract(u_applied, self._u_raw, out=self._delta)
+        np.isfinite(self._delta, out=self._finite)
+        np.copyto(self._delta, 0.0, where=~self._finite)
         np.dot(self._Kaw, self._delta, out=self._corr)
         np.add(self._w[:n], self._corr, out=self._z[:n])
+
+    def repair_states(self, poisoned_outputs: np.ndarray) -> bool:
+        """Zero every non-finite state; mark the outputs they feed in ``poisoned_outputs``.
+
+        Returns True if anything was repaired. Called before :meth:`step`, so one loop's
+        overflow never reaches the others through the stacked product.
+        """
+        n = self.n_states
+        poisoned_outputs.fill(False)
+        if n == 0:
+            return False
+        np.isfinite(self._z[:n], out=self._state_ok)
+        if self._state_ok.all():
+            return False
+        bad = ~self._state_ok
+        self._z[:n][bad] = 0.0
+        np.any(self._state_feeds[bad], axis=0, out=poisoned_outputs)
+        return True

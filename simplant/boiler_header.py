@@ -160,7 +160,9 @@ def _outputs(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     u1 = float(u[0])
     p_drum = x1 + x4
     level = 0.01028 * x7 + 0.0044963 * x2 + 0.035154 * x5 - 5.71107e-5 * u1 - 7.2741
-    # Bernoulli across the steam line: x2 = 30 sqrt(p_drum^2 - p_header^2).
+    # Bernoulli across the steam line: x2 = 30 sqrt(p_drum^2 - p_header^2). A flow larger
+    # than the drum pressure can push is outside the model; it reads 0 MPa, which the
+    # header-pressure sensor range (4 MPa minimum) saturates and the node counts.
     header = np.sqrt(max(p_drum * p_drum - x2 * x2 / 900.0, 0.0))
     return np.array((level, header, x8))
 

@@ -1,9 +1,11 @@
 """The boiler-header plant as a CAN node: actuator frames in, sensor frames and heartbeat out.
 
 Between bus exchanges the node integrates the model with RK4 at a fixed step (default
-0.5 s; halving it changes the outputs of the standard HIL run by far less than 0.1 %, see
+0.5 s; halving it changes the outputs of a one-hour run with a 30 kpph load step and input
+moves by less than 0.1 % of each output's excursion, see
 tests/simplant/test_integration_accuracy.py), holding the last good actuator values (a drive
-holds its last command). Sensors saturate at their DBC ranges, as a transmitter does.
+holds its last command; the actuator watchdog that drives them to safe values comes with the
+multi-process bench). Sensors saturate at their DBC ranges, as a transmitter does.
 Scripted disturbances: header load steps in kpph at given plant times.
 """
 
@@ -91,6 +93,10 @@ class PlantNode:
         }
         self._counter = 0
         self._tx = self._rx = self._bad = self._saturated = 0
+        # Truth, for reports: plant time and the model outputs (before sensor quantization)
+        # at every sensor exchange.
+        self.history_t: list[float] = []
+        self.history_y: list[np.ndarray] = []
 
     def header_load(self, t: float | None = None) -> float:
         """Header demand at ``t`` (default now), kg/s."""
@@ -137,6 +143,8 @@ class PlantNode:
 
     def _send_sensors(self) -> None:
         y = self.outputs()
+        self.history_t.append(self.t)
+        self.history_y.append(y)
         values = {name: self._saturate(name, float(v)) for name, v in zip(SENSOR_SIGNALS, y)}
         values[LOAD_SIGNAL] = self._saturate(LOAD_SIGNAL, self.header_load() / KPPH_TO_KG_S)
         self._send(self._sensor.frame_id, self._sensor.encode(values, self._counter))

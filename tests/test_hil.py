@@ -94,3 +94,13 @@ def test_wall_clock_mode_runs_200_cycles_at_50_hz_and_reports_lateness(db, basel
     assert report.lateness_max_s >= report.lateness_p99_s >= report.lateness_p50_s >= 0.0
     assert report.frames_rx > 0
     assert log.view("input_valid").any()
+
+
+def test_hil_figures_come_from_the_plant_not_from_what_the_runtime_saw(standard_run, db, baseline_coeffs):
+    # A dead sensor would freeze the runtime's view at zero error; the report must not.
+    report, log = standard_run
+    seen = log.view("setpoint") - log.view("y")
+    for i, loop in enumerate(report.loops):
+        # Sensor quantization makes the two differ slightly; both exist and are close.
+        assert loop.max_abs_error == pytest.approx(abs(seen[:, i]).max(), rel=0.05, abs=1e-3)
+    assert report.fallback_cycles == 0

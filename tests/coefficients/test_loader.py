@@ -18,6 +18,7 @@ import re
 
 import numpy as np
 import pytest
+import rfc8785
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -598,9 +599,11 @@ def test_file_that_is_not_utf8_is_rejected(tmp_path, document):
 # --- the loader raises nothing but CoefficientError ----------------------------------------
 
 
-def test_integer_too_large_for_a_float_is_rejected(tmp_path, document):
-    document["Ts"] = 10**400  # valid JSON, finite as an integer, not representable as a float
-    assert_rejected(write(tmp_path, document), "$.Ts")
+@pytest.mark.parametrize("value", [10**400, 2**53 + 1])
+def test_integer_beyond_the_exact_double_range_is_rejected(tmp_path, document, value):
+    # Valid JSON and finite as an integer, but neither a float nor hashable under RFC 8785.
+    document["Ts"] = value
+    assert_rejected(write(tmp_path, document, reseal=False), "$.Ts")
 
 
 def test_integer_with_too_many_digits_is_rejected(tmp_path, document):
@@ -701,9 +704,14 @@ def test_any_single_number_perturbation_without_resealing_is_rejected_at_sha256(
     start, end, old, new = perturbation
     path = tmp_path_factory.mktemp("perturbed") / "coeffs.json"
     path.write_text(SEALED_TEXT[:start] + new + SEALED_TEXT[end:], encoding="utf-8")
-    if json.dumps(json.loads(new)) == json.dumps(json.loads(old)):
-        # The number prints (and so hashes) the same: the edit is a no-op.
-        event("same printed number: loads")
+    new_value = json.loads(new)
+    if isinstance(new_value, int) and abs(new_value) > 2**53:
+        event("integer beyond 2^53: rejected at the number")
+        with pytest.raises(CoefficientError, match="2\\^53"):
+            load(path)
+    elif rfc8785.dumps(new_value) == rfc8785.dumps(json.loads(old)):
+        # The same number under RFC 8785 (6.0 and 6, 1.5 and 1.50): the edit is a no-op.
+        event("same canonical number: loads")
         assert load(path).sha256 == json.loads(SEALED_TEXT)["sha256"]
     else:
         event("different printed number: rejected")

@@ -134,3 +134,26 @@ def test_a_non_finite_controller_output_is_a_numerical_fault_and_is_held(baselin
     u = core.update(np.array(baseline_coeffs.setpoints), ok, no, no)
     assert u[0] == before[0] and core.faults[0] == Fault.NUMERICAL
     assert np.all(np.isfinite(core.kernel.state))  # restarted, not propagated
+
+
+def test_a_numerical_fault_in_one_loop_leaves_the_other_loops_untouched(baseline_coeffs):
+    healthy, faulty = LoopCore(baseline_coeffs), LoopCore(baseline_coeffs)
+    ok, no = np.ones(3, dtype=bool), np.zeros(3, dtype=bool)
+    y = np.array(baseline_coeffs.setpoints) - np.array([0.01, 0.002, 1.0])
+    for core in (healthy, faulty):
+        for _ in range(10):
+            core.update(y, ok, no, no)
+    faulty.kernel._z[0] = np.inf  # the level loop's integrator overflows
+    for _ in range(5):
+        u_h = healthy.update(y, ok, no, no).copy()
+        u_f = faulty.update(y, ok, no, no).copy()
+        assert u_f[1:] == pytest.approx(u_h[1:], abs=1e-12)  # pressure and temperature loops
+    assert faulty.kernel.state[1:] == pytest.approx(healthy.kernel.state[1:])
+
+
+def test_applied_outputs_lie_on_the_actuator_grid(baseline_coeffs):
+    scale = np.array([0.01, 0.0001, 0.0005])
+    core = LoopCore(baseline_coeffs, output_grid=(scale, np.zeros(3)))
+    ok, no = np.ones(3, dtype=bool), np.zeros(3, dtype=bool)
+    u = core.update(np.array(baseline_coeffs.setpoints) - 0.0123, ok, no, no)
+    assert np.allclose(np.rint(u / scale) * scale, u, rtol=0, atol=1e-12)
