@@ -28,35 +28,23 @@ from importlib import metadata as _metadata
 import numpy as np
 from scipy.signal import cont2discrete
 
+from design.boiler_io import LOOPS, boiler_fields
 from design.linearize import linearize
 from design.pid import PidTuning, decentralized_pid
 from protocol.coefficients import FORMAT_V1
 from simplant.boiler_header import BoilerHeader
 
-LOOPS = ("drum_level", "header_pressure", "steam_temperature")
 BASELINE = {
     "drum_level": PidTuning(Kp=60.0, Ti=500.0),
     "header_pressure": PidTuning(Kp=6.0, Ti=60.0),
     "steam_temperature": PidTuning(Kp=0.012, Ti=200.0),
 }
-INPUT_SIGNALS = ("BoilerSensors.DrumLevel", "BoilerSensors.HeaderPressure", "BoilerSensors.SteamTemp")
-OUTPUTS = (
-    ("feedwater_flow", "BoilerActuators.FeedwaterFlow"),
-    ("firing_rate", "BoilerActuators.FiringRate"),
-    ("spray_flow", "BoilerActuators.SprayFlow"),
-)
-# Actuator limits: feedwater pump 0-120 kg/s, 5 kg/s per sample; firing 5-100 % at
-# 0.2 per minute (0.02 per 6 s sample); spray valve 0-6 kg/s, 0.2 kg/s per sample.
-U_MIN = (0.0, 0.05, 0.0)
-U_MAX = (120.0, 1.0, 6.0)
-DU_MAX_PER_MINUTE = (50.0, 0.2, 2.0)
 _UNIT_CIRCLE = 1.0 - 1e-9
 
 
 def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
     """The coefficient document (unsealed) for the given per-loop tunings at period ``Ts``."""
     model = BoilerHeader()
-    point = model.operating_point()
     ctrl = decentralized_pid([tunings[name] for name in LOOPS], Ts)
     checks = closed_loop_checks(model, ctrl, Ts)
     if checks["closed_loop_spectral_radius"] >= _UNIT_CIRCLE:
@@ -64,7 +52,6 @@ def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
             f"the closed loop is unstable on the linearized plant "
             f"(spectral radius {checks['closed_loop_spectral_radius']:.6f}); refusing to emit"
         )
-    du_max = [v * Ts / 60.0 for v in DU_MAX_PER_MINUTE]
     return {
         "format": FORMAT_V1,
         "kind": "lti",
@@ -73,15 +60,7 @@ def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
             "A": ctrl.A.tolist(), "B": ctrl.B.tolist(), "C": ctrl.C.tolist(), "D": ctrl.D.tolist(),
             "Kaw": ctrl.Kaw.tolist(), "declared_stable": False,
         },
-        "operating_point": {
-            "u0": list(point.u), "y0": list(point.y),
-            "setpoints": [model.level_target_m, model.header_target_mpa, model.steam_temp_target_c],
-        },
-        "limits": {"u_min": list(U_MIN), "u_max": list(U_MAX), "du_max": du_max},
-        "bindings": {
-            "inputs": [{"name": n, "signal": s} for n, s in zip(LOOPS, INPUT_SIGNALS)],
-            "outputs": [{"name": n, "signal": s} for n, s in OUTPUTS],
-        },
+        **boiler_fields(model, Ts),
         "metadata": {
             "plant": model.name,
             "method": "pid",

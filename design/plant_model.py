@@ -338,11 +338,10 @@ def _check_interconnection(G: np.ndarray, H: tuple[np.ndarray, ...], n: int, cou
         if h.shape[1] != n:
             raise PlantModelError(f"$.H[{i}]", f"expected {n} columns (one per state), got {h.shape[1]}")
     _check_finite_matrix(G, "$.G")
-    rows = sum(h.shape[0] for h in H)
     if G.shape[0] != n:
         raise PlantModelError("$.G", f"expected {n} rows (one per state), got {G.shape[0]}")
-    if G.shape[1] != rows:
-        raise PlantModelError("$.G", f"expected {rows} columns (the rows of all H_i), got {G.shape[1]}")
+    # The interconnection h (G's columns) and the bound rows H_i need not have the same size:
+    # a two-dimensional h_i can be bounded by one scalar ||H_i x|| (the coupled pendula).
 
 
 def _check_structure(mask: np.ndarray, m: int, p: int) -> None:

@@ -145,6 +145,15 @@ def design_pid(plant, loops, Ts, output) -> None:
                f"{checks['closed_loop_spectral_radius']:.6f} on the linearized plant")
 
 
+def _register_design_lmi() -> None:
+    from fieldloop_cli.design_lmi import design_lmi
+
+    design.add_command(design_lmi)
+
+
+_register_design_lmi()
+
+
 def main() -> None:  # pragma: no cover - console entry for `python -m`
     cli(prog_name="fieldloop")
 

@@ -88,6 +88,36 @@ def sym(x):
     return (x + x.T) / 2
 
 
+@dataclass(frozen=True, eq=False)
+class NominalPlant:
+    """The full linear plant the controller must stabilize (coupling in A, B, C included).
+
+    Syntheses work on the decoupled model with the coupling bounded through G and H; the
+    independent check closes the loop on this plant, and an unstable result is refused.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray | None = None
+
+
+def closed_loop_matrix(A, B, C, ctrl, D=None) -> np.ndarray:
+    """Plant (A, B, C, D) with u = Ck xk + Dk y, xk' = Ak xk + Bk y; states (x, xk)."""
+    m, p = B.shape[1], C.shape[0]
+    D = np.zeros((p, m)) if D is None else np.asarray(D)
+    F = np.linalg.inv(np.eye(m) - ctrl["Dk"] @ D)  # u = F (Dk C x + Ck xk)
+    Ux, Uk = F @ ctrl["Dk"] @ C, F @ ctrl["Ck"]
+    Yx, Yk = C + D @ Ux, D @ Uk
+    return np.block([[A + B @ Ux, B @ Uk], [ctrl["Bk"] @ Yx, ctrl["Ak"] + ctrl["Bk"] @ Yk]])
+
+
+def nominal_max_real(nominal: NominalPlant, ctrl: dict) -> float:
+    """Largest real part of the closed loop of ``nominal`` with a dynamic controller."""
+    return float(np.linalg.eigvals(
+        closed_loop_matrix(nominal.A, nominal.B, nominal.C, ctrl, nominal.D)).real.max())
+
+
 @dataclass(frozen=True)
 class SolveInfo:
     status: str

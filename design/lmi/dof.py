@@ -28,7 +28,7 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, Partition, SynthesisCheckError, SynthesisResult, block_matrix, block_symmetric,
+    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisResult, block_matrix, block_symmetric,
     eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -54,12 +54,12 @@ def _lmi(A, B, C, G, H, v, gammas, bmat):
 
 def dynamic_output_feedback(
     A, B, C, G=None, H=(), partition: Partition | None = None, region: PoleRegion | None = None,
-    A_nominal=None, D=None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
+    nominal: NominalPlant | None = None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
 ) -> SynthesisResult:
     """Decentralized full-order dynamic output feedback maximizing alpha_i.
 
-    ``A_nominal``/``D``: the plant's full nominal A and its feedthrough, used only by the
-    independent closed-loop eigenvalue check.
+    ``nominal``: the full plant (coupled A, B, C and feedthrough D) for the independent
+    closed-loop check; a controller that does not stabilize it is refused.
     """
     A, B, C = (np.asarray(M, float) for M in (A, B, C))
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
@@ -91,7 +91,7 @@ def dynamic_output_feedback(
     val["X"], val["Y"] = sym(val["X"]), sym(val["Y"])
     gammas = [float(g) for g in gamma.value] if H else []
     ctrl, NM = recover(A, B, C, val, partition)
-    return _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, A_nominal, D, info)
+    return _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info)
 
 
 def recover(A, B, C, val, partition: Partition):
@@ -116,17 +116,7 @@ def recover(A, B, C, val, partition: Partition):
     return {"Ak": Ak, "Bk": Bk, "Ck": Ck, "Dk": Dk}, (N, M)
 
 
-def closed_loop_matrix(A, B, C, ctrl, D=None) -> np.ndarray:
-    """Plant (A, B, C, D) with u = Ck xk + Dk y, xk' = Ak xk + Bk y; states (x, xk)."""
-    m, p = B.shape[1], C.shape[0]
-    D = np.zeros((p, m)) if D is None else np.asarray(D)
-    F = np.linalg.inv(np.eye(m) - ctrl["Dk"] @ D)  # u = F (Dk C x + Ck xk)
-    Ux, Uk = F @ ctrl["Dk"] @ C, F @ ctrl["Ck"]
-    Yx, Yk = C + D @ Ux, D @ Uk
-    return np.block([[A + B @ Ux, B @ Uk], [ctrl["Bk"] @ Yx, ctrl["Ak"] + ctrl["Bk"] @ Yk]])
-
-
-def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, A_nominal, D, info) -> SynthesisResult:
+def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info) -> SynthesisResult:
     N, M = NM
     X, Y = val["X"], val["Y"]
     Acl = closed_loop_matrix(A, B, C, ctrl)
@@ -142,10 +132,8 @@ def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, A_nominal,
     if region is not None:
         checks["region_residual"] = region_residual(Mm @ np.linalg.inv(P), P, region)
         checks["eigenvalues_in_region"] = bool(region.contains(eig).all())
-    if A_nominal is not None or D is not None:
-        An = A if A_nominal is None else np.asarray(A_nominal)
-        eig_nom = np.linalg.eigvals(closed_loop_matrix(An, B, C, ctrl, D))
-        checks["nominal_closed_loop_max_real"] = float(eig_nom.real.max())
+    if nominal is not None:
+        checks["nominal_closed_loop_max_real"] = nominal_max_real(nominal, ctrl)
     problems = []
     if checks["closed_loop_max_real"] >= 0:
         problems.append(f"closed loop has an eigenvalue with real part {checks['closed_loop_max_real']:.3g} >= 0")
@@ -153,6 +141,9 @@ def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, A_nominal,
         problems.append(f"the LMI rebuilt from the recovered controller has largest eigenvalue {lmi:.3g}")
     if region is not None and not checks["eigenvalues_in_region"]:
         problems.append("closed-loop eigenvalues outside the requested region")
+    if nominal is not None and checks["nominal_closed_loop_max_real"] >= 0:
+        problems.append("the controller does not stabilize the full (coupled) plant: eigenvalue with "
+                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
     alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count

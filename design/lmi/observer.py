@@ -36,7 +36,7 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
+    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisError, SynthesisResult, block_matrix,
     block_symmetric, eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -68,7 +68,7 @@ def _lmi_blocks(A, B, C, G, H, v, gammas, bmat):
 def observer_based(
     A, B, C, G=None, H=(), partition: Partition | None = None,
     controller_region: PoleRegion | None = None, observer_region: PoleRegion | None = None,
-    A_nominal=None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
+    nominal: NominalPlant | None = None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
 ) -> SynthesisResult:
     """Theorem 2.1 synthesis; returns K, the observer matrices and the combined controller.
 
@@ -114,7 +114,7 @@ def observer_based(
     K = val["L"] @ np.linalg.inv(val["R1"])
     obs = _recover_observer(A, C, val, partition)
     ctrl = _combined_controller(A, B, C, K, obs, partition)
-    return _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, A_nominal, info)
+    return _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info)
 
 
 def _require_decoupled(A, B, C, partition: Partition) -> None:
@@ -191,14 +191,11 @@ def _region_blocks(n, controller_region, observer_region):
     return [(n, c), (2 * n, o)]
 
 
-def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, A_nominal, info) -> SynthesisResult:
+def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info) -> SynthesisResult:
     n = A.shape[0]
     # Independent check 1: the closed loop of the plant with the recovered output-feedback
     # controller, built from scratch (states x, xk).
-    def closed(Ap):
-        return np.block([[Ap + B @ ctrl["Dk"] @ C, B @ ctrl["Ck"]], [ctrl["Bk"] @ C, ctrl["Ak"]]])
-
-    Acl = closed(A)
+    Acl = closed_loop_matrix(A, B, C, ctrl)
     eig = np.linalg.eigvals(Acl)
     # Independent check 2: the Theorem 2.1 LMI rebuilt in numpy from the recovered matrices
     # by the forward change of variables (not from the solver's Ahat... values).
@@ -228,8 +225,8 @@ def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, A_nomi
         obs_eig = np.linalg.eigvals(np.block([[A - obs["Dobv"] @ C, -obs["Cobv"]], [obs["Bobv"] @ C, obs["Aobv"]]]))
         checks["controller_eigenvalues_in_region"] = bool(blocks[0][1].contains(ctrl_eig).all())
         checks["observer_eigenvalues_in_region"] = bool(blocks[1][1].contains(obs_eig).all())
-    if A_nominal is not None:
-        checks["nominal_closed_loop_max_real"] = float(np.linalg.eigvals(closed(np.asarray(A_nominal))).real.max())
+    if nominal is not None:
+        checks["nominal_closed_loop_max_real"] = nominal_max_real(nominal, ctrl)
     problems = []
     if checks["closed_loop_max_real"] >= 0:
         problems.append(f"closed loop has an eigenvalue with real part {checks['closed_loop_max_real']:.3g} >= 0")
@@ -237,6 +234,9 @@ def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, A_nomi
         problems.append(f"the LMI rebuilt from the recovered controller has largest eigenvalue {lmi:.3g}")
     if blocks and not (checks["controller_eigenvalues_in_region"] and checks["observer_eigenvalues_in_region"]):
         problems.append("eigenvalues outside the requested regions")
+    if nominal is not None and checks["nominal_closed_loop_max_real"] >= 0:
+        problems.append("the controller does not stabilize the full (coupled) plant: eigenvalue with "
+                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
     alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count

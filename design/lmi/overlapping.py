@@ -1,53 +1,59 @@
 """Overlapping static output feedback by Algorithm OC (thesis Theorem 3.1, digest 2e).
 
-Plant ``dx/dt = A x + B u + h(x)``, ``y = C x``, interconnection bounded by
-``h' h <= alpha^2 x' H' H x`` (``G = I``; no ``H`` means ``h = 0``). Control ``u = K y`` where
-``K`` (inputs x measurements) may be non-zero only where ``mask`` is 1: decentralized,
-overlapping Type I/II, bordered block diagonal or any other pattern. ``Acl = A + B K C``.
+Plant ``dx/dt = A x + B u + G h(x)``, ``y = C x``, interconnection bounded by
+``h' h <= alpha^2 x' H' H x`` (``G = I`` unless given; ``H = None``: no interconnection,
+``h = 0``). Control ``u = K y``; ``K`` (inputs x measurements) may be non-zero only where
+``mask`` is 1: decentralized, overlapping Type I/II, bordered block diagonal, any pattern.
+``Acl = A + B K C`` (the digest's ``A0 + Bbar Kd Cbar``).
 
-Theorem 3.1: ``Acl`` is Hurwitz (and robustly so for every ``h`` within the bound with
-``alpha = gamma^-1/2``) if there are ``X_P > 0``, ``M`` and ``gamma`` with ``F(Q) < 0`` at
-``Q = M' M``, where
+Theorem 3.1: ``Acl`` is Hurwitz, robustly for every ``h`` within the bound with
+``alpha = gamma^-1/2``, if there are ``X_P > 0``, ``M`` and ``gamma`` with ``F(M'M) < 0``:
 
-    F(Q) = [[-Q,      Acl' + M', X_P, H',       X_P - M'],
-            [Acl + M, -I,        0,   0,        0       ],
-            [X_P,     0,         -I,  0,        0       ],
-            [H,       0,         0,   -gamma I, 0       ],
-            [X_P - M, 0,         0,   0,        -I      ]]
+    F(Q) = [[-Q,        Acl' + M', X_P G, H',       X_P - M'],
+            [Acl + M,   -I,        0,     0,        0       ],
+            [G' X_P,    0,         -I,    0,        0       ],
+            [H,         0,         0,     -gamma I, 0       ],
+            [X_P - M,   0,         0,     0,        -I      ]]
 
-Why it certifies stability: completing the square in ``M``, the Schur complement of ``F`` is
-``(M + Acl - X_P)'(M + Acl - X_P) + Acl' X_P + X_P Acl + X_P^2 + H'H/gamma``, so ``F < 0``
-implies ``Acl' X_P + X_P Acl + X_P^2 + H'H/gamma < 0``: ``V = x' X_P x`` decreases along
-``Acl x + h`` for every admissible ``h`` (``2 x' X_P h <= x' X_P^2 x + h' h``). With
-``M = X_P - Acl`` the two are equivalent, so nothing is lost by the slack. Eigenvector
-argument: every eigenvalue satisfies ``Re(lambda) < -lambda_min(X_P)/2``.
+Why it certifies stability: completing the square in ``M``, the Schur complement of ``F(M'M)``
+is ``(M + Acl - X_P)'(M + Acl - X_P) + Acl' X_P + X_P Acl + X_P G G' X_P + H'H/gamma``, so
+``F < 0`` implies ``Acl' X_P + X_P Acl + X_P G G' X_P + H'H/gamma < 0``: ``V = x' X_P x``
+decreases along ``Acl x + G h`` for every admissible ``h`` (``2 x'X_P G h <= x'X_P G G'X_P x +
+h'h``). ``M = X_P - Acl`` makes the two equivalent, so the slack loses nothing.
 
-Every constraint of one CCL step is an LMI in the decision variables ``K`` (masked entries),
-``X_P``, ``M``, ``Q`` and ``gamma`` (when free), with ``Mk`` fixed: ``Acl`` is affine in
-``K``, ``Q`` enters linearly, ``-gamma I`` linearly, and ``Q = M'M`` is relaxed to
-``[[Q, M'], [M, r I]] >= 0``. Cone-complementarity linearization (CCL) then minimizes
-``trace(Q - (Mk' M + M' Mk)/r)`` and sets ``Mk := M`` until the *unrelaxed* ``F(M'M/r)`` is
-negative definite, checked in numpy (largest eigenvalue ``<= -tol``).
+Without an interconnection (``H = None``) the ``X_P G`` and ``H`` rows and columns are both
+dropped (they are the S-procedure terms of ``G h`` with ``h = 0``). The condition is then
+``Acl' X_P + X_P Acl < 0``, homogeneous in ``X_P``, and the normalization ``X_P >= I`` is
+lossless. Passing ``H = zeros((1, n))`` keeps the ``X_P`` column literally (the digest's matrix
+with ``G = I``); then ``X_P >= I`` implies every eigenvalue has ``Re < -1/2``.
 
-Reciprocal-projection slack ``X = r I`` (``r >= 1``): the ``(2,2)`` block becomes ``-r I`` and
-``Q = M' X^-1 M = M'M / r``; ``r = 1`` is Theorem 3.1 as printed. For ``r > 1`` the condition
-is a stricter one (it implies ``(1 - 1/r) Acl'Acl + Acl'X_P + X_P Acl + r X_P^2 + r H'H/gamma
-< 0``, so still Hurwitz), traded for faster CCL convergence.
+One CCL step is convex: ``F(Q) < 0`` and the relaxation ``[[Q, M'], [M, r I]] >= 0`` (i.e.
+``Q >= M'M/r``) are LMIs in the decision variables ``K`` (masked entries only), ``X_P``, ``M``,
+``Q`` and ``gamma`` (when free), because ``Acl`` is affine in ``K``; ``Mk`` is data. Each step
+minimizes ``trace(Q) - (2/r) trace(Mk' M)`` (``trace(Q - Mk'M - M'Mk)`` at ``r = 1``), then
+``Mk := M``, until the *unrelaxed* matrix ``F(M'M/r)`` (built in numpy from the step's values)
+has largest eigenvalue ``<= -tol``, for the step's ``M`` or for ``M* = X_P - Acl/r``, the
+slack that minimizes the Schur complement for the step's ``(K, X_P, gamma)`` (so the check is
+exactly "some M works"). Cold start: ``Mk = 0``.
 
-``variant="convex"`` replaces ``-Q`` by ``r I - (M + M')`` (>= ``-M'M/r``, hence conservative):
-one convex SDP, no iteration; with ``H`` and ``gamma=None`` it minimizes ``gamma`` jointly.
+Reciprocal-projection slack ``X = r I`` (``r >= 1``): the ``(2,2)`` block is ``-r I`` and the
+target is ``Q = M' X^-1 M = M'M/r``; ``r = 1`` is the theorem as printed. For ``r > 1`` the
+condition is stricter but still implies ``Acl`` Hurwitz (it implies ``(1 - 1/r) Acl'Acl +
+Acl'X_P + X_P Acl + r (X_P G G' X_P + H'H/gamma) < 0``); ``r < 1`` would not, and is refused.
 
-Normalization: ``F`` is not scale-invariant (the ``X_P^2`` term). ``normalize=True`` imposes
-``X_P >= I``, which keeps the CCL from drifting to ``X_P -> 0`` but is *not* free: it implies
-every closed-loop eigenvalue has ``Re < -r/2``. ``normalize=False`` only asks ``X_P >= eps I``.
+``variant="convex"`` replaces ``-Q`` by ``r I - (M + M')`` (``>= -M'M/r``, so conservative): one
+SDP, no iteration; with ``H`` and ``gamma=None`` it minimizes gamma jointly with ``K``. By the
+reciprocal projection lemma it implies ``Acl + Acl' < 0`` (identity Lyapunov matrix).
 
-Every "< 0" is imposed with a margin ``10 tol``; a returned ``K`` always passes an
-independent closed-loop eigenvalue check, or :class:`SynthesisCheckError` is raised.
+Strict inequalities carry a margin ``10 tol``. A ``K`` is returned only if the unrelaxed
+condition holds *and* ``A + B K C`` has all eigenvalues in the open left half plane (checked
+independently); a certified ``K`` failing the eigenvalue check raises SynthesisCheckError.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -60,6 +66,7 @@ __all__ = [
     "DynamicOverlappingResult",
     "OverlappingResult",
     "SynthesisCheckError",
+    "SynthesisError",
     "augment_for_dynamic",
     "fixed_modes",
     "oc_matrix",
@@ -67,25 +74,26 @@ __all__ = [
     "overlapping_static",
 ]
 
-_VARIANTS = ("ccl", "convex")
-_GAMMA_MAX = 1e6  # upper bound on a free gamma inside the CCL steps (keeps them bounded)
+VARIANTS = ("ccl", "convex")
+GAMMA_MAX = 1e6  # bound on a free gamma inside the CCL steps (keeps each step bounded)
 _SOLVED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 _INFEASIBLE = (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE)
-_SOLVER_OPTIONS = {"SCS": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 100_000}}
+_SOLVER_OPTIONS = {"SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 20_000}}
 
 
 @dataclass(frozen=True)
 class OverlappingResult:
-    """Outcome of :func:`overlapping_static`.
+    """Outcome of :func:`overlapping_static` (arrays are read-only copies).
 
-    ``status``: "converged" (``K`` certified by the unrelaxed Theorem 3.1 LMI *and* the
-    closed-loop eigenvalue check), "not_converged" (iteration limit or solver failure; ``K``
-    is None, see ``message``) or "infeasible" (``K`` None). ``objective_history``: the CCL
-    objective ``trace(Q - (Mk'M + M'Mk)/r)`` per step (the convex variant: its one objective).
-    ``max_eig_unrelaxed``: largest eigenvalue of ``F(M'M/r)`` (convex: of its own matrix) at the
-    returned certificate ``(X_P, M, gamma)``. ``alpha = gamma^-1/2`` when ``H`` is given.
-    ``solve_time_s``: wall time of the whole synthesis. ``closed_loop_eigenvalues``: of
-    ``A + B K C``, sorted by real part.
+    ``status``: "converged" (``K`` certified by the unrelaxed Theorem 3.1 LMI and by the
+    eigenvalue check), "not_converged" (iteration limit or a solver failure: ``K`` is None,
+    ``message`` says why) or "infeasible" (``K`` None). ``objective_history``: the CCL
+    objective ``trace(Q) - (2/r) trace(Mk'M)`` of every step (convex: its one objective).
+    ``max_eig_unrelaxed``: largest eigenvalue of the unrelaxed matrix at the returned
+    certificate ``(X_P, M, gamma)``, or at the last iterate when not converged.
+    ``alpha = gamma^-1/2`` and ``gamma`` only when ``H`` is given. ``solve_time_s``: wall time of
+    the whole call. ``closed_loop_eigenvalues``: of ``A + B K C``, sorted by real part.
+    ``spectral_abscissa``, ``X_P_min_eig``: of the last iterate, certified or not (diagnosis).
     """
 
     K: np.ndarray | None
@@ -101,16 +109,18 @@ class OverlappingResult:
     message: str = ""
     X_P: np.ndarray | None = None
     M: np.ndarray | None = None
+    spectral_abscissa: float | None = None
+    X_P_min_eig: float | None = None
 
 
 @dataclass(frozen=True)
 class DynamicOverlappingResult:
     """Dynamic overlapping controller ``xk' = Ak xk + Bk y``, ``u = Ck xk + Dk y`` (continuous).
 
-    ``static`` is the static synthesis on the augmented plant (its ``K`` is
-    ``[[Dk, Ck], [Bk, Ak]]`` and its eigenvalues are the closed loop's); the four matrices are
-    None unless ``static.status == "converged"``. ``state_owner[j]`` is the input whose
-    controller owns controller state ``j``.
+    ``static`` is the synthesis on the augmented plant: its ``K`` is ``[[Dk, Ck], [Bk, Ak]]``
+    and its eigenvalues are those of the closed loop ``[[A + B Dk C, B Ck], [Bk C, Ak]]``. The
+    four matrices are None unless ``static.status == "converged"``. ``state_owner[j]`` is the
+    input whose controller owns controller state ``j``.
     """
 
     Ak: np.ndarray | None
@@ -140,7 +150,8 @@ def _matrix(name: str, value, rows: int | None = None, cols: int | None = None) 
     return x
 
 
-def _plant(A, B, C, mask, H):
+def _plant(A, B, C, mask, H=None, G=None):
+    """Validated float copies; raises SynthesisError naming the offending argument."""
     A = _matrix("A", A)
     n = A.shape[0]
     if A.shape != (n, n) or n == 0:
@@ -153,8 +164,8 @@ def _plant(A, B, C, mask, H):
     mask = _matrix("mask", mask)
     if mask.shape != (m, p):
         raise SynthesisError(
-            f"mask: must be inputs x measurements = ({m}, {p}) (rows = B's columns, "
-            f"columns = C's rows), got shape {mask.shape}"
+            f"mask: must be inputs x measurements = ({m}, {p}) (rows follow B's columns, "
+            f"columns follow C's rows), got shape {mask.shape}"
         )
     if not np.all((mask == 0) | (mask == 1)):
         raise SynthesisError("mask: entries must be 0 or 1 (or booleans)")
@@ -162,31 +173,36 @@ def _plant(A, B, C, mask, H):
         H = _matrix("H", H, cols=n)
         if H.shape[0] == 0:
             raise SynthesisError("H: has no rows (pass H=None for a plant without interconnection)")
-    return A, B, C, mask, H
+        G = np.eye(n) if G is None else _matrix("G", G, rows=n)
+        if G.shape[1] == 0:
+            raise SynthesisError("G: has no columns")
+    elif G is not None:
+        raise SynthesisError("G: given but H is None (no interconnection, so G h = 0)")
+    return A, B, C, mask, H, G
 
 
-def _options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress, normalize):
-    if variant not in _VARIANTS:
-        raise SynthesisError(f"variant: must be one of {_VARIANTS}, got {variant!r}")
+def _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress,
+                   normalize) -> None:
+    if variant not in VARIANTS:
+        raise SynthesisError(f"variant: must be one of {VARIANTS}, got {variant!r}")
     if gamma is not None:
         if H is None:
             raise SynthesisError("gamma: given but H is None (gamma weighs the H bound only)")
-        if isinstance(gamma, bool) or not (np.isfinite(gamma) and gamma > 0):
-            raise SynthesisError(f"gamma: must be finite and > 0, got {gamma!r}")
-    if isinstance(r, bool) or not (np.isfinite(r) and r >= 1.0):
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not (np.isfinite(gamma) and gamma > 0):
+            raise SynthesisError(f"gamma: must be a finite number > 0, got {gamma!r}")
+    if isinstance(r, bool) or not isinstance(r, (int, float)) or not (np.isfinite(r) and r >= 1.0):
         raise SynthesisError(f"r: the reciprocal-projection scale must be finite and >= 1, got {r!r}")
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
         raise SynthesisError(f"max_iterations: must be an int >= 1, got {max_iterations!r}")
-    if isinstance(tol, bool) or not (np.isfinite(tol) and 0 < tol < 1e-2):
-        raise SynthesisError(f"tol: must be in (0, 1e-2), got {tol!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (0 < tol < 1e-2):
+        raise SynthesisError(f"tol: must be a number in (0, 1e-2), got {tol!r}")
     if not isinstance(normalize, bool):
         raise SynthesisError(f"normalize: must be a bool, got {normalize!r}")
     installed = cp.installed_solvers()
-    for name, value in (("solver", solver), ("fallback_solver", fallback_solver)):
-        if value is None and name == "fallback_solver":
-            continue
-        if value not in installed:
-            raise SynthesisError(f"{name}: {value!r} is not an installed cvxpy solver ({installed})")
+    if solver not in installed:
+        raise SynthesisError(f"solver: {solver!r} is not an installed cvxpy solver {installed}")
+    if fallback_solver is not None and fallback_solver not in installed:
+        raise SynthesisError(f"fallback_solver: {fallback_solver!r} is not an installed cvxpy solver {installed}")
     if progress is not None and not callable(progress):
         raise SynthesisError("progress: must be callable(iteration, objective, max_eig) or None")
 
@@ -194,28 +210,32 @@ def _options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver,
 # ----------------------------------------------------------------------------- the LMI
 
 
-def oc_matrix(Acl, X_P, M, Q11, H=None, gamma=None, r: float = 1.0):
-    """The Theorem 3.1 block matrix with ``Q11`` in the (1,1) block (numpy or cvxpy).
+def oc_matrix(Acl, X_P, M, Q11, H=None, gamma=None, r: float = 1.0, G=None):
+    """The Theorem 3.1 block matrix with ``Q11`` in its (1,1) block (numpy or cvxpy).
 
-    ``Q11`` is ``-Q`` (CCL), ``-M'M/r`` (unrelaxed check) or ``r I - (M + M')`` (convex).
-    The ``H`` row and column are present only when ``H`` is given.
+    ``Q11`` is ``-Q`` (CCL step), ``-M'M/r`` (the unrelaxed check) or ``r I - (M + M')``
+    (convex variant). The ``X_P G`` and ``H`` rows and columns exist only when ``H`` is given
+    (``G`` defaults to I).
     """
     n = X_P.shape[0]
     Z, I = np.zeros((n, n)), np.eye(n)
-    MT = M.T
     rows = [
-        [Q11, Acl.T + MT, X_P, X_P - MT],
-        [Acl + M, -r * I, Z, Z],
-        [X_P, Z, -I, Z],
-        [X_P - M, Z, Z, -I],
+        [Q11, Acl.T + M.T, X_P - M.T],
+        [Acl + M, -r * I, Z],
+        [X_P - M, Z, -I],
     ]
     if H is not None:
-        q = H.shape[0]
-        zq = np.zeros((q, n))
-        rows[0].insert(3, H.T)
-        for row in rows[1:]:
-            row.insert(3, zq.T)
-        rows.insert(3, [H, zq, zq, -gamma * np.eye(q), zq])
+        G = np.eye(n) if G is None else G
+        q, g = H.shape[0], G.shape[1]
+        XG = X_P @ G
+        zg, zq = np.zeros((g, n)), np.zeros((q, n))
+        rows[0][2:2] = [XG, H.T]
+        rows[1][2:2] = [zg.T, zq.T]
+        rows[2][2:2] = [zg.T, zq.T]
+        rows[2:2] = [
+            [XG.T, zg, -np.eye(g), np.zeros((g, q)), zg],
+            [H, zq, np.zeros((q, g)), -gamma * np.eye(q), zq],
+        ]
     if any(isinstance(b, cp.Expression) for row in rows for b in row):
         return cp.bmat(rows)
     return np.block(rows)
@@ -226,29 +246,26 @@ def _max_eig(F: np.ndarray) -> float:
 
 
 def fixed_modes(A, B, C, mask, *, rtol: float = 1e-7) -> np.ndarray:
-    """Eigenvalues of ``A`` that no ``K`` with the mask moves (structured fixed modes).
+    """Eigenvalues of ``A`` that no ``K`` with this mask moves (structured fixed modes).
 
-    Tested as in Wang-Davison: ``lambda`` is fixed if it stays an eigenvalue of
-    ``A + B K C`` for three random masked ``K`` (seeded, deterministic). A fixed mode with
-    ``Re >= 0`` makes stabilization by any ``K`` with this mask impossible.
+    Wang-Davison test: ``lambda`` is fixed if it stays an eigenvalue of ``A + B K C`` for three
+    random masked ``K`` (seeded: deterministic). A fixed mode with ``Re >= 0`` makes
+    stabilization by any ``K`` with this mask impossible; it is the infeasibility certificate.
     """
-    A, B, C, mask, _ = _plant(A, B, C, mask, None)
+    A, B, C, mask, _, _ = _plant(A, B, C, mask)
     rng = np.random.default_rng(31)
-    gains = []
     scale = 1.0 + np.linalg.norm(A, 2)
+    gains = []
     for _ in range(3):
         K = mask * rng.standard_normal(mask.shape)
         size = np.linalg.norm(B @ K @ C, 2)
         gains.append(K * (scale / size) if size > 0 else K)
     n = A.shape[0]
-    fixed = []
-    for lam in np.linalg.eigvals(A):
-        if all(
-            np.linalg.svd(A + B @ K @ C - lam * np.eye(n), compute_uv=False)[-1]
-            <= rtol * (scale + np.linalg.norm(B @ K @ C, 2))
-            for K in gains
-        ):
-            fixed.append(lam)
+    fixed = [
+        lam for lam in np.linalg.eigvals(A)
+        if all(np.linalg.svd(A + B @ K @ C - lam * np.eye(n), compute_uv=False)[-1]
+               <= rtol * (scale + np.linalg.norm(B @ K @ C, 2)) for K in gains)
+    ]
     return np.array(fixed, dtype=complex)
 
 
@@ -256,15 +273,19 @@ def fixed_modes(A, B, C, mask, *, rtol: float = 1e-7) -> np.ndarray:
 
 
 def _solve(problem: cp.Problem, solver: str, fallback: str | None) -> tuple[str, str, list[str]]:
-    """Solve; retry with ``fallback`` on an error, an unsolved or an inaccurate status."""
+    """Solve; retry with ``fallback`` after an error or any status but optimal/infeasible.
+
+    Inaccurate statuses are reported in the notes (the numpy checks decide), so cvxpy's
+    "may be inaccurate" UserWarning is silenced here.
+    """
     notes: list[str] = []
     status, used = cp.SOLVER_ERROR, solver
-    for name in (solver, fallback):
-        if name is None:
-            continue
+    for name in dict.fromkeys(x for x in (solver, fallback) if x is not None):
         used = name
         try:
-            problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                problem.solve(solver=name, **_SOLVER_OPTIONS.get(name, {}))
             status = problem.status
         except cp.error.SolverError as exc:
             status = cp.SOLVER_ERROR
@@ -273,95 +294,106 @@ def _solve(problem: cp.Problem, solver: str, fallback: str | None) -> tuple[str,
         if status in (cp.OPTIMAL, cp.INFEASIBLE):
             return status, name, notes
         notes.append(f"{name}: {status}")
-        if fallback is None or name == fallback:
-            break
     return status, used, notes
 
 
-def _sorted_eigs(Acl: np.ndarray) -> np.ndarray:
-    ev = np.linalg.eigvals(Acl)
-    return ev[np.lexsort((ev.imag, ev.real))]
+def _readonly(x):
+    if x is None:
+        return None
+    x = np.array(x)
+    x.setflags(write=False)
+    return x
 
 
-def _result(status, t0, *, K=None, iterations=0, history=(), max_eig=None, gamma=None, solver="",
-            message="", eigs=None, X_P=None, M=None, with_h=False) -> OverlappingResult:
-    def frozen(x):
-        if x is None:
-            return None
-        x = np.array(x)
-        x.setflags(write=False)
-        return x
-
+def _result(status: str, t0: float, *, with_h: bool, **fields) -> OverlappingResult:
+    gamma = fields.pop("gamma", None) if with_h else None
+    fields.pop("gamma", None)
+    history = fields.pop("history", ())
+    for key in ("K", "X_P", "M", "closed_loop_eigenvalues"):
+        fields[key] = _readonly(fields.get(key))
     return OverlappingResult(
-        K=frozen(K), status=status, iterations=iterations,
+        status=status, iterations=fields.pop("iterations", 0),
         objective_history=tuple(float(v) for v in history),
-        max_eig_unrelaxed=None if max_eig is None else float(max_eig),
-        alpha=float(gamma ** -0.5) if (with_h and gamma is not None) else None,
-        gamma=float(gamma) if (with_h and gamma is not None) else None,
-        solver=solver, solve_time_s=time.perf_counter() - t0,
-        closed_loop_eigenvalues=frozen(eigs), message=message, X_P=frozen(X_P), M=frozen(M),
+        max_eig_unrelaxed=_float(fields.pop("max_eig_unrelaxed", None)),
+        alpha=None if gamma is None else float(gamma) ** -0.5,
+        gamma=None if gamma is None else float(gamma),
+        solver=fields.pop("solver", ""), solve_time_s=time.perf_counter() - t0,
+        spectral_abscissa=_float(fields.pop("spectral_abscissa", None)),
+        X_P_min_eig=_float(fields.pop("X_P_min_eig", None)),
+        **fields,
     )
 
 
-def _refine_gamma(Acl, H, normalize, margin, solver, fallback):
-    """For a fixed ``K``: min gamma s.t. the Theorem 3.1 LMI at r = 1 with ``M = X_P - Acl``.
+def _float(x):
+    return None if x is None else float(x)
+
+
+def _refine_gamma(Acl, H, G, normalize, margin, solver, fallback):
+    """For a fixed ``K``: min gamma over ``X_P`` with Theorem 3.1 at r = 1 and ``M = X_P - Acl``.
 
     With that ``M`` the LMI reduces exactly to
-    ``[[Acl'X + X Acl, X, H'], [X, -I, 0], [H, 0, -gamma I]] < 0``.
+    ``[[Acl'X + X Acl, X G, H'], [G'X, -I, 0], [H, 0, -gamma I]] < 0``.
     """
-    n, q = Acl.shape[0], H.shape[0]
+    n, q, g = Acl.shape[0], H.shape[0], G.shape[1]
     X = cp.Variable((n, n), symmetric=True)
-    g = cp.Variable()
+    gam = cp.Variable()
     L = cp.bmat([
-        [Acl.T @ X + X @ Acl, X, H.T],
-        [X, -np.eye(n), np.zeros((n, q))],
-        [H, np.zeros((q, n)), -g * np.eye(q)],
+        [Acl.T @ X + X @ Acl, X @ G, H.T],
+        [G.T @ X, -np.eye(g), np.zeros((g, q))],
+        [H, np.zeros((q, g)), -gam * np.eye(q)],
     ])
     lower = 1.0 if normalize else margin
-    problem = cp.Problem(cp.Minimize(g), [(L + L.T) / 2 << -margin * np.eye(2 * n + q),
-                                          X >> lower * np.eye(n)])
+    problem = cp.Problem(cp.Minimize(gam), [(L + L.T) / 2 << -margin * np.eye(n + g + q),
+                                            X >> lower * np.eye(n)])
     status, used, _ = _solve(problem, solver, fallback)
     if status not in _SOLVED:
         return None
     Xv = (X.value + X.value.T) / 2
-    return Xv, Xv - Acl, float(g.value), used
+    return Xv, Xv - Acl, float(gam.value), used
 
 
 def overlapping_static(
-    A, B, C, mask, H=None, *, gamma: float | None = None, variant: str = "ccl",
+    A, B, C, mask, H=None, *, G=None, gamma: float | None = None, variant: str = "ccl",
     normalize: bool = True, r: float = 1.0, max_iterations: int = 50, tol: float = 1e-6,
     solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
     progress: Callable[[int, float, float], None] | None = None,
 ) -> OverlappingResult:
-    """Static overlapping output feedback ``u = K y``, ``K`` zero where ``mask`` is 0.
+    """Static overlapping output feedback ``u = K y``, ``K[i, j] = 0`` where ``mask[i, j] = 0``.
 
     ``A`` (n x n), ``B`` (n x m), ``C`` (p x n), ``mask`` (m x p: rows = inputs, columns =
-    measurements), ``H`` (q x n) the interconnection bound or None. ``gamma``: None with ``H``
-    leaves gamma free in the CCL steps (``<= 1e6``) and, once a ``K`` is certified, minimizes
-    it for that ``K`` (the convex variant minimizes it jointly with ``K``); a number fixes it.
-    ``variant``: "ccl" (Theorem 3.1 by cone-complementarity linearization) or "convex" (the
-    conservative one-shot variant). ``normalize``: impose ``X_P >= I`` (implies a decay
-    rate ``r/2``). ``r >= 1``: reciprocal-projection slack ``X = r I``. ``tol``: the unrelaxed
-    matrix must have largest eigenvalue ``<= -tol`` (the LMIs carry a margin ``10 tol``).
+    measurements). ``H`` (q x n): interconnection bound ``h'h <= alpha^2 x'H'Hx``, or None;
+    ``G`` (n x g, default I): how ``h`` enters, only with ``H``.
+    ``gamma``: None with ``H`` leaves gamma free in the CCL steps (``<= GAMMA_MAX = 1e6``) and, once
+    ``K`` is certified, minimizes it for that ``K`` (r = 1 certificate); the convex variant
+    minimizes it jointly with ``K``. A number fixes it.
+    ``variant``: "ccl" (Theorem 3.1 by cone-complementarity linearization) or "convex".
+    ``normalize``: ``X_P >= I`` (else ``X_P >= 10 tol I``). ``r >= 1``: slack ``X = r I``.
+    ``tol``: converged when the unrelaxed matrix has largest eigenvalue ``<= -tol``.
     ``progress(iteration, objective, max_eig)`` is called after every step.
 
-    Raises :class:`SynthesisError` (a ValueError) for inconsistent arguments and
-    :class:`SynthesisCheckError` if a certified ``K`` fails the eigenvalue check.
+    Never raises for non-convergence or infeasibility (see ``status``). Raises SynthesisError
+    (a ValueError) for bad arguments, SynthesisCheckError if a certified K fails the
+    eigenvalue check.
     """
     t0 = time.perf_counter()
-    A, B, C, mask, H = _plant(A, B, C, mask, H)
-    _options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress, normalize)
+    A, B, C, mask, H, G = _plant(A, B, C, mask, H, G)
+    _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress,
+                   normalize)
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     with_h = H is not None
     margin = 10.0 * tol
-    decay = r / 2.0 if normalize else 0.0
 
+    # Certain infeasibility: an eigenvalue no masked K moves, in the region the certificate
+    # excludes (Re >= 0; with H and X_P >= I also Re >= -r/2 lambda_min(G G')).
+    decay = 0.0
+    if with_h and normalize and G.shape[1] >= n:
+        decay = r / 2.0 * float(np.linalg.eigvalsh(G @ G.T).min())
     fixed = fixed_modes(A, B, C, mask)
     bad = fixed[fixed.real >= -decay]
     if bad.size:
-        why = (f" (X_P >= I requires every closed-loop eigenvalue to have Re < -{decay:g}; "
-               "normalize=False drops that)") if normalize and np.all(bad.real < 0) else ""
-        return _result("infeasible", t0, with_h=with_h, solver="",
+        why = "" if np.any(bad.real >= 0) else (
+            f" (with H, G and X_P >= I the certificate needs Re < -{decay:.3g}; try normalize=False)")
+        return _result("infeasible", t0, with_h=with_h,
                        message=f"fixed modes {np.round(bad, 6).tolist()} cannot be moved by any K "
                                f"with this mask{why}")
 
@@ -373,40 +405,36 @@ def overlapping_static(
     Acl = A + B @ K @ C
     cons = [X_P >> (1.0 if normalize else margin) * np.eye(n)]
     if isinstance(g, cp.Variable):
-        cons.append(g <= _GAMMA_MAX)
+        cons.append(g <= GAMMA_MAX)
     if variant == "convex":
-        Q11 = r * np.eye(n) - (M + M.T)
-        Mk = None
+        Q11, Mk = r * np.eye(n) - (M + M.T), None
+        objective = cp.Minimize(g) if isinstance(g, cp.Variable) else cp.Minimize(0)
     else:
         Q = cp.Variable((n, n), symmetric=True, name="Q")
         Q11 = -Q
         cons.append(cp.bmat([[Q, M.T], [M, r * np.eye(n)]]) >> 0)
         Mk = cp.Parameter((n, n), name="Mk", value=np.zeros((n, n)))
-    F = oc_matrix(Acl, X_P, M, Q11, H, g, r)
-    cons.append((F + F.T) / 2 << -margin * np.eye(F.shape[0]))
-
-    if variant == "convex":
-        objective = cp.Minimize(g) if isinstance(g, cp.Variable) else cp.Minimize(0)
-    else:
         objective = cp.Minimize(cp.trace(Q) - (2.0 / r) * cp.sum(cp.multiply(Mk, M)))
+    F = oc_matrix(Acl, X_P, M, Q11, H, g, r, G)
+    cons.append((F + F.T) / 2 << -margin * np.eye(F.shape[0]))
     problem = cp.Problem(objective, cons)
 
     history: list[float] = []
     used: list[str] = []
     notes: list[str] = []
-    max_eig = np.inf
-    Kval = Xval = Mval = gval = None
-    for iteration in range(1, (1 if variant == "convex" else max_iterations) + 1):
+    steps = 1 if variant == "convex" else max_iterations
+    certified = False
+    for iteration in range(1, steps + 1):
         status, name, step_notes = _solve(problem, solver, fallback_solver)
         used.append(name)
         notes += [f"step {iteration}: {s}" for s in step_notes]
         if status in _INFEASIBLE:
-            return _result("infeasible", t0, iterations=iteration, history=history, with_h=with_h,
-                           solver=name, message=f"LMI infeasible ({variant} variant, solver {name}: "
-                                                f"{status}); {'; '.join(notes)}".rstrip("; "))
-        if status not in _SOLVED:
-            return _result("not_converged", t0, iterations=iteration, history=history,
-                           with_h=with_h, solver=name,
+            return _result("infeasible", t0, with_h=with_h, iterations=iteration, history=history,
+                           solver=name, message=f"{variant} LMI infeasible ({name}: {status})"
+                           + (f"; {'; '.join(notes)}" if notes else ""))
+        if status not in _SOLVED or Kv.value is None or X_P.value is None or M.value is None:
+            return _result("not_converged", t0, with_h=with_h, iterations=iteration,
+                           history=history, solver=name,
                            message=f"solver failure at step {iteration}: {'; '.join(notes)}")
         Kval = np.where(mask == 1, Kv.value, 0.0)
         Xval = (X_P.value + X_P.value.T) / 2
@@ -414,71 +442,81 @@ def overlapping_static(
         gval = (float(g.value) if isinstance(g, cp.Variable) else g) if with_h else None
         Aval = A + B @ Kval @ C
         if variant == "convex":
-            Q11v = r * np.eye(n) - (Mval + Mval.T)
+            max_eig = _max_eig(oc_matrix(Aval, Xval, Mval, r * np.eye(n) - (Mval + Mval.T), H, gval, r, G))
+            M_cert, star = Mval, False
         else:
-            Q11v = -(Mval.T @ Mval) / r
-        max_eig = _max_eig(oc_matrix(Aval, Xval, Mval, Q11v, H, gval, r))
+            max_eig = _max_eig(oc_matrix(Aval, Xval, Mval, -(Mval.T @ Mval) / r, H, gval, r, G))
+            # The best slack for this (K, X_P, gamma) in the Loewner order: Theorem 3.1 holds
+            # with some M iff it holds with M* = X_P - Acl / r.
+            Ms = Xval - Aval / r
+            max_eig_s = _max_eig(oc_matrix(Aval, Xval, Ms, -(Ms.T @ Ms) / r, H, gval, r, G))
+            star = max_eig_s <= -tol < max_eig
+            max_eig, M_cert = (max_eig_s, Ms) if star else (max_eig, Mval)
+        x_min = float(np.linalg.eigvalsh(Xval).min())
         history.append(float(problem.value))
         if progress is not None:
             progress(iteration, history[-1], max_eig)
-        if variant == "convex" or (max_eig <= -tol and np.linalg.eigvalsh(Xval).min() > 0):
+        if max_eig <= -tol and x_min > 0:
+            certified = True
             break
         if Mk is not None:
             Mk.value = Mval
-    else:
-        Aval = A + B @ Kval @ C
-        abscissa = float(np.linalg.eigvals(Aval).real.max())
-        return _result(
-            "not_converged", t0, iterations=len(history), history=history, with_h=with_h,
-            solver=used[-1],
-            message=(f"CCL stopped after {len(history)} iterations without the unrelaxed Theorem 3.1 "
-                     f"condition: largest eigenvalue {max_eig:.3g} > -tol = {-tol:g} (last iterate's "
-                     f"spectral abscissa {abscissa:.3g}); not a proof that no K exists. Try more "
-                     "iterations, r > 1, or normalize=False"),
-        )
-    iterations = len(history)
-    if variant == "convex" and max_eig > -tol:
-        return _result("not_converged", t0, iterations=1, history=history, with_h=with_h,
-                       solver=used[-1], message=f"convex LMI solved but its check gave largest "
-                                                f"eigenvalue {max_eig:.3g} > -tol (numerical)")
 
-    message = f"{variant}: certified after {iterations} iteration(s)"
+    abscissa = float(np.linalg.eigvals(Aval).real.max())
+    diagnosis = dict(iterations=len(history), history=history, solver=used[-1],
+                     max_eig_unrelaxed=max_eig, spectral_abscissa=abscissa, X_P_min_eig=x_min)
+    if not certified:
+        what = ("the convex LMI solved but fails its own numpy check"
+                if variant == "convex" else f"CCL stopped after {len(history)} iterations")
+        return _result(
+            "not_converged", t0, with_h=with_h, **diagnosis,
+            message=(f"{what} without the unrelaxed Theorem 3.1 condition: largest eigenvalue "
+                     f"{max_eig:.3g} > -tol = {-tol:g} (last iterate: spectral abscissa "
+                     f"{abscissa:.3g}, lambda_min(X_P) {x_min:.3g}); not a proof that no K exists")
+            + (f"; {'; '.join(notes)}" if notes else ""),
+        )
+
+    if variant == "convex":
+        message = "convex: its LMI holds in the numpy check (it implies Theorem 3.1)"
+    else:
+        message = (f"ccl: unrelaxed condition holds after {len(history)} iteration(s)"
+                   + (" with the slack M* = X_P - Acl/r" if star else ""))
     if gamma is None and with_h and variant == "ccl":
-        refined = _refine_gamma(A + B @ Kval @ C, H, normalize, margin, solver, fallback_solver)
+        refined = _refine_gamma(Aval, H, G, normalize, margin, solver, fallback_solver)
         if refined is not None:
-            Xr, Mr, gr, name = refined
-            F1 = oc_matrix(A + B @ Kval @ C, Xr, Mr, -(Mr.T @ Mr), H, gr, 1.0)
-            me = _max_eig(F1)
+            Xr, Mr, gr, _ = refined
+            me = _max_eig(oc_matrix(Aval, Xr, Mr, -(Mr.T @ Mr), H, gr, 1.0, G))
             if me <= -tol and gr < gval:
                 message += f"; gamma minimized for this K: {gval:.6g} -> {gr:.6g} (r = 1 certificate)"
-                Xval, Mval, gval, max_eig = Xr, Mr, gr, me
-                used.append(name)
+                Xval, M_cert, gval = Xr, Mr, gr
+                diagnosis.update(max_eig_unrelaxed=me, X_P_min_eig=float(np.linalg.eigvalsh(Xr).min()))
     if notes:
         message += "; " + "; ".join(notes)
 
-    eigs = _sorted_eigs(A + B @ Kval @ C)
+    eigs = np.linalg.eigvals(Aval)
+    eigs = eigs[np.lexsort((eigs.imag, eigs.real))]
     if not np.all(eigs.real < 0):
         raise SynthesisCheckError(
-            f"K certified by the LMI (largest eigenvalue {max_eig:.3g}) but A + B K C has "
-            f"eigenvalues {eigs.tolist()} with Re >= 0: the certificate is numerically unsound"
+            f"K certified by the LMI (largest eigenvalue {diagnosis['max_eig_unrelaxed']:.3g}) but "
+            f"A + B K C has eigenvalues {eigs.tolist()}: the certificate is numerically unsound"
         )
-    return _result("converged", t0, K=Kval, iterations=iterations, history=history,
-                   max_eig=max_eig, gamma=gval, solver=used[-1], message=message, eigs=eigs,
-                   X_P=Xval, M=Mval, with_h=with_h)
+    return _result("converged", t0, with_h=with_h, **diagnosis, K=Kval, gamma=gval,
+                   message=message, closed_loop_eigenvalues=eigs, X_P=Xval, M=M_cert)
 
 
 # ----------------------------------------------------------------------------- dynamic
 
 
-def augment_for_dynamic(A, B, C, mask, orders: Sequence[int], H=None):
+def augment_for_dynamic(A, B, C, mask, orders: Sequence[int], H=None, G=None):
     """The augmented static problem for dynamic overlapping controllers.
 
     Input ``i``'s controller has ``orders[i]`` states, sees the measurements ``mask[i]``
     allows and drives input ``i`` only. Returns ``(A_aug, B_aug, C_aug, mask_aug, H_aug,
-    state_owner)`` with ``A_aug = [[A, 0], [0, 0]]``, ``B_aug = [[B, 0], [0, I]]``,
-    ``C_aug = [[C, 0], [0, I]]``, and ``K_aug = [[Dk, Ck], [Bk, Ak]]`` masked accordingly.
+    G_aug, state_owner)`` with ``A_aug = [[A, 0], [0, 0]]``, ``B_aug = [[B, 0], [0, I]]``,
+    ``C_aug = [[C, 0], [0, I]]`` and ``K_aug = [[Dk, Ck], [Bk, Ak]]`` masked accordingly
+    (``Ak`` block diagonal by owner).
     """
-    A, B, C, mask, H = _plant(A, B, C, mask, H)
+    A, B, C, mask, H, G = _plant(A, B, C, mask, H, G)
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     if isinstance(orders, (int, np.integer)) or len(orders) != m:
         raise SynthesisError(f"orders: one controller order per input ({m}), got {orders!r}")
@@ -486,32 +524,30 @@ def augment_for_dynamic(A, B, C, mask, orders: Sequence[int], H=None):
         raise SynthesisError(f"orders: must be ints >= 0, got {orders!r}")
     owner = tuple(i for i, o in enumerate(orders) for _ in range(int(o)))
     nc = len(owner)
+    own = np.zeros((m, nc))
+    own[list(owner), range(nc)] = 1.0
     A_aug = np.block([[A, np.zeros((n, nc))], [np.zeros((nc, n)), np.zeros((nc, nc))]])
     B_aug = np.block([[B, np.zeros((n, nc))], [np.zeros((nc, m)), np.eye(nc)]])
     C_aug = np.block([[C, np.zeros((p, nc))], [np.zeros((nc, n)), np.eye(nc)]])
-    own = np.array([[1.0 if owner[j] == i else 0.0 for j in range(nc)] for i in range(m)]).reshape(m, nc)
-    mask_aug = np.block([
-        [mask, own],                                           # Dk, Ck
-        [own.T @ mask, own.T @ own],                           # Bk, Ak (block diagonal)
-    ])
+    mask_aug = np.block([[mask, own], [own.T @ mask, own.T @ own]])  # [[Dk, Ck], [Bk, Ak]]
     H_aug = None if H is None else np.hstack([H, np.zeros((H.shape[0], nc))])
-    return A_aug, B_aug, C_aug, mask_aug, H_aug, owner
+    G_aug = None if G is None else np.vstack([G, np.zeros((nc, G.shape[1]))])
+    return A_aug, B_aug, C_aug, mask_aug, H_aug, G_aug, owner
 
 
-def overlapping_dynamic(A, B, C, mask, orders: Sequence[int], H=None, **options) -> DynamicOverlappingResult:
+def overlapping_dynamic(A, B, C, mask, orders: Sequence[int], H=None, *, G=None,
+                        **options) -> DynamicOverlappingResult:
     """Dynamic overlapping output feedback: :func:`overlapping_static` on the augmented plant.
 
     ``orders[i]``: number of states of input ``i``'s controller. ``options``: the keyword
-    options of :func:`overlapping_static`. The eigenvalue check covers the full closed loop
-    ``[[A + B Dk C, B Ck], [Bk C, Ak]]``.
+    options of :func:`overlapping_static` (unknown ones are refused by it). The eigenvalue
+    check covers the whole closed loop ``[[A + B Dk C, B Ck], [Bk C, Ak]]``.
     """
-    A_aug, B_aug, C_aug, mask_aug, H_aug, owner = augment_for_dynamic(A, B, C, mask, orders, H)
-    res = overlapping_static(A_aug, B_aug, C_aug, mask_aug, H_aug, **options)
-    m, p = np.asarray(B).shape[1], np.asarray(C).shape[0]
+    A_aug, B_aug, C_aug, mask_aug, H_aug, G_aug, owner = augment_for_dynamic(A, B, C, mask, orders, H, G)
+    res = overlapping_static(A_aug, B_aug, C_aug, mask_aug, H_aug, G=G_aug, **options)
     if res.K is None:
         return DynamicOverlappingResult(None, None, None, None, owner, res)
-    K = np.array(res.K)
-    Dk, Ck, Bk, Ak = K[:m, :p], K[:m, p:], K[m:, :p], K[m:, p:]
-    for x in (Dk, Ck, Bk, Ak):
-        x.setflags(write=False)
+    m, p = B_aug.shape[1] - len(owner), C_aug.shape[0] - len(owner)
+    K = res.K
+    Dk, Ck, Bk, Ak = (_readonly(x) for x in (K[:m, :p], K[:m, p:], K[m:, :p], K[m:, p:]))
     return DynamicOverlappingResult(Ak=Ak, Bk=Bk, Ck=Ck, Dk=Dk, state_owner=owner, static=res)

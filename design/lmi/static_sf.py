@@ -19,7 +19,7 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
+    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
     block_symmetric, eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -67,12 +67,13 @@ def robustness_lmi(AclY, Y, G, H, gammas):
 
 def static_state_feedback(
     A, B, G=None, H=(), partition: Partition | None = None, region: PoleRegion | None = None,
-    A_nominal=None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
+    nominal: NominalPlant | None = None, solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
 ) -> SynthesisResult:
     """Decentralized static state feedback maximizing alpha_i (see the module docstring).
 
-    ``A_nominal`` (optional): the plant's full nominal A (with its interconnection), for the
-    independent eigenvalue check. Returns status "optimal", "infeasible" or the solver's.
+    ``nominal`` (optional): the full coupled plant, for the independent eigenvalue check
+    (state feedback: ``A + B K`` with the nominal A and B); a K that does not stabilize it
+    is refused. Returns status "optimal", "infeasible" or the solver's.
     """
     A, B = np.asarray(A, float), np.asarray(B, float)
     n, m = A.shape[0], B.shape[1]
@@ -102,10 +103,10 @@ def static_state_feedback(
     K = Lv @ np.linalg.inv(Yv)
     K[np.abs(K) < 1e-12 * max(1.0, np.abs(K).max())] = 0.0
     gammas = [float(g) for g in gamma.value] if H else []
-    return _checked(A, B, G, H, K, Yv, gammas, region, partition, A_nominal, info)
+    return _checked(A, B, G, H, K, Yv, gammas, region, partition, nominal, info)
 
 
-def _checked(A, B, G, H, K, Y, gammas, region, partition, A_nominal, info) -> SynthesisResult:
+def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info) -> SynthesisResult:
     """Independent checks in numpy; a failing check raises SynthesisCheckError."""
     Acl = A + B @ K
     eig = np.linalg.eigvals(Acl)
@@ -119,8 +120,8 @@ def _checked(A, B, G, H, K, Y, gammas, region, partition, A_nominal, info) -> Sy
     if region is not None:
         checks["region_residual"] = region_residual(Acl, Y, region)
         checks["eigenvalues_in_region"] = bool(region.contains(eig).all())
-    if A_nominal is not None:
-        eig_nom = np.linalg.eigvals(np.asarray(A_nominal) + B @ K)
+    if nominal is not None:
+        eig_nom = np.linalg.eigvals(np.asarray(nominal.A) + np.asarray(nominal.B) @ K)
         checks["nominal_closed_loop_max_real"] = float(eig_nom.real.max())
     problems = []
     if checks["closed_loop_max_real"] >= 0:
@@ -133,6 +134,9 @@ def _checked(A, B, G, H, K, Y, gammas, region, partition, A_nominal, info) -> Sy
         problems.append("K violates the decentralized structure")
     if region is not None and not checks["eigenvalues_in_region"]:
         problems.append("closed-loop eigenvalues outside the requested region")
+    if nominal is not None and checks["nominal_closed_loop_max_real"] >= 0:
+        problems.append("K does not stabilize the full (coupled) plant: eigenvalue with "
+                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
     alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count

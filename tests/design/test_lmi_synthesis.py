@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from design.lmi.common import Partition, SynthesisError
-from design.lmi.dof import closed_loop_matrix, dynamic_output_feedback
+from design.lmi.common import NominalPlant, Partition, SynthesisError, closed_loop_matrix
+from design.lmi.dof import dynamic_output_feedback
 from design.lmi.observer import observer_based
 from design.lmi.regions import PoleRegion
 from design.lmi.static_sf import static_state_feedback
@@ -20,13 +20,14 @@ G = np.eye(4)
 H = (np.array([[-1.0, 0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, -1.0, 0.0]]))
 PART = Partition(((0, 1), (2, 3)), ((0,), (1,)), ((0,), (1,)))
 A_NOMINAL = A + np.array([[0, 0, 0, 0], [-1, 0, 1, 0], [0, 0, 0, 0], [1, 0, -1, 0.0]])
+NOMINAL = NominalPlant(A_NOMINAL, B, C)
 CTRL_REGION = PoleRegion.from_angle(a_min=0.5, w_nmax=6.3, theta=math.pi / 4)
 OBS_REGION = PoleRegion.from_angle(a_min=2.5, w_nmax=10.0, theta=math.pi / 4)
 
 
 @pytest.fixture(scope="module")
 def observer_result():
-    return observer_based(A, B, C, G, H, PART, CTRL_REGION, OBS_REGION, A_nominal=A_NOMINAL)
+    return observer_based(A, B, C, G, H, PART, CTRL_REGION, OBS_REGION, nominal=NOMINAL)
 
 
 def test_observer_based_design_reproduces_the_thesis_pendulum_result(observer_result):
@@ -64,7 +65,7 @@ def test_observer_based_closed_loop_equals_controller_and_observer_spectra(obser
 
 
 def test_static_state_feedback_with_the_controller_region():
-    r = static_state_feedback(A, B, G, H, PART, CTRL_REGION, A_nominal=A_NOMINAL)
+    r = static_state_feedback(A, B, G, H, PART, CTRL_REGION, nominal=NOMINAL)
     assert r.status == "optimal"
     # No observer to protect: more robustness than the observer-based design's 0.581.
     assert r.alpha[0] == pytest.approx(1.886, abs=2e-3)
@@ -74,7 +75,7 @@ def test_static_state_feedback_with_the_controller_region():
 
 
 def test_dynamic_output_feedback_with_a_region_is_certified():
-    r = dynamic_output_feedback(A, B, C, G, H, PART, CTRL_REGION, A_nominal=A_NOMINAL)
+    r = dynamic_output_feedback(A, B, C, G, H, PART, CTRL_REGION, nominal=NOMINAL)
     assert r.status == "optimal"
     assert r.alpha[0] > 1.0  # certifies the full coupling e = 1
     assert r.checks["nominal_closed_loop_max_real"] < 0

@@ -182,7 +182,6 @@ REJECTIONS = {
     "C columns": (_set("C", [[1.0, 0.0], [0.0, 1.0]]), "$.C"),
     "D shape": (_set("D", [[0.0, 0.0]]), "$.D"),
     "G rows": (_set("G", [[1.0, 0.0, 0.0]], lambda: {**_two(), "H": [[[1.0, 0, 0]], [[0, 1.0, 0]]]}), "$.G"),
-    "G columns": (_set("G", np.eye(3).tolist(), lambda: {**_two(), "H": [[[1.0, 0, 0]], [[0, 1.0, 0]]]}), "$.G"),
     "G without H": (_set("G", np.eye(3).tolist()), "$.G"),
     "H count": (_set("H", [[[1.0, 0.0, 0.0]]]), "$.H"),
     "H columns": (_set("H", [[[1.0, 0.0, 0.0]], [[1.0, 0.0]]]), "$.H[1]"),
@@ -318,3 +317,12 @@ def test_linear_plant_refuses_a_plant_without_name():
         LinearPlant("", np.eye(1), np.eye(1), np.eye(1), np.zeros((1, 1)), np.eye(1), (np.zeros((1, 1)),),
                     (Subsystem((0,), (0,), (0,)),))
     assert err.value.path == "$.name"
+
+
+def test_interconnection_dimension_may_differ_from_the_bound_rows():
+    # The coupled pendula: h_i is two-dimensional (G_i = I_2), bounded by one scalar H_i x.
+    from tests.conftest import REPO
+
+    plant = load_plant_file(REPO / "examples" / "plants" / "coupled_pendula.json")
+    assert plant.G.shape == (4, 4)
+    assert [h.shape for h in plant.H] == [(1, 4), (1, 4)]

@@ -1,0 +1,122 @@
+"""A continuous LTI controller, discretized and written as a coefficient file (kind ``lti``).
+
+The syntheses deliver ``xk' = Ak xk + Bk dy``, ``du = Ck xk + Dk dy`` in deviation variables
+about the operating point (``dy = y - y0``, ``du = u - u0``). The coefficient file's
+controller input is the error ``e = setpoint - y``, which equals ``-dy`` when the setpoints
+are the operating point's outputs, so the discrete ``B`` and ``D`` change sign.
+
+Anti-windup gain ``Kaw`` (runtime: ``x+ = A x + B e + Kaw (u_applied - u_raw)``): the Hanus
+conditioning gain ``B D^-1`` when ``D`` is square, invertible and ``A - B D^-1 C`` is Schur
+stable with margin; otherwise the steady-state gain of a discrete Kalman filter on
+``(A, C)`` (``scipy.linalg.solve_discrete_are``, identity weights), which makes ``A - Kaw C``
+Schur stable whenever ``(C, A)`` is detectable. Either way the loader re-checks it.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from importlib import metadata as _metadata
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from design.discretize import discretize, float32_check
+from protocol.coefficients import FORMAT_V1
+
+_SCHUR = 1.0 - 1e-6
+
+
+class EmitError(ValueError):
+    """The controller cannot be written as a safe coefficient file."""
+
+
+def anti_windup_gain(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, str]:
+    """``Kaw`` and the name of the method that produced it (see the module docstring)."""
+    n = A.shape[0]
+    if n == 0:
+        return np.zeros((0, C.shape[0])), "none (static gain)"
+    if D.shape[0] == D.shape[1] and np.linalg.matrix_rank(D) == D.shape[0]:
+        K = B @ np.linalg.inv(D)
+        if np.max(np.abs(np.linalg.eigvals(A - K @ C))) < _SCHUR:
+            return K, "Hanus conditioning, Kaw = B D^-1"
+    try:
+        P = scipy.linalg.solve_discrete_are(A.T, C.T, np.eye(n), np.eye(C.shape[0]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise EmitError(f"no stabilizing anti-windup gain: (C, A) not detectable ({exc})") from exc
+    K = A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + np.eye(C.shape[0]))
+    rho = float(np.max(np.abs(np.linalg.eigvals(A - K @ C))))
+    if rho >= _SCHUR:
+        raise EmitError(f"no stabilizing anti-windup gain: A - Kaw C has spectral radius {rho:.6g}")
+    return K, "steady-state Kalman gain on (A, C), identity weights"
+
+
+def lti_document(
+    controller: dict,
+    Ts: float,
+    method: str,
+    fields: dict,
+    plant: str,
+    design_method: str,
+    design: dict,
+    loop_blocks: Sequence[tuple[int, int]] | None = None,
+) -> dict:
+    """The (unsealed) coefficient document for a continuous controller.
+
+    ``controller``: ``K`` (static, ``du = K dy``) or ``Ak, Bk, Ck, Dk``. ``fields``: the
+    plant's operating point, limits and bindings (e.g. ``design.boiler_io.boiler_fields``).
+    ``loop_blocks``: half-open state ranges per loop, for the float32 check's per-loop report.
+    Raises :class:`EmitError` when the float32 realization is not safe.
+    """
+    if "K" in controller and "Ak" not in controller:
+        K = np.asarray(controller["K"], float)
+        Ak, Bk, Ck, Dk = np.zeros((0, 0)), np.zeros((0, K.shape[1])), np.zeros((K.shape[0], 0)), K
+    else:
+        Ak, Bk, Ck, Dk = (np.asarray(controller[k], float) for k in ("Ak", "Bk", "Ck", "Dk"))
+    sysd = discretize(Ak, Bk, Ck, Dk, Ts, method) if Ak.shape[0] else None
+    A = sysd.A if sysd else Ak
+    B = -(sysd.B if sysd else Bk)  # e = -dy
+    C = sysd.C if sysd else Ck
+    D = -(sysd.D if sysd else Dk)
+    Kaw, aw_method = anti_windup_gain(A, B, C, D)
+    f32 = None
+    if sysd is not None:
+        report = float32_check(sysd, blocks=loop_blocks)
+        f32 = {
+            "ok": report.ok, "reason": report.reason, "rho64": report.rho64, "rho32": report.rho32,
+            "failing_loops": list(report.failing_blocks), "step_deviation": report.step_deviation,
+        }
+        if not report.ok:
+            raise EmitError(f"float32 realization unsafe: {report.reason}"
+                            + (f" (failing loops {list(report.failing_blocks)})" if report.failing_blocks else ""))
+    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.shape[0] else 0.0
+    return {
+        "format": FORMAT_V1,
+        "kind": "lti",
+        "Ts": Ts,
+        "controller": {
+            "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(), "Kaw": Kaw.tolist(),
+            "declared_stable": bool(rho < _SCHUR),
+        },
+        **fields,
+        "metadata": {
+            "plant": plant,
+            "method": design_method,
+            "design": {
+                **design,
+                "discretization": method if sysd else "none (static gain)",
+                "anti_windup": aw_method,
+                "float32": f32,
+                "controller_spectral_radius": rho,
+            },
+            "created": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+            "tool_version": _tool_version(),
+        },
+    }
+
+
+def _tool_version() -> str:
+    try:
+        return _metadata.version("fieldloop")
+    except _metadata.PackageNotFoundError:
+        return "0+unknown"

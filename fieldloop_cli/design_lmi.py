@@ -1,0 +1,135 @@
+"""``fieldloop design lmi``: LMI synthesis on a simplant model or a plant file, report and file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from design.discretize import DiscretizeError
+from design.lmi.api import METHODS, synthesize
+from design.lmi.common import SynthesisCheckError, SynthesisError
+from design.lmi.regions import PoleRegion
+from design.lti_emit import EmitError
+from design.plant_model import PlantModelError
+
+PLANTS = ("boiler_header",)
+
+
+def _region(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        return PoleRegion.parse(value)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+
+
+@click.command("lmi")
+@click.option("--plant", type=click.Choice(PLANTS), default=None, help="A simplant model, linearized at its operating point.")
+@click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="A fieldloop.plant/1 JSON file.")
+@click.option("--method", type=click.Choice(METHODS), required=True)
+@click.option("--region", callback=_region, default=None, metavar="A_MIN,ZETA,W_NMAX",
+              help="Closed-loop (controller) pole region; '-' leaves a field free.")
+@click.option("--observer-region", callback=_region, default=None, metavar="A_MIN,ZETA,W_NMAX",
+              help="Observer pole region (method observer).")
+@click.option("--max-iterations", type=click.IntRange(min=1), default=50, show_default=True,
+              help="Iteration limit of Algorithm OC (method overlapping).")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
+              help="Sample period of the coefficient file, s.")
+@click.option("--discretize", "discretization", default="tustin", show_default=True,
+              metavar="zoh|tustin|tustin-prewarp:W", help="Discretization of the controller.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Coefficient file to write (plants with signal bindings only).")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Report JSON (written on failure too).")
+def design_lmi(plant, plant_file, method, region, observer_region, max_iterations, Ts, discretization,
+               output, report_path) -> None:
+    """Robust decentralized / overlapping LMI synthesis (cvxpy), checked independently."""
+    if (plant is None) == (plant_file is None):
+        raise click.UsageError("give exactly one of --plant or --plant-file")
+    try:
+        lin, fields = _load_plant(plant, plant_file, Ts)
+    except PlantModelError as exc:
+        raise click.ClickException(f"{plant_file}: {exc}") from exc
+    options = {}
+    if method == "overlapping":
+        options["max_iterations"] = max_iterations
+        options["progress"] = lambda k, objective, max_eig: click.echo(
+            f"  OC iteration {k:3d}: objective {objective:.6g}, unrelaxed max eig {max_eig:.3e}", err=True)
+    report = {"plant": lin.name, "method": method,
+              "region": region.as_dict() if region else None,
+              "observer_region": observer_region.as_dict() if observer_region else None}
+    try:
+        result = synthesize(lin, method, region, observer_region, **options)
+    except SynthesisCheckError as exc:
+        _write(report_path, {**report, "status": "check_failed", "message": str(exc)})
+        raise click.ClickException(str(exc)) from exc
+    except SynthesisError as exc:
+        _write(report_path, {**report, "status": "error", "message": str(exc)})
+        raise click.ClickException(str(exc)) from exc
+    report.update(result.report())
+    if result.status != "optimal" and result.status != "converged":
+        _write(report_path, report)
+        raise click.ClickException(f"{method}: {result.status}: {result.message}")
+    if output is not None:
+        try:
+            sha = _emit(lin, result, fields, method, Ts, discretization, output)
+        except (EmitError, DiscretizeError, ValueError) as exc:
+            report["emit"] = {"status": "refused", "message": str(exc)}
+            _write(report_path, report)
+            raise click.ClickException(f"{output}: {exc}") from exc
+        report["emit"] = {"status": "written", "path": str(output), "sha256": sha,
+                          "Ts": Ts, "discretization": discretization}
+    _write(report_path, report)
+    alpha = ", ".join("-" if a is None else f"{a:.4g}" for a in result.alpha)
+    click.echo(f"{method}: {result.status}; alpha per subsystem [{alpha}]; "
+               f"max Re(closed loop) {result.checks.get('closed_loop_max_real', float('nan')):.4g}; "
+               f"{result.solver} {result.solve_time_s:.2f} s; report {report_path}"
+               + (f"; wrote {output}" if output else ""))
+
+
+def _load_plant(plant, plant_file, Ts):
+    from design.plant_model import boiler_header_plant, load_plant_file
+
+    if plant_file is not None:
+        return load_plant_file(plant_file), None
+    from design.boiler_io import boiler_fields
+    from simplant.boiler_header import BoilerHeader
+
+    return boiler_header_plant(), boiler_fields(BoilerHeader(), Ts)
+
+
+def _emit(lin, result, fields, method, Ts, discretization, output) -> str:
+    from design.lti_emit import lti_document
+    from protocol.coefficients import dump_coefficients
+
+    if fields is None:
+        raise EmitError("a plant file carries no signal bindings; only --report is available for it")
+    if "K" in result.controller and "Ak" not in result.controller and method == "static-sf":
+        raise EmitError("static state feedback needs every state on the bus; the plant's frames carry "
+                        "only its outputs (use dof, observer or overlapping)")
+    controller = {k: result.controller[k] for k in ("Ak", "Bk", "Ck", "Dk") if k in result.controller}
+    if not controller:
+        controller = {"K": result.controller["K"]}
+    document = lti_document(
+        controller, Ts, discretization, fields, plant=lin.name, design_method=f"lmi-{method}",
+        design={"alpha": list(result.alpha), "checks": result.checks, "solver": result.solver},
+    )
+    return dump_coefficients(document, output)
+
+
+def _write(path: Path, report: dict) -> None:
+    path.write_text(json.dumps(report, indent=2, default=_jsonable) + "\n", encoding="utf-8")
+
+
+def _jsonable(value):
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")

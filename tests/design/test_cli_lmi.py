@@ -1,0 +1,71 @@
+"""``fieldloop design lmi`` on plant files: reports, exit status, errors naming the field."""
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from fieldloop_cli.main import cli
+from tests.conftest import REPO
+
+PENDULA = REPO / "examples" / "plants" / "coupled_pendula.json"
+REGION = "0.5,0.7071067811865476,6.3"
+OBS_REGION = "2.5,0.7071067811865476,10"
+REPORT_KEYS = {"method", "status", "alpha", "gamma", "closed_loop_eigenvalues", "iterations", "solver",
+               "solve_time_s", "controller", "checks"}
+
+
+def _run(args):
+    return CliRunner().invoke(cli, ["design", "lmi", *args])
+
+
+def test_observer_report_has_the_documented_keys_and_the_thesis_alpha(tmp_path):
+    report = tmp_path / "r.json"
+    result = _run(["--plant-file", str(PENDULA), "--method", "observer", "--region", REGION,
+                   "--observer-region", OBS_REGION, "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(report.read_text())
+    assert REPORT_KEYS <= set(data)
+    assert data["status"] == "optimal"
+    assert data["alpha"] == pytest.approx([0.581, 0.581], abs=5e-4)
+    assert all(len(pair) == 2 for pair in data["closed_loop_eigenvalues"])
+    assert data["checks"]["lmi_max_eigenvalue"] < 0
+
+
+def test_an_infeasible_problem_exits_non_zero_and_reports_infeasible(tmp_path):
+    plant = json.loads(PENDULA.read_text())
+    plant["B"] = [[0, 0], [0, 0], [0, 0], [0, 0]]  # no input reaches the unstable pendula
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(plant))
+    report = tmp_path / "r.json"
+    result = _run(["--plant-file", str(path), "--method", "static-sf", "--report", str(report)])
+    assert result.exit_code != 0
+    data = json.loads(report.read_text())
+    assert data["status"] == "infeasible"
+    assert data["controller"] == {}
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda p: p.update(A=[[0, 1, 0], [1, 0, 0]]), "$.A"),
+        (lambda p: p.update(B=[[0, 0], [1, 0], [0, 1]]), "$.B"),
+        (lambda p: p.update(structure=[[1, 0], [0, 1], [1, 1]]), "$.structure"),
+    ],
+)
+def test_a_bad_plant_file_is_refused_naming_the_field(tmp_path, edit, field):
+    plant = json.loads(PENDULA.read_text())
+    edit(plant)
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(plant))
+    result = _run(["--plant-file", str(path), "--method", "dof", "--report", str(tmp_path / "r.json")])
+    assert result.exit_code != 0
+    assert field in result.output
+
+
+def test_a_plant_file_without_bindings_cannot_emit_a_coefficient_file(tmp_path):
+    result = _run(["--plant-file", str(PENDULA), "--method", "dof", "--region", REGION,
+                   "--report", str(tmp_path / "r.json"), "-o", str(tmp_path / "c.json")])
+    assert result.exit_code != 0
+    assert "no signal bindings" in result.output
+    assert not (tmp_path / "c.json").exists()
