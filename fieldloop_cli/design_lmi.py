@@ -71,7 +71,7 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
         _write(report_path, {**report, "status": "error", "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
     report.update(result.report())
-    if result.status != "optimal" and result.status != "converged":
+    if result.status not in ("optimal", "converged"):
         _write(report_path, report)
         raise click.ClickException(f"{method}: {result.status}: {result.message}")
     if output is not None:

@@ -17,7 +17,9 @@ import numpy as np
 
 from design.lmi.common import NominalPlant, Partition, SynthesisError, SynthesisResult
 from design.lmi.dof import dynamic_output_feedback
+from design.lmi.common import eig_pairs
 from design.lmi.observer import observer_based
+from design.lmi.overlapping import overlapping_static
 from design.lmi.regions import PoleRegion
 from design.lmi.static_sf import static_state_feedback
 from design.plant_model import LinearPlant
@@ -77,7 +79,61 @@ def synthesize(
             result = observer_based(plant.A, Bd, Cd, plant.G, H, part, region, observer_region, nominal=nominal, **options)
         return replace(result, checks={**result.checks, "neglected_coupling": neglected}) if result.checks else result
     if method == "overlapping":
-        from design.lmi.overlapping import overlapping_for_plant
-
-        return overlapping_for_plant(plant, region=region, **options)
+        if region is not None or observer_region is not None:
+            raise SynthesisError("region: Algorithm OC here takes no pole region yet (see docs/lmi.md)")
+        return overlapping_on_plant(plant, **options)
     raise SynthesisError(f"method: unknown {method!r}; known: {', '.join(METHODS)}")
+
+
+def overlapping_on_plant(plant: LinearPlant, **options) -> SynthesisResult:
+    """Algorithm OC, static output feedback ``u = K y`` with the plant's structure mask.
+
+    When the plant's H was derived from its own A (no bound given), the coupling is known
+    exactly, so OC works on the full nominal plant with no bound (alpha not defined). When the
+    file gives G and H, OC works on A with that single stacked bound (one alpha).
+    """
+    if plant.structure is None:
+        raise SynthesisError("structure: overlapping design needs a 0/1 gain mask (rows inputs, columns measurements)")
+    mask = np.asarray(plant.structure, dtype=float)
+    if plant.derived_h:
+        A, H, G = np.asarray(plant.A_nominal), None, None
+    else:
+        A, H, G = np.asarray(plant.A), np.asarray(plant.H_stack), np.asarray(plant.G)
+    r = overlapping_static(A, np.asarray(plant.B), np.asarray(plant.C), mask, H, G=G, **options)
+    n_sub = len(plant.subsystems)
+    if r.K is None:
+        return SynthesisResult(
+            method="overlapping", status=r.status, controller={}, alpha=(None,) * n_sub,
+            gamma=(None,) * n_sub, closed_loop_eigenvalues=[], iterations=r.iterations,
+            solver=r.solver, solve_time_s=r.solve_time_s,
+            checks={"max_eig_unrelaxed": r.max_eig_unrelaxed, "X_P_min_eig": r.X_P_min_eig,
+                    "spectral_abscissa_last_iterate": r.spectral_abscissa},
+            message=r.message,
+        )
+    K = np.asarray(r.K)
+    nominal = nominal_of(plant)
+    from design.lmi.common import nominal_max_real
+
+    static = {"Ak": np.zeros((0, 0)), "Bk": np.zeros((0, K.shape[1])), "Ck": np.zeros((K.shape[0], 0)), "Dk": K}
+    checks = {
+        "max_eig_unrelaxed": r.max_eig_unrelaxed,
+        "closed_loop_max_real": float(np.max(np.real(r.closed_loop_eigenvalues))),
+        "nominal_closed_loop_max_real": nominal_max_real(nominal, static),
+        "structure_respected": bool(np.all(K[mask == 0] == 0.0)),
+        "objective_history": list(r.objective_history),
+    }
+    if checks["nominal_closed_loop_max_real"] >= 0 or not checks["structure_respected"]:
+        from design.lmi.common import SynthesisCheckError
+
+        raise SynthesisCheckError(
+            "overlapping: solver result refused: the gain does not stabilize the full plant "
+            f"(max real part {checks['nominal_closed_loop_max_real']:.3g}) or breaks the mask"
+        )
+    alpha = (r.alpha,) * n_sub if r.alpha is not None else (None,) * n_sub
+    gamma = (r.gamma,) * n_sub if r.gamma is not None else (None,) * n_sub
+    Acl = nominal.A + nominal.B @ K @ nominal.C
+    return SynthesisResult(
+        method="overlapping", status=r.status, controller={"K": K}, alpha=alpha, gamma=gamma,
+        closed_loop_eigenvalues=eig_pairs(Acl), iterations=r.iterations, solver=r.solver,
+        solve_time_s=r.solve_time_s, checks=checks, message=r.message,
+    )

@@ -69,3 +69,16 @@ def test_a_plant_file_without_bindings_cannot_emit_a_coefficient_file(tmp_path):
     assert result.exit_code != 0
     assert "no signal bindings" in result.output
     assert not (tmp_path / "c.json").exists()
+
+
+def test_overlapping_on_example_3_1_converges_with_the_mask_respected(tmp_path):
+    report = tmp_path / "r.json"
+    result = _run(["--plant-file", str(REPO / "examples" / "plants" / "example_3_1.json"),
+                   "--method", "overlapping", "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(report.read_text())
+    assert data["status"] == "converged"
+    K = data["controller"]["K"]
+    assert K[0][2] == 0.0 and K[1][0] == 0.0
+    assert max(re for re, _ in data["closed_loop_eigenvalues"]) < 0
+    assert "OC iteration" in result.output  # the progress display
