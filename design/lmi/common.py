@@ -122,8 +122,26 @@ def nominal_max_real(nominal: NominalPlant, ctrl: dict) -> float:
 class SolveInfo:
     status: str
     solver: str
-    solve_time_s: float
+    solve_time_s: float  # the whole problem.solve() call, cvxpy compilation included
     attempts: tuple[str, ...] = field(default_factory=tuple)
+    stats: dict = field(default_factory=dict)  # see problem_stats()
+
+
+def problem_stats(problem: cp.Problem) -> dict:
+    """Size and time split of a solved problem: free scalar variables, summed LMI dimension,
+    cvxpy compile seconds and the solver's own seconds (None when not reported)."""
+    variables = 0
+    for v in problem.variables():
+        k = v.shape[0] if v.ndim == 2 else 0
+        variables += k * (k + 1) // 2 if v.attributes.get("symmetric") and v.ndim == 2 else int(v.size)
+    lmi_dim = sum(c.args[0].shape[0] for c in problem.constraints if isinstance(c, cp.constraints.PSD))
+    stats = problem.solver_stats
+    return {
+        "variables": variables,
+        "lmi_dim": lmi_dim,
+        "compile_s": getattr(problem, "compilation_time", None),
+        "solver_s": getattr(stats, "solve_time", None) if stats is not None else None,
+    }
 
 
 def solve(problem: cp.Problem, solver: str = "CLARABEL", fallback: str | None = "SCS") -> SolveInfo:
@@ -140,7 +158,7 @@ def solve(problem: cp.Problem, solver: str = "CLARABEL", fallback: str | None = 
             continue
         attempts.append(f"{name}: {problem.status}")
         if problem.status in SOLVED or problem.status in ("infeasible", "infeasible_inaccurate"):
-            return SolveInfo(problem.status, name, time.perf_counter() - t0, tuple(attempts))
+            return SolveInfo(problem.status, name, time.perf_counter() - t0, tuple(attempts), problem_stats(problem))
     return SolveInfo(problem.status or "solver_error", attempts[-1].split(":")[0], time.perf_counter() - t0, tuple(attempts))
 
 
@@ -177,6 +195,7 @@ class SynthesisResult:
     solve_time_s: float
     checks: dict
     message: str = ""
+    problem: dict = field(default_factory=dict)  # problem_stats() of the final solve
 
     def report(self) -> dict:
         """The report JSON (issue keys: method, status, alpha, gamma, ...)."""
@@ -192,6 +211,7 @@ class SynthesisResult:
             "solve_time_s": self.solve_time_s,
             "controller": {k: np.asarray(v).tolist() for k, v in self.controller.items()},
             "checks": self.checks,
+            "problem": self.problem,
         }
 
 
@@ -201,4 +221,5 @@ def failed(method: str, status: str, info: SolveInfo | None, message: str, n_sub
         method=method, status=status, controller={}, alpha=(None,) * n_sub, gamma=(None,) * n_sub,
         closed_loop_eigenvalues=[], iterations=1, solver=info.solver if info else "",
         solve_time_s=info.solve_time_s if info else 0.0, checks={}, message=message,
+        problem=info.stats if info else {},
     )

@@ -151,4 +151,5 @@ def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, i
         method=METHOD, status="optimal", controller=ctrl, alpha=alpha,
         gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
+        problem=info.stats,
     )

@@ -159,7 +159,7 @@ def _recover_observer(A, C, val, partition: Partition) -> dict:
 
 def _combined_controller(A, B, C, K, obs, partition: Partition) -> dict:
     """The output-feedback controller y -> u, states (xhat, xobv) per subsystem, stacked."""
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    m, p = B.shape[1], C.shape[0]
     blocks = []
     for st, ins, ou in zip(partition.states, partition.inputs, partition.outputs):
         s = np.ix_(st, st)
@@ -245,5 +245,6 @@ def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nomina
         method=METHOD, status="optimal", controller=controller, alpha=alpha,
         gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
+        problem=info.stats,
     )
 

@@ -52,8 +52,6 @@ def check_shapes(A, B, G, H, partition: Partition, C=None) -> None:
 def robustness_lmi(AclY, Y, G, H, gammas):
     """The 2a/2b-style block matrix for a given ``Acl Y`` (cvxpy or numpy)."""
     q = G.shape[1]
-    n = Y.shape[0]
-    lib = cp if isinstance(AclY, cp.Expression) else None
     rows = [[AclY + AclY.T, G] + [Y @ h.T for h in H]]
     rows.append([G.T, -np.eye(q)] + [np.zeros((q, h.shape[0])) for h in H])
     for i, h in enumerate(H):
@@ -61,8 +59,7 @@ def robustness_lmi(AclY, Y, G, H, gammas):
         for j, hj in enumerate(H):
             row.append(-gammas[i] * np.eye(h.shape[0]) if i == j else np.zeros((h.shape[0], hj.shape[0])))
         rows.append(row)
-    del n
-    return cp.bmat(rows) if lib else np.block(rows)
+    return cp.bmat(rows) if isinstance(AclY, cp.Expression) else np.block(rows)
 
 
 def static_state_feedback(
@@ -144,6 +141,7 @@ def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info) -> Synt
         method=METHOD, status="optimal", controller={"K": K}, alpha=alpha,
         gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
+        problem=info.stats,
     )
 
 
