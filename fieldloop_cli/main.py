@@ -106,6 +106,34 @@ def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None
     click.echo(f"wrote {out_dir / 'cycles.csv'}" + ("" if no_plot else f" and {out_dir / 'hil.png'}"))
 
 
+@cli.command()
+@click.argument("coeff_files", nargs=-1, required=True, type=click.Path(dir_okay=False, exists=True, path_type=Path))
+@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True)
+@click.option("--load-step", "load_step_kpph", type=float, default=30.0, show_default=True)
+@click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True)
+def compare(coeff_files, minutes, load_step_kpph, load_step_minute) -> None:
+    """Run the main job for each coefficient file; print a Markdown table per loop (IAE, max |e|)."""
+    from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+
+    db = load_database()
+    config = HilConfig(minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute)
+    rows = []
+    for k, path in enumerate(coeff_files):
+        try:
+            coeffs = load_coefficients(path, db=db)
+        except CoefficientError as exc:
+            raise click.ClickException(f"{path}: {exc}") from exc
+        report, _ = run_hil(coeffs, db, BusConfig("virtual", f"compare-{k}"), config)
+        rows.append((path.name, coeffs.metadata.get("method", "?"), report))
+    loops = [loop.name for loop in rows[0][2].loops]
+    head = "| file | method | " + " | ".join(f"{n} IAE | {n} max abs e" for n in loops) + " | fallback cycles |"
+    click.echo(head)
+    click.echo("|" + "---|" * (3 + 2 * len(loops)))
+    for name, method, report in rows:
+        cells = " | ".join(f"{l.iae:.4g} | {l.max_abs_error:.4g}" for l in report.loops)
+        click.echo(f"| {name} | {method} | {cells} | {report.fallback_cycles} |")
+
+
 @cli.group()
 def design() -> None:
     """Offline design tools that emit coefficient files."""
@@ -143,6 +171,32 @@ def design_pid(plant, loops, Ts, output) -> None:
     checks = document["metadata"]["design"]["checks"]
     click.echo(f"wrote {output} (sha256 {digest[:16]}...); closed-loop spectral radius "
                f"{checks['closed_loop_spectral_radius']:.6f} on the linearized plant")
+
+
+@design.command("thesis")
+@click.option("--controller", type=click.Choice(["ch3-overlapping"]), default="ch3-overlapping", show_default=True,
+              help="The thesis's continuous partial-overlapping controller for the boiler (digest 3c).")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True)
+@click.option("--discretize", "discretization", default="zoh", show_default=True, metavar="zoh|tustin|tustin-prewarp:W")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def design_thesis(controller, Ts, discretization, output) -> None:
+    """A controller printed in the thesis, discretized into a coefficient file (for comparison runs)."""
+    from design.boiler_io import boiler_fields
+    from design.boiler_thesis import ch3_partial_overlapping
+    from design.lti_emit import EmitError, lti_document
+    from protocol.coefficients import dump_coefficients
+    from simplant.boiler_header import BoilerHeader
+
+    try:
+        document = lti_document(
+            ch3_partial_overlapping(), Ts, discretization, boiler_fields(BoilerHeader(), Ts),
+            plant="boiler_header", design_method="thesis-ch3-partial-overlapping",
+            design={"source": "seed digest 3c, thesis chapter 3", "convention": "u = K(s) (y - y0)"},
+        )
+    except (EmitError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    digest = dump_coefficients(document, output)
+    click.echo(f"wrote {output} (sha256 {digest[:16]}...), {discretization} at Ts = {Ts:g} s")
 
 
 def _register_design_lmi() -> None:
