@@ -95,3 +95,21 @@ def test_the_hash_is_rfc8785_so_number_spelling_does_not_matter(tmp_path):
     f = tmp_path / "respelled.json"
     f.write_text(text)
     assert load_coefficients(f, db=DB).sha256 == doc["sha256"]
+
+
+def test_the_thesis_printed_k22_declared_stable_is_rejected(tmp_path):
+    # Digest 3c: K22 = [0.0003238, -0.0009514, 0.0009314, -0.0003039] / [1, -2.97, 2.941, -0.9708]
+    # at Ts = 6 s; four-digit rounding puts its poles at |z| = 1.018.
+    from scipy.signal import tf2ss
+
+    A22, B22, C22, D22 = tf2ss([0.0003238, -0.0009514, 0.0009314, -0.0003039], [1, -2.97, 2.941, -0.9708])
+    doc = _baseline()
+    n = 3
+    # Loop 2 (firing <- header pressure) gets K22; loops 1 and 3 keep a pure gain.
+    A = A22.tolist()
+    B = [[0.0, float(B22[i, 0]), 0.0] for i in range(n)]
+    C = [[0.0] * n, [float(v) for v in C22[0]], [0.0] * n]
+    D = [[60.0, 0, 0], [0, float(D22[0, 0]), 0], [0, 0, 0.012]]
+    doc["controller"] = {"A": A, "B": B, "C": C, "D": D, "Kaw": [[0.0] * 3 for _ in range(n)], "declared_stable": True}
+    error = _rejected(tmp_path, doc, "$.controller.A", "spectral radius")
+    assert "1.018" in str(error)
