@@ -43,8 +43,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import math
-import os
-import platform
 import sys
 import time
 import warnings
@@ -52,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.machine import machine as _machine
 from design.lmi.common import NominalPlant, Partition, SynthesisError
 from design.lmi.dof import dynamic_output_feedback
 from design.lmi.regions import PoleRegion
@@ -159,26 +158,7 @@ def add_growth(rows: list[dict]) -> list[dict]:
 
 
 def machine() -> dict:
-    """CPU model and core counts (Linux /proc/cpuinfo when present), and the software."""
-    model, physical = None, set()
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            phys_id = None
-            for line in fh:
-                key, _, value = line.partition(":")
-                key, value = key.strip(), value.strip()
-                if key == "model name" and model is None:
-                    model = value
-                elif key == "physical id":
-                    phys_id = value
-                elif key == "core id":
-                    physical.add((phys_id, value))
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = os.cpu_count()
+    """bench.machine's description plus the solver versions this benchmark depends on."""
     import cvxpy
 
     try:
@@ -187,14 +167,10 @@ def machine() -> dict:
         clarabel_version = getattr(clarabel, "__version__", "?")
     except ImportError:
         clarabel_version = "not installed"
-    return {
-        "cpu": model or platform.processor() or "unknown",
-        "logical_cpus": os.cpu_count(),
-        "physical_cores": len(physical) or None,
-        "usable_cpus": usable,
-        "software": (f"Python {platform.python_version()}, numpy {np.__version__}, cvxpy {cvxpy.__version__}, "
-                     f"clarabel {clarabel_version}"),
-    }
+    info = _machine()
+    info["software"] = (f"Python {info['python']}, numpy {info['numpy']}, cvxpy {cvxpy.__version__}, "
+                        f"clarabel {clarabel_version}")
+    return info
 
 
 def _f(x, fmt):

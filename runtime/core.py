@@ -18,6 +18,14 @@ from runtime.limits import OutputLimiter
 from runtime.lti import LtiKernel
 from runtime.modes import Fault, LoopMode
 
+# Plain ints and a weight vector: numpy converts an IntEnum/IntFlag scalar several times more
+# slowly than an int, and one small matrix product replaces four masked bitwise ORs.
+_AUTO, _FALLBACK = int(LoopMode.AUTO), int(LoopMode.FALLBACK)
+_FAULT_WEIGHTS = np.array(
+    [int(Fault.SENSOR_TIMEOUT), int(Fault.INTEGRITY), int(Fault.OUT_OF_RANGE), int(Fault.NUMERICAL)],
+    dtype=np.uint8,
+)
+
 
 def input_dependency(coeffs: CoefficientSet) -> np.ndarray:
     """Boolean m x p matrix: output j depends on input i (through D or through the states)."""
@@ -57,9 +65,13 @@ class LoopCore:
         self._nonfinite = np.zeros(m, dtype=bool)
         self._bad_in = np.zeros(p, dtype=bool)
         self._bad_y = np.zeros(p, dtype=bool)
-        self._dep_hit = np.zeros((m, p), dtype=bool)
-        self._flag = np.zeros(m, dtype=bool)
         self._poisoned = np.zeros(m, dtype=bool)
+        # Fault flags per input (timeout, integrity, out of range) and per output (those three
+        # through the dependency matrix, then numerical), combined by one product per cycle.
+        self._in_flags = np.zeros((p, 3), dtype=bool)
+        self._out_flags = np.zeros((m, 4), dtype=bool)
+        self._out_flags_u8 = self._out_flags.view(np.uint8)
+        self._faults_u8 = np.zeros(m, dtype=np.uint8)
 
     def update(
         self, y: np.ndarray, valid: np.ndarray, integrity_error: np.ndarray, timeout: np.ndarray
@@ -81,8 +93,11 @@ class LoopCore:
         # Overflow or NaN is detected below and handled as a NUMERICAL fault; numpy must not
         # turn it into a warning (or, under -W error, an exception) inside the loop.
         with np.errstate(over="ignore", invalid="ignore"):
-            u_raw = self.kernel.step(self._e)
-            self.limiter.apply(u_raw, self.u, out=self._u_next)
+            return self._control(timeout, integrity_error)
+
+    def _control(self, timeout: np.ndarray, integrity_error: np.ndarray) -> np.ndarray:
+        u_raw = self.kernel.step(self._e)
+        self.limiter.apply(u_raw, self.u, out=self._u_next)
         # A loop holds when an input it depends on is invalid or its output is not finite.
         self._any_dependency(self._bad_in, self._held)
         np.isfinite(u_raw, out=self._nonfinite)
@@ -98,25 +113,23 @@ class LoopCore:
             np.rint(self._u_next, out=self._u_next)
             np.multiply(self._u_next, self._quantum, out=self._u_next)
             np.add(self._u_next, self._offset, out=self._u_next)
-        with np.errstate(over="ignore", invalid="ignore"):
-            self.kernel.commit(self._u_next)
+        self.kernel.commit(self._u_next)
         self.u[:] = self._u_next
         self._update_status(timeout, integrity_error)
         return self.u
 
     def _any_dependency(self, per_input: np.ndarray, out: np.ndarray) -> None:
-        """out[j] = any input i with dep[j, i] and per_input[i]."""
-        np.logical_and(self._dep, per_input, out=self._dep_hit)
-        np.any(self._dep_hit, axis=1, out=out)
+        """out[j] = any input i with dep[j, i] and per_input[i] (a boolean matrix product)."""
+        np.matmul(self._dep, per_input, out=out)
 
     def _update_status(self, timeout: np.ndarray, integrity_error: np.ndarray) -> None:
-        self.modes.fill(LoopMode.AUTO)
-        np.copyto(self.modes, LoopMode.FALLBACK, where=self._held)
-        self.faults.fill(0)
-        self._any_dependency(timeout, self._flag)
-        np.bitwise_or(self.faults, Fault.SENSOR_TIMEOUT, out=self.faults, where=self._flag)
-        self._any_dependency(integrity_error, self._flag)
-        np.bitwise_or(self.faults, Fault.INTEGRITY, out=self.faults, where=self._flag)
-        self._any_dependency(self._bad_y, self._flag)
-        np.bitwise_or(self.faults, Fault.OUT_OF_RANGE, out=self.faults, where=self._flag)
-        np.bitwise_or(self.faults, Fault.NUMERICAL, out=self.faults, where=self._nonfinite)
+        self.modes.fill(_AUTO)
+        np.copyto(self.modes, _FALLBACK, where=self._held)
+        flags = self._in_flags
+        np.copyto(flags[:, 0], timeout)
+        np.copyto(flags[:, 1], integrity_error)
+        np.copyto(flags[:, 2], self._bad_y)
+        np.matmul(self._dep, flags, out=self._out_flags[:, :3])
+        np.copyto(self._out_flags[:, 3], self._nonfinite)
+        np.matmul(self._out_flags_u8, _FAULT_WEIGHTS, out=self._faults_u8)
+        np.copyto(self.faults, self._faults_u8)

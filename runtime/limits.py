@@ -20,6 +20,10 @@ class OutputLimiter:
     def apply(self, u_raw: np.ndarray, u_prev: np.ndarray, out: np.ndarray) -> np.ndarray:
         np.subtract(u_prev, self._du_max, out=self._lo)
         np.add(u_prev, self._du_max, out=self._hi)
-        np.clip(u_raw, self._lo, self._hi, out=out)
-        np.clip(out, self._u_min, self._u_max, out=out)
+        # np.clip's Python wrapper costs more than the ufuncs it stands for; same result (NaN
+        # stays NaN) since lo <= hi and u_min < u_max.
+        np.maximum(u_raw, self._lo, out=out)
+        np.minimum(out, self._hi, out=out)
+        np.maximum(out, self._u_min, out=out)
+        np.minimum(out, self._u_max, out=out)
         return out

@@ -7,6 +7,8 @@ the runtime has clamped the output. Nothing is allocated after construction.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from protocol.coefficients import CoefficientSet
@@ -28,6 +30,7 @@ class LtiKernel:
         self._corr = np.zeros(n)
         self._delta = np.zeros(m)
         self._finite = np.zeros(m, dtype=bool)
+        self._not_finite = np.zeros(m, dtype=bool)
         self._state_ok = np.zeros(n, dtype=bool)
         # Which outputs each state feeds (C column pattern), to isolate a numerical fault.
         self._state_feeds = np.abs(c.C.T) > 0  # n x m
@@ -63,7 +66,8 @@ class LtiKernel:
             return
         np.subtract(u_applied, self._u_raw, out=self._delta)
         np.isfinite(self._delta, out=self._finite)
-        np.copyto(self._delta, 0.0, where=~self._finite)
+        np.logical_not(self._finite, out=self._not_finite)
+        np.copyto(self._delta, 0.0, where=self._not_finite)
         np.dot(self._Kaw, self._delta, out=self._corr)
         np.add(self._w[:n], self._corr, out=self._z[:n])
 
@@ -77,6 +81,8 @@ class LtiKernel:
         poisoned_outputs.fill(False)
         if n == 0:
             return False
+        if math.isfinite(sum(self._z[:n].tolist())):
+            return False  # a finite sum means every state is finite (one C-level pass)
         np.isfinite(self._z[:n], out=self._state_ok)
         if self._state_ok.all():
             return False

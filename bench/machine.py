@@ -1,0 +1,75 @@
+"""What every benchmark report starts with: the machine, the software, the command, the date."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+import scipy
+
+def machine() -> dict:
+    """CPU model, core counts, software versions and OPENBLAS_CORETYPE (as set, or unset)."""
+    model, physical = None, set()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            phys_id = None
+            for line in fh:
+                key, _, value = line.partition(":")
+                key, value = key.strip(), value.strip()
+                if key == "model name" and model is None:
+                    model = value
+                elif key == "physical id":
+                    phys_id = value
+                elif key == "core id":
+                    physical.add((phys_id, value))
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return {
+        "cpu": model or platform.processor() or "unknown",
+        "logical_cpus": os.cpu_count(),
+        "physical_cores": len(physical) or None,
+        "usable_cpus": usable,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE"),
+    }
+
+
+def header_lines(title: str, command: str, extra_software: str = "") -> list[str]:
+    """The lines every bench report starts with: what, how, when, where."""
+    info = machine()
+    cores = f"{info['physical_cores']} physical core(s), " if info["physical_cores"] else ""
+    coretype = info["openblas_coretype"]
+    software = f"Python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}"
+    if extra_software:
+        software += ", " + extra_software
+    return [
+        title,
+        f"command: {command}",
+        f"date: {_dt.datetime.now().astimezone().isoformat(timespec='seconds')}",
+        f"machine: {info['cpu']}, {cores}{info['logical_cpus']} logical CPU(s) ({info['usable_cpus']} usable)",
+        f"software: {software}",
+        f"OPENBLAS_CORETYPE: {coretype if coretype is not None else '(unset)'}",
+    ]
+
+
+def warm_up(seconds: float) -> None:
+    """Busy-wait so the first timed row does not pay for an idle vCPU's wake-up and clock ramp."""
+    end = time.perf_counter() + seconds
+    x = 0
+    while time.perf_counter() < end:
+        x += 1
+
+
+def command_line(module: str, argv: list[str] | None) -> str:
+    args = sys.argv[1:] if argv is None else list(argv)
+    return " ".join([f"python -m {module}"] + args)
