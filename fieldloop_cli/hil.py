@@ -129,7 +129,7 @@ def _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config) -> RunStat
     offset = 0.5 * coeffs.Ts
     horizon = n_cycles * coeffs.Ts
     thread = threading.Thread(
-        target=_plant_wall_loop, args=(plant, plant_clock, coeffs.Ts, offset, horizon, stop),
+        target=plant_wall_loop, args=(plant, plant_clock, coeffs.Ts, offset, horizon, stop),
         name="plant", daemon=True,
     )
     plant.advance_to(0.0)
@@ -141,7 +141,7 @@ def _run_wall(coeffs, plant, core, io, log, policy, n_cycles, config) -> RunStat
         thread.join()
 
 
-def _plant_wall_loop(plant, clock: WallClock, period, offset, horizon, stop: threading.Event) -> None:
+def plant_wall_loop(plant, clock: WallClock, period, offset, horizon, stop: threading.Event) -> None:
     """The plant's own free-running loop; waits on ``stop`` so a shutdown never hangs."""
     k = 1
     while k * period - offset <= horizon:

@@ -199,13 +199,15 @@ def design_thesis(controller, Ts, discretization, output) -> None:
     click.echo(f"wrote {output} (sha256 {digest[:16]}...), {discretization} at Ts = {Ts:g} s")
 
 
-def _register_design_lmi() -> None:
+def _register_subcommands() -> None:
     from fieldloop_cli.design_lmi import design_lmi
+    from fieldloop_cli.drill import drill
 
     design.add_command(design_lmi)
+    cli.add_command(drill)
 
 
-_register_design_lmi()
+_register_subcommands()
 
 
 def main() -> None:  # pragma: no cover - console entry for `python -m`

@@ -12,6 +12,7 @@ Virtual and wall time run this same code; only the :class:`~runtime.clock.Clock`
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import gc
 import math
@@ -23,6 +24,7 @@ import numpy as np
 from runtime.can_io import CanIO
 from runtime.clock import Clock
 from runtime.core import LoopCore
+from runtime.realtime import timer_slack
 from runtime.record import CycleLog
 
 
@@ -76,6 +78,11 @@ class Executor:
             gc.disable()
         overruns = skipped = 0
         late_once = False
+        settings = contextlib.ExitStack()
+        if not self.clock.virtual:
+            # 1 ns timer slack for this thread: halves the median wake-up lateness of a normal
+            # (SCHED_OTHER) thread here, at no cost (BENCHMARKS.md, timer floor).
+            settings.enter_context(timer_slack(1))
         wall0 = time.perf_counter()
         self.clock.start()
         k = 0
@@ -100,6 +107,7 @@ class Executor:
                     late_once = False
                 k = next_k
         finally:
+            settings.close()
             if self.disable_gc and gc_was_enabled:
                 gc.enable()
         wall = time.perf_counter() - wall0

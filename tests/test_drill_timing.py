@@ -1,0 +1,206 @@
+"""The timing drill and its helpers: behaviour only, never how fast (CI machines are noisy)."""
+
+from __future__ import annotations
+
+import gc
+import io
+import json
+import os
+import shutil
+
+import pytest
+from click.testing import CliRunner
+
+from fieldloop_cli.drill import PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS, drill
+from runtime import realtime as rt
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SETTINGS = ("pm_qos", "scheduler", "affinity", "timer_slack", "gc")
+
+
+def _drill(tmp_path, *args):
+    result = CliRunner().invoke(drill, ["timing", "--quick", "--rate", "200", "--out", str(tmp_path), "--json", *args])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def _check_report(report, tmp_path):
+    assert set(REPORT_KEYS) <= set(report)
+    assert report["format"] == REPORT_FORMAT
+    assert report["cycles_planned"] == QUICK_CYCLES
+    assert 0 < report["cycles"] <= QUICK_CYCLES
+    assert set(report["lateness_us"]) == set(PERCENTILE_KEYS)
+    L = report["lateness_us"]
+    assert 0 <= L["min"] <= L["p50"] <= L["p99"] <= L["p99_9"] <= L["max"]
+    for key in ("compute_us", "io_us", "cycle_us"):
+        assert set(report[key]) == {"p50", "p99", "max"}
+        assert 0 < report[key]["p50"] <= report[key]["max"]
+    op = report["overrun_policy"]
+    assert {"policy", "overruns", "ran_late", "skipped_after", "skipped_deadlines"} <= set(op)
+    assert op["ran_late"] + op["skipped_after"] <= op["overruns"]
+    for name in SETTINGS:
+        assert {"requested", "granted", "value", "detail"} <= set(report["realtime"][name])
+    assert isinstance(report["realtime"]["refusals"], list)
+    assert report["runtime"]["frames_tx"] > 0 and report["runtime"]["frames_rx"] > 0
+    assert report["runtime"]["plant_errors"] == []
+    assert len(report["runtime"]["gc_collections"]) == 3
+    assert {"busy_pct", "own_pct", "load_pct", "other_pct", "steal_pct"} <= set(report["machine"])
+    assert {"cpu_model", "cpus", "kernel", "python"} <= set(report["machine"])
+    # The written report is the printed one; the PNG and the CSV exist.
+    assert json.loads((tmp_path / "drill.json").read_text()) == report
+    assert (tmp_path / "lateness.png").read_bytes()[:8] == PNG_MAGIC
+    assert (tmp_path / "cycles.csv").read_text().count("\n") == report["cycles"] + 1
+
+
+def test_quick_drill_reports_the_documented_keys_and_writes_the_histogram(tmp_path):
+    report = _drill(tmp_path)
+    _check_report(report, tmp_path)
+    assert report["rate_hz"] == 200 and report["spin_us"] == 0 and report["gc_in_loop"] is False
+    assert report["realtime"]["gc"]["granted"] is True  # the runtime's default in wall time
+    for name in ("pm_qos", "scheduler", "affinity", "timer_slack"):
+        assert report["realtime"][name]["requested"] is None
+    assert report["load"]["enabled"] is False
+
+
+def test_privileged_settings_are_granted_or_reported_never_fatal(tmp_path):
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    report = _drill(tmp_path, "--spin", "0.0002", "--fifo", "80", "--pm-qos", "--affinity", str(cpu),
+                    "--timer-slack", "1", "--load", "--overrun", "late")
+    _check_report(report, tmp_path)
+    for name in ("pm_qos", "scheduler", "affinity", "timer_slack"):
+        o = report["realtime"][name]
+        assert o["requested"] is not None
+        assert o["granted"] or any(line.startswith(name) for line in report["realtime"]["refusals"])
+    assert report["overrun_policy"]["policy"] == "late"
+    assert report["load"]["enabled"] is True and report["load"]["cpu"] is not None
+    # The settings do not outlive the drill (it ran in this process).
+    assert rt.current_scheduler()[0] != "SCHED_FIFO"
+    assert gc.isenabled()
+
+
+def test_bench_option_is_not_accepted_yet_and_the_help_says_so():
+    runner = CliRunner()
+    assert "multi-process" in runner.invoke(drill, ["timing", "--help"]).output
+    result = runner.invoke(drill, ["timing", "--bench", "bench.toml"])
+    assert result.exit_code != 0 and "--bench" in result.output
+
+
+# --- runtime.realtime: every helper restores what it changed ----------------------------------
+
+
+def test_sched_fifo_restores_the_policy_or_reports_the_refusal():
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    with rt.sched_fifo(10) as outcome:
+        if outcome.granted:
+            assert rt.current_scheduler() == ("SCHED_FIFO", 10)
+        else:
+            assert outcome.refused and "refused" in outcome.detail
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    assert rt.current_scheduler()[0] == "SCHED_OTHER"
+
+
+def test_sched_fifo_restores_after_an_exception_in_the_loop():
+    with pytest.raises(ZeroDivisionError):
+        with rt.sched_fifo(10):
+            1 / 0
+    assert rt.current_scheduler()[0] == "SCHED_OTHER"
+
+
+def test_a_permission_error_is_reported_not_raised(monkeypatch):
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(rt.os, "sched_setscheduler", refuse)
+    with rt.sched_fifo(80) as outcome:
+        assert outcome.refused and "Operation not permitted" in outcome.detail
+        assert outcome.value == "SCHED_OTHER 0"
+
+
+def test_out_of_range_priority_is_refused():
+    with rt.sched_fifo(1000) as outcome:
+        assert outcome.refused and "outside" in outcome.detail
+
+
+def test_affinity_is_restored():
+    before = os.sched_getaffinity(0)
+    cpu = sorted(before)[-1]
+    with rt.cpu_affinity([cpu]) as outcome:
+        assert outcome.granted and os.sched_getaffinity(0) == {cpu}
+    assert os.sched_getaffinity(0) == before
+
+
+def test_timer_slack_is_restored():
+    before = rt.read_timer_slack_ns()
+    if before is None:
+        pytest.skip("no prctl on this platform")
+    with rt.timer_slack(1234) as outcome:
+        assert outcome.granted and rt.read_timer_slack_ns() == 1234
+    assert rt.read_timer_slack_ns() == before
+
+
+def test_gc_is_collected_disabled_and_re_enabled():
+    assert gc.isenabled()
+    with rt.gc_paused() as outcome:
+        assert outcome.granted and not gc.isenabled()
+        assert "collected" in outcome.detail
+    assert gc.isenabled()
+
+
+def test_pm_qos_request_is_withdrawn_on_exit():
+    before = rt.read_pm_qos_us()
+    with rt.pm_qos(0) as outcome:
+        if outcome.granted:
+            assert rt.read_pm_qos_us() == 0
+        else:
+            assert outcome.refused and outcome.detail
+    assert rt.read_pm_qos_us() == before
+
+
+def test_pm_qos_without_the_device_is_reported(tmp_path):
+    with rt.pm_qos(0, path=str(tmp_path / "no-such-device")) as outcome:
+        assert outcome.refused and "cannot open" in outcome.detail
+
+
+def test_realtime_applies_and_restores_everything():
+    before = (rt.current_scheduler(), os.sched_getaffinity(0), rt.read_timer_slack_ns(), gc.isenabled(),
+              rt.read_pm_qos_us())
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    settings = rt.RealtimeSettings(pm_qos_us=0, fifo_priority=5, affinity=(cpu,), timer_slack_ns=1000,
+                                   gc_disable=True)
+    with rt.realtime(settings) as report:
+        assert [o.name for o in report.outcomes] == list(SETTINGS)
+        assert all(o.requested is not None for o in report.outcomes)
+        assert all(o.granted or o.detail for o in report.outcomes)
+        assert set(report.as_dict()) == set(SETTINGS)
+        assert not gc.isenabled()
+    after = (rt.current_scheduler(), os.sched_getaffinity(0), rt.read_timer_slack_ns(), gc.isenabled(),
+             rt.read_pm_qos_us())
+    assert after == before
+
+
+def test_nothing_requested_changes_nothing():
+    with rt.realtime(rt.RealtimeSettings()) as report:
+        assert all(o.requested is None and not o.refused for o in report.outcomes)
+        assert report.refusals == []
+        assert gc.isenabled()
+
+
+# --- the benchmark, quick mode: it runs, not how fast -------------------------------------------
+
+
+@pytest.mark.skipif(not (shutil.which("cyclictest") or shutil.which("gcc")), reason="no cyclictest and no gcc")
+def test_timer_floor_quick_runs_with_the_c_loop_when_asked():
+    from bench.timer_floor import main
+
+    if not shutil.which("gcc"):
+        pytest.skip("no gcc for the C loop")
+    out = io.StringIO()
+    result = main(["--quick", "--cycles", "50", "--rate", "200", "--floor", "c", "--rows", "plain,+ final spin"],
+                  out=out)
+    names = [r["name"] for r in result["rows"]]
+    assert "floor, plain" in names and "plain" in names and "+ final spin" in names
+    for r in result["rows"]:
+        assert r["cycles"] > 0 and r["p50_us"] <= r["p99_us"] <= r["max_us"]
+        assert r["tool"] in ("c", "drill")
+    text = out.getvalue()
+    assert "| plain | drill |" in text and "noisy" in text and "machine:" in text
