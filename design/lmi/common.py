@@ -84,6 +84,26 @@ def _scatter(blocks, row_groups, col_groups, rows, cols):
     return total
 
 
+def active_bounds(H) -> tuple[tuple[int, ...], tuple[np.ndarray, ...]]:
+    """The subsystems whose bound H_i is not identically zero, and those H_i.
+
+    A zero H_i means no interconnection reaches subsystem i: its gamma_i would be pushed to
+    zero (alpha_i unbounded) and leave the problem without a minimizer, so it is left out and
+    its alpha reported as None.
+    """
+    active = tuple(i for i, h in enumerate(H) if np.any(np.asarray(h) != 0))
+    return active, tuple(np.asarray(H[i], float) for i in active)
+
+
+def per_subsystem(gammas, active, count) -> tuple[tuple, tuple]:
+    """(alpha, gamma) per subsystem from the active bounds' gammas; None where unbounded."""
+    alpha, gamma = [None] * count, [None] * count
+    for i, g in zip(active, gammas):
+        gamma[i] = g
+        alpha[i] = 1.0 / np.sqrt(g) if g > 0 else None
+    return tuple(alpha), tuple(gamma)
+
+
 def sym(x):
     return (x + x.T) / 2
 

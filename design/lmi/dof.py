@@ -28,7 +28,8 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisResult, block_matrix, block_symmetric,
+    EPS, SOLVED, active_bounds, per_subsystem,
+    NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisResult, block_matrix, block_symmetric,
     eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -64,10 +65,11 @@ def dynamic_output_feedback(
     A, B, C = (np.asarray(M, float) for M in (A, B, C))
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     G = np.eye(n) if G is None else np.asarray(G, float)
-    H = tuple(np.asarray(h, float) for h in H)
+    H_given = tuple(np.asarray(h, float) for h in H)
     partition = partition or Partition.single(n, m, p)
-    check_shapes(A, B, G, H, partition, C=C)
+    check_shapes(A, B, G, H_given, partition, C=C)
     partition.validate(n, m, p)
+    active, H = active_bounds(H_given)
 
     st, ins, outs = partition.states, partition.inputs, partition.outputs
     v = {}
@@ -91,7 +93,7 @@ def dynamic_output_feedback(
     val["X"], val["Y"] = sym(val["X"]), sym(val["Y"])
     gammas = [float(g) for g in gamma.value] if H else []
     ctrl, NM = recover(A, B, C, val, partition)
-    return _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info)
+    return _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info, active)
 
 
 def recover(A, B, C, val, partition: Partition):
@@ -116,7 +118,7 @@ def recover(A, B, C, val, partition: Partition):
     return {"Ak": Ak, "Bk": Bk, "Ck": Ck, "Dk": Dk}, (N, M)
 
 
-def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info) -> SynthesisResult:
+def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info, active) -> SynthesisResult:
     N, M = NM
     X, Y = val["X"], val["Y"]
     Acl = closed_loop_matrix(A, B, C, ctrl)
@@ -146,10 +148,10 @@ def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, i
                         f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
-    alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count
+    alpha, gamma_out = per_subsystem(gammas, active, partition.count)
     return SynthesisResult(
         method=METHOD, status="optimal", controller=ctrl, alpha=alpha,
-        gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
+        gamma=gamma_out, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
         problem=info.stats,
     )

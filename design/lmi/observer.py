@@ -36,7 +36,8 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisError, SynthesisResult, block_matrix,
+    EPS, SOLVED, active_bounds, per_subsystem,
+    NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisError, SynthesisResult, block_matrix,
     block_symmetric, eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -78,10 +79,11 @@ def observer_based(
     A, B, C = (np.asarray(M, float) for M in (A, B, C))
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     G = np.eye(n) if G is None else np.asarray(G, float)
-    H = tuple(np.asarray(h, float) for h in H)
+    H_given = tuple(np.asarray(h, float) for h in H)
     partition = partition or Partition.single(n, m, p)
-    check_shapes(A, B, G, H, partition, C=C)
+    check_shapes(A, B, G, H_given, partition, C=C)
     partition.validate(n, m, p)
+    active, H = active_bounds(H_given)
     _require_decoupled(A, B, C, partition)
 
     st, ins, outs = partition.states, partition.inputs, partition.outputs
@@ -114,7 +116,7 @@ def observer_based(
     K = val["L"] @ np.linalg.inv(val["R1"])
     obs = _recover_observer(A, C, val, partition)
     ctrl = _combined_controller(A, B, C, K, obs, partition)
-    return _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info)
+    return _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info, active)
 
 
 def _require_decoupled(A, B, C, partition: Partition) -> None:
@@ -191,7 +193,7 @@ def _region_blocks(n, controller_region, observer_region):
     return [(n, c), (2 * n, o)]
 
 
-def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info) -> SynthesisResult:
+def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nominal, info, active) -> SynthesisResult:
     n = A.shape[0]
     # Independent check 1: the closed loop of the plant with the recovered output-feedback
     # controller, built from scratch (states x, xk).
@@ -239,11 +241,11 @@ def _checked(A, B, C, G, H, K, obs, ctrl, val, gammas, blocks, partition, nomina
                         f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
-    alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count
+    alpha, gamma_out = per_subsystem(gammas, active, partition.count)
     controller = {"K": K, **{k: obs[k] for k in ("Aobv", "Bobv", "Cobv", "Dobv")}, **ctrl}
     return SynthesisResult(
         method=METHOD, status="optimal", controller=controller, alpha=alpha,
-        gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
+        gamma=gamma_out, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
         problem=info.stats,
     )

@@ -19,7 +19,8 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
+    EPS, SOLVED, active_bounds, per_subsystem,
+    NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
     block_symmetric, eig_pairs, failed, max_eig_sym, solve, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
@@ -75,10 +76,11 @@ def static_state_feedback(
     A, B = np.asarray(A, float), np.asarray(B, float)
     n, m = A.shape[0], B.shape[1]
     G = np.eye(n) if G is None else np.asarray(G, float)
-    H = tuple(np.asarray(h, float) for h in H)
+    H_given = tuple(np.asarray(h, float) for h in H)
     partition = partition or Partition.single(n, m, 0)
-    check_shapes(A, B, G, H, partition)
+    check_shapes(A, B, G, H_given, partition)
     partition.validate(n, m, len([i for g in partition.outputs for i in g]))
+    active, H = active_bounds(H_given)
 
     Y, _ = block_symmetric(partition.states, n, "Y")
     L, _ = block_matrix(partition.inputs, partition.states, m, n, "L")
@@ -100,10 +102,10 @@ def static_state_feedback(
     K = Lv @ np.linalg.inv(Yv)
     K[np.abs(K) < 1e-12 * max(1.0, np.abs(K).max())] = 0.0
     gammas = [float(g) for g in gamma.value] if H else []
-    return _checked(A, B, G, H, K, Yv, gammas, region, partition, nominal, info)
+    return _checked(A, B, G, H, K, Yv, gammas, region, partition, nominal, info, active)
 
 
-def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info) -> SynthesisResult:
+def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info, active) -> SynthesisResult:
     """Independent checks in numpy; a failing check raises SynthesisCheckError."""
     Acl = A + B @ K
     eig = np.linalg.eigvals(Acl)
@@ -136,10 +138,10 @@ def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info) -> Synt
                         f"real part {checks['nominal_closed_loop_max_real']:.3g}")
     if problems:
         raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
-    alpha = tuple(1.0 / np.sqrt(g) if g > 0 else None for g in gammas) or (None,) * partition.count
+    alpha, gamma_out = per_subsystem(gammas, active, partition.count)
     return SynthesisResult(
         method=METHOD, status="optimal", controller={"K": K}, alpha=alpha,
-        gamma=tuple(gammas) or (None,) * partition.count, closed_loop_eigenvalues=eig_pairs(Acl),
+        gamma=gamma_out, closed_loop_eigenvalues=eig_pairs(Acl),
         iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
         problem=info.stats,
     )

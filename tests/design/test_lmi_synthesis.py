@@ -116,3 +116,14 @@ def test_a_partition_that_misses_a_state_is_refused():
 def test_observer_design_refuses_a_coupled_A():
     with pytest.raises(SynthesisError, match="^A:"):
         observer_based(A_NOMINAL, B, C, G, H, PART)
+
+
+def test_a_subsystem_no_interconnection_reaches_reports_no_alpha():
+    # H_2 = 0: nothing couples into pendulum 2, so its gamma would run to zero (no minimizer);
+    # it is left out of the LMI and its alpha reported as None (unbounded).
+    H_one_way = (H[0], np.zeros((1, 4)))
+    A_one_way = A + np.array([[0, 0, 0, 0], [-1, 0, 1, 0], [0, 0, 0, 0], [0, 0, 0, 0.0]])
+    r = static_state_feedback(A, B, G, H_one_way, PART, CTRL_REGION, nominal=NominalPlant(A_one_way, B, C))
+    assert r.status == "optimal"
+    assert r.alpha[0] is not None and r.alpha[1] is None
+    assert r.gamma[1] is None
