@@ -27,7 +27,10 @@ Sign convention: controller input ``e = setpoint - y`` in the bound signal's uni
 input binding; output ``u_raw = u0 + C x + D e`` in the bound signal's units, then clamped
 by the runtime to ``[u_min, u_max]`` and to ``|u - u_prev| <= du_max``. With ``n`` states,
 ``p`` inputs and ``m`` outputs: A n x n, B n x p, C m x n, D m x p, Kaw n x m; a static gain
-has ``n = 0`` (``"A": []``, ``"B": []``, ``"C"``/``"Kaw"`` rows empty).
+has ``n = 0`` (``"A": []``, ``"B": []``, ``"C"``/``"Kaw"`` rows empty). ``u0`` and ``y0`` are
+the operating point the controller was designed about (``y0``: the measurements there; for
+``lti`` it is a record of the design point, and the runtime's stand-in before a first frame,
+when the input is invalid anyway); ``Ts`` lies in [1e-4, 86400] s.
 
 Anti-windup: the state is driven by the difference between the applied (clamped) and the raw
 output, ``x(k+1) = A x + B e + Kaw (u_applied - u_raw)``. While an output is clamped the state
