@@ -89,26 +89,32 @@ def lti_document(
         if not report.ok:
             raise EmitError(f"float32 realization unsafe: {report.reason}"
                             + (f" (failing loops {list(report.failing_blocks)})" if report.failing_blocks else ""))
+    design = {**design, "discretization": method if sysd else "none (static gain)", "float32": f32}
+    return discrete_document(A, B, C, D, Kaw, aw_method, Ts, fields, plant, design_method, design)
+
+
+def discrete_document(
+    A, B, C, D, Kaw, anti_windup: str, Ts: float, fields: dict, plant: str, design_method: str, design: dict,
+) -> dict:
+    """The (unsealed) coefficient document of a discrete controller already in the file's
+    convention (input ``e = setpoint - y``); ``declared_stable`` when its spectral radius is
+    below 1 - 1e-6. Every emitter in design/ ends here."""
+    A = np.asarray(A, float)
     rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.shape[0] else 0.0
     return {
         "format": FORMAT_V1,
         "kind": "lti",
         "Ts": Ts,
         "controller": {
-            "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(), "Kaw": Kaw.tolist(),
+            "A": A.tolist(), "B": np.asarray(B).tolist(), "C": np.asarray(C).tolist(),
+            "D": np.asarray(D).tolist(), "Kaw": np.asarray(Kaw).tolist(),
             "declared_stable": bool(rho < _SCHUR),
         },
         **fields,
         "metadata": {
             "plant": plant,
             "method": design_method,
-            "design": {
-                **design,
-                "discretization": method if sysd else "none (static gain)",
-                "anti_windup": aw_method,
-                "float32": f32,
-                "controller_spectral_radius": rho,
-            },
+            "design": {**design, "anti_windup": anti_windup, "controller_spectral_radius": rho},
             "created": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
             "tool_version": _tool_version(),
         },

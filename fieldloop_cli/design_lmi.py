@@ -108,14 +108,12 @@ def _emit(lin, result, fields, method, Ts, discretization, output) -> str:
 
     if fields is None:
         raise EmitError("a plant file carries no signal bindings; only --report is available for it")
-    if "K" in result.controller and "Ak" not in result.controller and method == "static-sf":
+    if method == "static-sf":
         raise EmitError("static state feedback needs every state on the bus; the plant's frames carry "
                         "only its outputs (use dof, observer or overlapping)")
-    controller = {k: result.controller[k] for k in ("Ak", "Bk", "Ck", "Dk") if k in result.controller}
-    if not controller:
-        controller = {"K": result.controller["K"]}
+    # A dynamic controller (dof, observer) carries Ak..Dk; a static one (overlapping) only K.
     document = lti_document(
-        controller, Ts, discretization, fields, plant=lin.name, design_method=f"lmi-{method}",
+        result.controller, Ts, discretization, fields, plant=lin.name, design_method=f"lmi-{method}",
         design={"alpha": list(result.alpha), "checks": result.checks, "solver": result.solver},
     )
     return dump_coefficients(document, output)

@@ -14,6 +14,8 @@ from typing import Sequence
 import cvxpy as cp
 import numpy as np
 
+from design.closed_loop import closed_loop_matrix
+
 EPS = 1e-7  # strictness margin of every "< 0" and "> 0" in the LMIs
 SOLVED = ("optimal", "optimal_inaccurate")
 
@@ -122,16 +124,6 @@ class NominalPlant:
     D: np.ndarray | None = None
 
 
-def closed_loop_matrix(A, B, C, ctrl, D=None) -> np.ndarray:
-    """Plant (A, B, C, D) with u = Ck xk + Dk y, xk' = Ak xk + Bk y; states (x, xk)."""
-    m, p = B.shape[1], C.shape[0]
-    D = np.zeros((p, m)) if D is None else np.asarray(D)
-    F = np.linalg.inv(np.eye(m) - ctrl["Dk"] @ D)  # u = F (Dk C x + Ck xk)
-    Ux, Uk = F @ ctrl["Dk"] @ C, F @ ctrl["Ck"]
-    Yx, Yk = C + D @ Ux, D @ Uk
-    return np.block([[A + B @ Ux, B @ Uk], [ctrl["Bk"] @ Yx, ctrl["Ak"] + ctrl["Bk"] @ Yk]])
-
-
 def nominal_max_real(nominal: NominalPlant, ctrl: dict) -> float:
     """Largest real part of the closed loop of ``nominal`` with a dynamic controller."""
     return float(np.linalg.eigvals(
@@ -233,6 +225,119 @@ class SynthesisResult:
             "checks": self.checks,
             "problem": self.problem,
         }
+
+
+def check_shapes(A, B, G, H, partition: Partition, C=None) -> None:
+    """Refuse inconsistent matrices with a message naming the matrix."""
+    A = np.asarray(A)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise SynthesisError(f"A: must be square, got shape {A.shape}")
+    n = A.shape[0]
+    if np.asarray(B).ndim != 2 or np.asarray(B).shape[0] != n:
+        raise SynthesisError(f"B: must have {n} rows, got shape {np.asarray(B).shape}")
+    if np.asarray(G).ndim != 2 or np.asarray(G).shape[0] != n:
+        raise SynthesisError(f"G: must have {n} rows, got shape {np.asarray(G).shape}")
+    if C is not None and (np.asarray(C).ndim != 2 or np.asarray(C).shape[1] != n):
+        raise SynthesisError(f"C: must have {n} columns, got shape {np.asarray(C).shape}")
+    if H and len(H) != partition.count:
+        raise SynthesisError(f"H: one matrix per subsystem ({partition.count}), got {len(H)}")
+    for i, h in enumerate(H):
+        if np.asarray(h).ndim != 2 or np.asarray(h).shape[1] != n:
+            raise SynthesisError(f"H[{i}]: must have {n} columns, got shape {np.asarray(h).shape}")
+    for name, M in (("A", A), ("B", B), ("G", G)):
+        if not np.all(np.isfinite(M)):
+            raise SynthesisError(f"{name}: non-finite entries")
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """A synthesis's validated inputs: the plant matrices, the active bounds, the partition."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray | None
+    G: np.ndarray
+    H: tuple[np.ndarray, ...]  # the non-zero bounds only
+    active: tuple[int, ...]  # their subsystem indices
+    partition: Partition
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+
+def setup(A, B, C, G, H, partition: Partition | None) -> Setup:
+    """Arrays, defaults (G = I, one subsystem) and the shape and partition checks, once for
+    every method. ``C`` is None for state feedback."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    C = None if C is None else np.asarray(C, float)
+    n, m = A.shape[0] if A.ndim == 2 else 0, B.shape[1] if B.ndim == 2 else 0
+    p = 0 if C is None else C.shape[0]
+    G = np.eye(n) if G is None else np.asarray(G, float)
+    H = tuple(np.asarray(h, float) for h in H)
+    partition = partition or Partition.single(n, m, p)
+    check_shapes(A, B, G, H, partition, C=C)
+    partition.validate(n, m, p if C is not None else len([i for g in partition.outputs for i in g]))
+    active, bounds = active_bounds(H)
+    return Setup(A, B, C, G, bounds, active, partition)
+
+
+def gamma_objective(H) -> tuple[cp.Variable | None, list, cp.Minimize]:
+    """One gamma_i per active bound and the objective sum(gamma_i) (feasibility without)."""
+    if not H:
+        return None, [], cp.Minimize(0)
+    gamma = cp.Variable(len(H), name="gamma")
+    return gamma, [gamma[i] for i in range(len(H))], cp.Minimize(cp.sum(gamma))
+
+
+def robust_lmi(He, GG, rows, H, gammas, bmat):
+    """``[[He, GG, rows'], [GG', -I, 0], [rows, 0, -diag(gamma_i I)]]`` (the S-procedure block
+    matrix every method shares): ``rows[i]`` is bound i's row block in the method's
+    coordinates (``H_i Y`` for state feedback, ``[H_i X, H_i]`` for dof, ...)."""
+    q = GG.shape[1]
+    Z = np.zeros
+    out = [[He, GG] + [r.T for r in rows]]
+    out.append([GG.T, -np.eye(q)] + [Z((q, h.shape[0])) for h in H])
+    for i, (r, h) in enumerate(zip(rows, H)):
+        out.append([r, Z((h.shape[0], q))] + [
+            -gammas[i] * np.eye(h.shape[0]) if i == j else Z((h.shape[0], hj.shape[0])) for j, hj in enumerate(H)
+        ])
+    return bmat(out)
+
+
+def accept(method: str, controller: dict, Acl: np.ndarray, gammas, s: Setup, info: SolveInfo,
+           checks: dict, problems: list[str]) -> SynthesisResult:
+    """The result, or SynthesisCheckError listing every failed independent check.
+
+    Checks common to all methods are added here: the closed loop must be stable, the LMI
+    rebuilt from the recovered matrices negative definite, and the full plant (when given)
+    stabilized.
+    """
+    problems = list(problems)
+    if checks["closed_loop_max_real"] >= 0:
+        problems.insert(0, f"closed loop has an eigenvalue with real part {checks['closed_loop_max_real']:.3g} >= 0")
+    if checks["lmi_max_eigenvalue"] >= 0:
+        problems.append(f"the LMI rebuilt from the recovered controller has largest eigenvalue "
+                        f"{checks['lmi_max_eigenvalue']:.3g} >= 0")
+    if checks.get("nominal_closed_loop_max_real", -1.0) >= 0:
+        problems.append("the controller does not stabilize the full (coupled) plant: eigenvalue with "
+                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
+    if problems:
+        raise SynthesisCheckError(f"{method}: solver result refused: " + "; ".join(problems))
+    alpha, gamma = per_subsystem(gammas, s.active, s.partition.count)
+    return SynthesisResult(
+        method=method, status="optimal", controller=controller, alpha=alpha, gamma=gamma,
+        closed_loop_eigenvalues=eig_pairs(Acl), iterations=1, solver=info.solver,
+        solve_time_s=info.solve_time_s, checks=checks, problem=info.stats,
+    )
+
+
+def solved_or_failed(method: str, info: SolveInfo, s: Setup) -> SynthesisResult | None:
+    """None when the LMI was solved; otherwise the result that reports why not."""
+    if info.status in SOLVED:
+        return None
+    status = "infeasible" if "infeasible" in info.status else info.status
+    return failed(method, status, info, f"LMI not solved: {'; '.join(info.attempts)}", s.partition.count)
 
 
 def failed(method: str, status: str, info: SolveInfo | None, message: str, n_sub: int) -> SynthesisResult:

@@ -28,29 +28,22 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, active_bounds, per_subsystem,
-    NominalPlant, Partition, SynthesisCheckError, closed_loop_matrix, nominal_max_real, SynthesisResult, block_matrix, block_symmetric,
-    eig_pairs, failed, max_eig_sym, solve, sym,
+    EPS, NominalPlant, Partition, SynthesisResult, accept, block_matrix, block_symmetric,
+    closed_loop_matrix, gamma_objective, max_eig_sym, nominal_max_real, robust_lmi, setup, solve,
+    solved_or_failed, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
-from design.lmi.static_sf import check_shapes
 
 METHOD = "dof"
 
 
 def _lmi(A, B, C, G, H, v, gammas, bmat):
-    n, q = A.shape[0], G.shape[1]
-    Z = np.zeros
+    n = A.shape[0]
     M = bmat([[A @ v["X"] + B @ v["Chat"], A + B @ v["Dhat"] @ C], [v["Ahat"], v["Y"] @ A + v["Bhat"] @ C]])
     GG = bmat([[G], [v["Y"] @ G]])
-    rows = [[M + M.T, GG] + [bmat([[v["X"] @ h.T], [h.T]]) for h in H]]
-    rows.append([GG.T, -np.eye(q)] + [Z((q, h.shape[0])) for h in H])
-    for i, h in enumerate(H):
-        row = [bmat([[h @ v["X"], h]]), Z((h.shape[0], q))]
-        row += [-gammas[i] * np.eye(h.shape[0]) if i == j else Z((h.shape[0], hj.shape[0])) for j, hj in enumerate(H)]
-        rows.append(row)
+    big = robust_lmi(M + M.T, GG, [bmat([[h @ v["X"], h]]) for h in H], H, gammas, bmat)
     P = bmat([[v["X"], np.eye(n)], [np.eye(n), v["Y"]]])
-    return bmat(rows), M, P
+    return big, M, P
 
 
 def dynamic_output_feedback(
@@ -62,16 +55,9 @@ def dynamic_output_feedback(
     ``nominal``: the full plant (coupled A, B, C and feedthrough D) for the independent
     closed-loop check; a controller that does not stabilize it is refused.
     """
-    A, B, C = (np.asarray(M, float) for M in (A, B, C))
-    n, m, p = A.shape[0], B.shape[1], C.shape[0]
-    G = np.eye(n) if G is None else np.asarray(G, float)
-    H_given = tuple(np.asarray(h, float) for h in H)
-    partition = partition or Partition.single(n, m, p)
-    check_shapes(A, B, G, H_given, partition, C=C)
-    partition.validate(n, m, p)
-    active, H = active_bounds(H_given)
-
-    st, ins, outs = partition.states, partition.inputs, partition.outputs
+    s = setup(A, B, C, G, H, partition)
+    n, m, p = s.n, s.B.shape[1], s.C.shape[0]
+    st, ins, outs = s.partition.states, s.partition.inputs, s.partition.outputs
     v = {}
     v["X"], _ = block_symmetric(st, n, "X")
     v["Y"], _ = block_symmetric(st, n, "Y")
@@ -79,21 +65,43 @@ def dynamic_output_feedback(
     v["Bhat"], _ = block_matrix(st, outs, n, p, "Bh")
     v["Chat"], _ = block_matrix(ins, st, m, n, "Ch")
     v["Dhat"], _ = block_matrix(ins, outs, m, p, "Dh")
-    gamma = cp.Variable(len(H), name="gamma") if H else None
-    big, M, P = _lmi(A, B, C, G, H, v, [gamma[i] for i in range(len(H))], cp.bmat)
+    gamma, gam, objective = gamma_objective(s.H)
+    big, M, P = _lmi(s.A, s.B, s.C, s.G, s.H, v, gam, cp.bmat)
     cons = [sym(big) << -EPS * np.eye(big.shape[0]), sym(P) >> EPS * np.eye(2 * n)]
     if region is not None:
         cons += region_constraints(M, P, region)
-    problem = cp.Problem(cp.Minimize(cp.sum(gamma)) if H else cp.Minimize(0), cons)
-    info = solve(problem, solver, fallback_solver)
-    if info.status not in SOLVED:
-        return failed(METHOD, "infeasible" if "infeasible" in info.status else info.status, info,
-                      f"LMI not solved: {'; '.join(info.attempts)}", partition.count)
+    info = solve(cp.Problem(objective, cons), solver, fallback_solver)
+    if (unsolved := solved_or_failed(METHOD, info, s)) is not None:
+        return unsolved
     val = {k: np.asarray(x.value) for k, x in v.items()}
     val["X"], val["Y"] = sym(val["X"]), sym(val["Y"])
-    gammas = [float(g) for g in gamma.value] if H else []
-    ctrl, NM = recover(A, B, C, val, partition)
-    return _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info, active)
+    gammas = [float(g) for g in gamma.value] if s.H else []
+    ctrl, NM = recover(s.A, s.B, s.C, val, s.partition)
+    return _checked(s, ctrl, NM, val, gammas, region, nominal, info)
+
+
+def recover_block(A, B, C, X, Y, Ahat, Bhat, Chat, Dhat):
+    """Theorem 2.2's recovery for one subsystem: ``N1 M1' = I - Y X`` by SVD, then
+    ``Dk = Dhat``, ``Ck = (Chat - Dk C X) M1'^-1``, ``Bk = N1^-1 (Bhat - Y B Dk)``,
+    ``Ak = N1^-1 (Ahat - Y A X - Y B Chat - N1 Bk C X) M1'^-1``; returns (Ak, Bk, Ck, Dk, N1, M1)."""
+    U, S, Vt = np.linalg.svd(np.eye(X.shape[0]) - Y @ X)
+    N1, M1 = U * np.sqrt(S), Vt.T * np.sqrt(S)
+    M1t_inv = np.linalg.inv(M1.T)
+    dk = Dhat
+    ck = (Chat - dk @ C @ X) @ M1t_inv
+    bk = np.linalg.solve(N1, Bhat - Y @ B @ dk)
+    ak = np.linalg.solve(N1, Ahat - Y @ A @ X - Y @ B @ Chat - N1 @ bk @ C @ X) @ M1t_inv
+    return ak, bk, ck, dk, N1, M1
+
+
+def forward_variables(A, B, C, ctrl, X, Y, N, M) -> dict:
+    """The change of variables applied to a controller (the inverse of the recovery), so the
+    LMI can be rebuilt from recovered matrices rather than from the solver's values."""
+    Ak, Bk, Ck, Dk = (ctrl[k] for k in ("Ak", "Bk", "Ck", "Dk"))
+    return {
+        "X": X, "Y": Y, "Dhat": Dk, "Chat": Ck @ M.T + Dk @ C @ X, "Bhat": N @ Bk + Y @ B @ Dk,
+        "Ahat": N @ Ak @ M.T + N @ Bk @ C @ X + Y @ B @ Ck @ M.T + Y @ (A + B @ Dk @ C) @ X,
+    }
 
 
 def recover(A, B, C, val, partition: Partition):
@@ -102,56 +110,27 @@ def recover(A, B, C, val, partition: Partition):
     Ak, Bk, Ck, Dk = np.zeros((n, n)), np.zeros((n, p)), np.zeros((m, n)), np.zeros((m, p))
     N, M = np.zeros((n, n)), np.zeros((n, n))
     for st, ins, ou in zip(partition.states, partition.inputs, partition.outputs):
-        s = np.ix_(st, st)
-        X, Y = val["X"][s], val["Y"][s]
-        Ai, Bi, Ci = A[s], B[np.ix_(st, ins)], C[np.ix_(ou, st)]
-        U, S, Vt = np.linalg.svd(np.eye(len(st)) - Y @ X)
-        N1, M1 = U * np.sqrt(S), Vt.T * np.sqrt(S)
-        Ahat, Bhat = val["Ahat"][s], val["Bhat"][np.ix_(st, ou)]
-        Chat, Dhat = val["Chat"][np.ix_(ins, st)], val["Dhat"][np.ix_(ins, ou)]
-        dk = Dhat
-        ck = (Chat - dk @ Ci @ X) @ np.linalg.inv(M1.T)
-        bk = np.linalg.solve(N1, Bhat - Y @ Bi @ dk)
-        ak = np.linalg.solve(N1, Ahat - Y @ Ai @ X - Y @ Bi @ Chat - N1 @ bk @ Ci @ X) @ np.linalg.inv(M1.T)
-        Ak[s], Bk[np.ix_(st, ou)], Ck[np.ix_(ins, st)], Dk[np.ix_(ins, ou)] = ak, bk, ck, dk
+        s, si, so, io = np.ix_(st, st), np.ix_(st, ins), np.ix_(st, ou), np.ix_(ins, ou)
+        ak, bk, ck, dk, N1, M1 = recover_block(
+            A[s], B[si], C[np.ix_(ou, st)], val["X"][s], val["Y"][s],
+            val["Ahat"][s], val["Bhat"][so], val["Chat"][np.ix_(ins, st)], val["Dhat"][io])
+        Ak[s], Bk[so], Ck[np.ix_(ins, st)], Dk[io] = ak, bk, ck, dk
         N[s], M[s] = N1, M1
     return {"Ak": Ak, "Bk": Bk, "Ck": Ck, "Dk": Dk}, (N, M)
 
 
-def _checked(A, B, C, G, H, ctrl, NM, val, gammas, region, partition, nominal, info, active) -> SynthesisResult:
-    N, M = NM
-    X, Y = val["X"], val["Y"]
-    Acl = closed_loop_matrix(A, B, C, ctrl)
+def _checked(s, ctrl, NM, val, gammas, region, nominal, info) -> SynthesisResult:
+    Acl = closed_loop_matrix(s.A, s.B, s.C, ctrl)
     eig = np.linalg.eigvals(Acl)
-    # The LMI rebuilt from the recovered controller by the forward change of variables.
-    rec = {"X": X, "Y": Y, "Dhat": ctrl["Dk"], "Chat": ctrl["Ck"] @ M.T + ctrl["Dk"] @ C @ X,
-           "Bhat": N @ ctrl["Bk"] + Y @ B @ ctrl["Dk"]}
-    rec["Ahat"] = (N @ ctrl["Ak"] @ M.T + N @ ctrl["Bk"] @ C @ X + Y @ B @ ctrl["Ck"] @ M.T
-                   + Y @ (A + B @ ctrl["Dk"] @ C) @ X)
-    big, Mm, P = _lmi(A, B, C, G, H, rec, gammas, np.block)
-    lmi = max_eig_sym(big)
-    checks = {"closed_loop_max_real": float(eig.real.max()), "lmi_max_eigenvalue": lmi}
+    rec = forward_variables(s.A, s.B, s.C, ctrl, val["X"], val["Y"], *NM)
+    big, Mm, P = _lmi(s.A, s.B, s.C, s.G, s.H, rec, gammas, np.block)
+    checks = {"closed_loop_max_real": float(eig.real.max()), "lmi_max_eigenvalue": max_eig_sym(big)}
+    problems = []
     if region is not None:
         checks["region_residual"] = region_residual(Mm @ np.linalg.inv(P), P, region)
         checks["eigenvalues_in_region"] = bool(region.contains(eig).all())
+        if not checks["eigenvalues_in_region"]:
+            problems.append("closed-loop eigenvalues outside the requested region")
     if nominal is not None:
         checks["nominal_closed_loop_max_real"] = nominal_max_real(nominal, ctrl)
-    problems = []
-    if checks["closed_loop_max_real"] >= 0:
-        problems.append(f"closed loop has an eigenvalue with real part {checks['closed_loop_max_real']:.3g} >= 0")
-    if lmi >= 1e-6:
-        problems.append(f"the LMI rebuilt from the recovered controller has largest eigenvalue {lmi:.3g}")
-    if region is not None and not checks["eigenvalues_in_region"]:
-        problems.append("closed-loop eigenvalues outside the requested region")
-    if nominal is not None and checks["nominal_closed_loop_max_real"] >= 0:
-        problems.append("the controller does not stabilize the full (coupled) plant: eigenvalue with "
-                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
-    if problems:
-        raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
-    alpha, gamma_out = per_subsystem(gammas, active, partition.count)
-    return SynthesisResult(
-        method=METHOD, status="optimal", controller=ctrl, alpha=alpha,
-        gamma=gamma_out, closed_loop_eigenvalues=eig_pairs(Acl),
-        iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
-        problem=info.stats,
-    )
+    return accept(METHOD, ctrl, Acl, gammas, s, info, checks, problems)

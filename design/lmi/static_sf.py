@@ -19,48 +19,18 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, SOLVED, active_bounds, per_subsystem,
-    NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, block_matrix,
-    block_symmetric, eig_pairs, failed, max_eig_sym, solve, sym,
+    EPS, NominalPlant, Partition, SynthesisResult, accept, block_matrix, block_symmetric,
+    gamma_objective, max_eig_sym, robust_lmi, setup, solve, solved_or_failed, sym,
 )
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
 
 METHOD = "static-sf"
 
 
-def check_shapes(A, B, G, H, partition: Partition, C=None) -> None:
-    """Refuse inconsistent matrices with a message naming the matrix."""
-    A = np.asarray(A)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise SynthesisError(f"A: must be square, got shape {A.shape}")
-    n = A.shape[0]
-    if np.asarray(B).ndim != 2 or np.asarray(B).shape[0] != n:
-        raise SynthesisError(f"B: must have {n} rows, got shape {np.asarray(B).shape}")
-    if np.asarray(G).ndim != 2 or np.asarray(G).shape[0] != n:
-        raise SynthesisError(f"G: must have {n} rows, got shape {np.asarray(G).shape}")
-    if C is not None and (np.asarray(C).ndim != 2 or np.asarray(C).shape[1] != n):
-        raise SynthesisError(f"C: must have {n} columns, got shape {np.asarray(C).shape}")
-    if H and len(H) != partition.count:
-        raise SynthesisError(f"H: one matrix per subsystem ({partition.count}), got {len(H)}")
-    for i, h in enumerate(H):
-        if np.asarray(h).ndim != 2 or np.asarray(h).shape[1] != n:
-            raise SynthesisError(f"H[{i}]: must have {n} columns, got shape {np.asarray(h).shape}")
-    for name, M in (("A", A), ("B", B), ("G", G)):
-        if not np.all(np.isfinite(M)):
-            raise SynthesisError(f"{name}: non-finite entries")
-
-
 def robustness_lmi(AclY, Y, G, H, gammas):
-    """The 2a/2b-style block matrix for a given ``Acl Y`` (cvxpy or numpy)."""
-    q = G.shape[1]
-    rows = [[AclY + AclY.T, G] + [Y @ h.T for h in H]]
-    rows.append([G.T, -np.eye(q)] + [np.zeros((q, h.shape[0])) for h in H])
-    for i, h in enumerate(H):
-        row = [h @ Y, np.zeros((h.shape[0], q))]
-        for j, hj in enumerate(H):
-            row.append(-gammas[i] * np.eye(h.shape[0]) if i == j else np.zeros((h.shape[0], hj.shape[0])))
-        rows.append(row)
-    return cp.bmat(rows) if isinstance(AclY, cp.Expression) else np.block(rows)
+    """The 2a block matrix for a given ``Acl Y`` (cvxpy or numpy)."""
+    bmat = cp.bmat if isinstance(AclY, cp.Expression) else np.block
+    return robust_lmi(AclY + AclY.T, G, [h @ Y for h in H], H, gammas, bmat)
 
 
 def static_state_feedback(
@@ -73,78 +43,51 @@ def static_state_feedback(
     (state feedback: ``A + B K`` with the nominal A and B); a K that does not stabilize it
     is refused. Returns status "optimal", "infeasible" or the solver's.
     """
-    A, B = np.asarray(A, float), np.asarray(B, float)
-    n, m = A.shape[0], B.shape[1]
-    G = np.eye(n) if G is None else np.asarray(G, float)
-    H_given = tuple(np.asarray(h, float) for h in H)
-    partition = partition or Partition.single(n, m, 0)
-    check_shapes(A, B, G, H_given, partition)
-    partition.validate(n, m, len([i for g in partition.outputs for i in g]))
-    active, H = active_bounds(H_given)
-
-    Y, _ = block_symmetric(partition.states, n, "Y")
-    L, _ = block_matrix(partition.inputs, partition.states, m, n, "L")
-    gamma = cp.Variable(len(H), name="gamma") if H else None
-    AclY = A @ Y + B @ L
-    cons = [Y >> EPS * np.eye(n)]
-    big = robustness_lmi(AclY, Y, G, H, [gamma[i] for i in range(len(H))] if H else [])
-    cons.append(sym(big) << -EPS * np.eye(big.shape[0]))
+    s = setup(A, B, None, G, H, partition)
+    n, m = s.n, s.B.shape[1]
+    Y, _ = block_symmetric(s.partition.states, n, "Y")
+    L, _ = block_matrix(s.partition.inputs, s.partition.states, m, n, "L")
+    gamma, gam, objective = gamma_objective(s.H)
+    AclY = s.A @ Y + s.B @ L
+    big = robustness_lmi(AclY, Y, s.G, s.H, gam)
+    cons = [Y >> EPS * np.eye(n), sym(big) << -EPS * np.eye(big.shape[0])]
     if region is not None:
         cons += region_constraints(AclY, Y, region)
-    objective = cp.Minimize(cp.sum(gamma)) if H else cp.Minimize(0)
-    problem = cp.Problem(objective, cons)
-    info = solve(problem, solver, fallback_solver)
-    if info.status not in SOLVED:
-        return failed(METHOD, "infeasible" if "infeasible" in info.status else info.status, info,
-                      f"LMI not solved: {'; '.join(info.attempts)}", partition.count)
+    info = solve(cp.Problem(objective, cons), solver, fallback_solver)
+    if (unsolved := solved_or_failed(METHOD, info, s)) is not None:
+        return unsolved
 
-    Yv, Lv = sym(Y.value), L.value
-    K = Lv @ np.linalg.inv(Yv)
+    Yv = sym(Y.value)
+    K = L.value @ np.linalg.inv(Yv)
     K[np.abs(K) < 1e-12 * max(1.0, np.abs(K).max())] = 0.0
-    gammas = [float(g) for g in gamma.value] if H else []
-    return _checked(A, B, G, H, K, Yv, gammas, region, partition, nominal, info, active)
+    gammas = [float(g) for g in gamma.value] if s.H else []
+    return _checked(s, K, Yv, gammas, region, nominal, info)
 
 
-def _checked(A, B, G, H, K, Y, gammas, region, partition, nominal, info, active) -> SynthesisResult:
+def _checked(s, K, Y, gammas, region, nominal, info) -> SynthesisResult:
     """Independent checks in numpy; a failing check raises SynthesisCheckError."""
-    Acl = A + B @ K
+    Acl = s.A + s.B @ K
     eig = np.linalg.eigvals(Acl)
-    lmi = max_eig_sym(robustness_lmi(Acl @ Y, Y, G, H, gammas))
     checks = {
         "closed_loop_max_real": float(eig.real.max()),
-        "lmi_max_eigenvalue": lmi,
+        "lmi_max_eigenvalue": max_eig_sym(robustness_lmi(Acl @ Y, Y, s.G, s.H, gammas)),
         "lyapunov_min_eigenvalue": float(np.linalg.eigvalsh(Y).min()),
-        "structure_respected": bool(_respects(K, partition)),
+        "structure_respected": bool(_respects(K, s.partition)),
     }
+    problems = []
     if region is not None:
         checks["region_residual"] = region_residual(Acl, Y, region)
         checks["eigenvalues_in_region"] = bool(region.contains(eig).all())
+        if not checks["eigenvalues_in_region"]:
+            problems.append("closed-loop eigenvalues outside the requested region")
     if nominal is not None:
         eig_nom = np.linalg.eigvals(np.asarray(nominal.A) + np.asarray(nominal.B) @ K)
         checks["nominal_closed_loop_max_real"] = float(eig_nom.real.max())
-    problems = []
-    if checks["closed_loop_max_real"] >= 0:
-        problems.append(f"closed loop has an eigenvalue with real part {checks['closed_loop_max_real']:.3g} >= 0")
-    if lmi >= 0:
-        problems.append(f"the LMI evaluated with the recovered K has largest eigenvalue {lmi:.3g} >= 0")
     if checks["lyapunov_min_eigenvalue"] <= 0:
         problems.append("Y is not positive definite")
     if not checks["structure_respected"]:
         problems.append("K violates the decentralized structure")
-    if region is not None and not checks["eigenvalues_in_region"]:
-        problems.append("closed-loop eigenvalues outside the requested region")
-    if nominal is not None and checks["nominal_closed_loop_max_real"] >= 0:
-        problems.append("K does not stabilize the full (coupled) plant: eigenvalue with "
-                        f"real part {checks['nominal_closed_loop_max_real']:.3g}")
-    if problems:
-        raise SynthesisCheckError(f"{METHOD}: solver result refused: " + "; ".join(problems))
-    alpha, gamma_out = per_subsystem(gammas, active, partition.count)
-    return SynthesisResult(
-        method=METHOD, status="optimal", controller={"K": K}, alpha=alpha,
-        gamma=gamma_out, closed_loop_eigenvalues=eig_pairs(Acl),
-        iterations=1, solver=info.solver, solve_time_s=info.solve_time_s, checks=checks,
-        problem=info.stats,
-    )
+    return accept(METHOD, {"K": K}, Acl, gammas, s, info, checks, problems)
 
 
 def _respects(K: np.ndarray, partition: Partition) -> bool:

@@ -1,0 +1,30 @@
+"""The closed loop of a linear plant with a linear controller, for the independent checks.
+
+Plant ``(A, B, C, D)``, controller ``xk+ = Ak xk + Bk y``, ``u = Ck xk + Dk y`` (the same
+algebra in continuous and in discrete time); states ``(x, xk)``. A plant feedthrough ``D``
+closes an algebraic loop, solved exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def closed_loop_matrix(A, B, C, ctrl: dict, D=None) -> np.ndarray:
+    """The closed-loop state matrix; ``ctrl`` holds ``Ak, Bk, Ck, Dk``."""
+    m, p = B.shape[1], C.shape[0]
+    D = np.zeros((p, m)) if D is None else np.asarray(D)
+    F = np.linalg.inv(np.eye(m) - ctrl["Dk"] @ D)  # u = F (Dk C x + Ck xk)
+    Ux, Uk = F @ ctrl["Dk"] @ C, F @ ctrl["Ck"]
+    Yx, Yk = C + D @ Ux, D @ Uk
+    return np.block([[A + B @ Ux, B @ Uk], [ctrl["Bk"] @ Yx, ctrl["Ak"] + ctrl["Bk"] @ Yk]])
+
+
+def from_error_form(A, B, C, D, held=None) -> dict:
+    """A coefficient-file controller (input ``e = setpoint - y``) in the ``u = ... y`` form.
+
+    ``held``: outputs whose loop is opened (its command frozen); their rows of C and D are
+    zeroed, while the controller's own state keeps integrating its input.
+    """
+    M = np.eye(C.shape[0]) if held is None else np.diag(~np.asarray(held))
+    return {"Ak": A, "Bk": -B, "Ck": M @ C, "Dk": -(M @ D)}
