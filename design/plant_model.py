@@ -43,6 +43,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from design.linearize import linearize
+from protocol.strict_json import StrictJsonError, read_strict_json
 from simplant.boiler_header import BoilerHeader
 from simplant.model import ContinuousModel
 
@@ -400,18 +401,9 @@ def _frozen_mask(a: Any) -> np.ndarray:
 def load_plant_file(path: str | Path) -> LinearPlant:
     """Read and validate a ``fieldloop.plant/1`` JSON file (schema: :func:`parse_plant`)."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PlantModelError("$", f"cannot read {path}: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise PlantModelError("$", f"not UTF-8 text: {exc.reason} at byte {exc.start}") from exc
-    try:
-        # NaN and Infinity parse here so that validation can name the field that holds them.
-        document = json.loads(text, parse_constant=float, object_pairs_hook=_no_duplicate_keys)
-    except json.JSONDecodeError as exc:
-        raise PlantModelError("$", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
-    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise PlantModelError("$", f"not valid JSON: {exc}") from exc
+        document = read_strict_json(path)
+    except StrictJsonError as exc:
+        raise PlantModelError("$", str(exc)) from exc
     return parse_plant(document)
 
 
@@ -486,15 +478,6 @@ def dump_plant_file(plant: LinearPlant, path: str | Path) -> None:
     """Write ``plant`` as a ``fieldloop.plant/1`` file (numbers as Python's shortest repr)."""
     text = json.dumps(plant_document(plant), indent=1, allow_nan=False)
     Path(path).write_text(text + "\n", encoding="utf-8")
-
-
-def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise PlantModelError("$", f"duplicate key {key!r} in one object")
-        out[key] = value
-    return out
 
 
 def _number(value: Any, path: str) -> float:

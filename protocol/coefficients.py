@@ -68,6 +68,7 @@ import rfc8785
 
 from protocol.database import E2E_SIGNALS, e2e_data_id
 from protocol.errors import ProtocolError
+from protocol.strict_json import StrictJsonError, read_strict_json
 
 FORMAT_V1 = "fieldloop.coeffs/1"
 KINDS = ("lti",)
@@ -191,30 +192,10 @@ def load_coefficients(path: str | Path, db=None) -> CoefficientSet:
     the limits and setpoints must lie inside the signals' encodable ranges.
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CoefficientError("$", f"cannot read {path}: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise CoefficientError("$", f"not UTF-8 text: {exc.reason} at byte {exc.start}") from exc
-    try:
-        # NaN and Infinity parse here so that validation can name the field that holds them.
-        document = json.loads(text, parse_constant=float, object_pairs_hook=_no_duplicate_keys)
-    except json.JSONDecodeError as exc:
-        raise CoefficientError("$", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from exc
-    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise CoefficientError("$", f"not valid JSON: {exc}") from exc
-    except RecursionError:
-        raise CoefficientError("$", "not valid JSON: nested too deeply") from None
+        document = read_strict_json(path)
+    except StrictJsonError as exc:
+        raise CoefficientError("$", str(exc)) from exc
     return parse_coefficients(document, db=db, source=str(path))
-
-
-def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise CoefficientError("$", f"duplicate key {key!r} in one object")
-        out[key] = value
-    return out
 
 
 def parse_coefficients(document: Any, db=None, source: str = "<memory>") -> CoefficientSet:
