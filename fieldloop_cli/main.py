@@ -11,6 +11,7 @@ import click
 from protocol.coefficients import CoefficientError, load_coefficients
 from protocol.database import load_database, resolve_signal
 from protocol.errors import ProtocolError
+from runtime.slot import CoefficientSlot
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_COEFFS = "examples/boiler_pi.json"
@@ -66,7 +67,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     db = load_database()
     path = coeffs_path or _default_coeffs_path()
     try:
-        coeffs = load_coefficients(path, db=db)
+        coeffs = CoefficientSlot(db).load(path)
     except CoefficientError as exc:
         raise click.ClickException(f"{path}: {exc}") from exc
     config = HilConfig(

@@ -15,9 +15,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from design.lmi.common import NominalPlant, Partition, SynthesisError, SynthesisResult
+from design.lmi.common import (
+    NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, eig_pairs, nominal_max_real,
+)
 from design.lmi.dof import dynamic_output_feedback
-from design.lmi.common import eig_pairs
 from design.lmi.observer import observer_based
 from design.lmi.overlapping import overlapping_static
 from design.lmi.regions import PoleRegion
@@ -112,8 +113,6 @@ def overlapping_on_plant(plant: LinearPlant, **options) -> SynthesisResult:
         )
     K = np.asarray(r.K)
     nominal = nominal_of(plant)
-    from design.lmi.common import nominal_max_real
-
     static = {"Ak": np.zeros((0, 0)), "Bk": np.zeros((0, K.shape[1])), "Ck": np.zeros((K.shape[0], 0)), "Dk": K}
     checks = {
         "max_eig_unrelaxed": r.max_eig_unrelaxed,
@@ -123,8 +122,6 @@ def overlapping_on_plant(plant: LinearPlant, **options) -> SynthesisResult:
         "objective_history": list(r.objective_history),
     }
     if checks["nominal_closed_loop_max_real"] >= 0 or not checks["structure_respected"]:
-        from design.lmi.common import SynthesisCheckError
-
         raise SynthesisCheckError(
             "overlapping: solver result refused: the gain does not stabilize the full plant "
             f"(max real part {checks['nominal_closed_loop_max_real']:.3g}) or breaks the mask"
