@@ -32,7 +32,6 @@ gives the exact stuffed length of the benchmark's own frames (real CRC-15, every
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
@@ -41,7 +40,7 @@ import uuid
 import can
 import cantools
 
-from bench.machine import command_line, header_lines, warm_up
+from bench.machine import command_line, header_lines, timing_args, warm_up
 from protocol.codec import MessageCodec, Receiver
 from protocol.database import load_database
 from protocol.e2e import E2EStatus
@@ -279,17 +278,9 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m bench.codec", description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help=f"{QUICK_FRAMES} frames, repeat {QUICK_REPEAT} (CI)")
-    parser.add_argument("--frames", type=int, help=f"frames per timed pass (default {DEFAULT_FRAMES})")
-    parser.add_argument("--repeat", type=int, help=f"timed passes, best and median kept (default {DEFAULT_REPEAT})")
-    args = parser.parse_args(argv)
-    args.frames = args.frames or (QUICK_FRAMES if args.quick else DEFAULT_FRAMES)
-    args.repeat = args.repeat or (QUICK_REPEAT if args.quick else DEFAULT_REPEAT)
-    if args.frames < 1 or args.repeat < 1:
-        parser.error("--frames and --repeat must be >= 1")
-    return args
+def parse_args(argv=None):
+    return timing_args("python -m bench.codec", __doc__.splitlines()[0], "frames",
+                       (QUICK_FRAMES, QUICK_REPEAT), (DEFAULT_FRAMES, DEFAULT_REPEAT), argv)
 
 
 def main(argv=None, out=None) -> tuple[list[dict], list[dict]]:

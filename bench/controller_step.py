@@ -39,7 +39,6 @@ limiter and status calls it makes (each timed alone; the numpy path only).
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import statistics
@@ -52,7 +51,7 @@ import numpy as np
 import scipy
 import scipy.signal
 
-from bench.machine import command_line, header_lines, warm_up
+from bench.machine import command_line, header_lines, timing_args, warm_up
 from protocol.coefficients import CoefficientSet, parse_coefficients, seal
 from protocol.database import load_database, resolve_signal
 from runtime.core import LoopCore
@@ -425,17 +424,9 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m bench.controller_step", description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help=f"{QUICK_STEPS} steps, repeat {QUICK_REPEAT} (CI)")
-    parser.add_argument("--steps", type=int, help=f"steps per timed pass (default {DEFAULT_STEPS})")
-    parser.add_argument("--repeat", type=int, help=f"timed passes, best and median kept (default {DEFAULT_REPEAT})")
-    args = parser.parse_args(argv)
-    args.steps = args.steps or (QUICK_STEPS if args.quick else DEFAULT_STEPS)
-    args.repeat = args.repeat or (QUICK_REPEAT if args.quick else DEFAULT_REPEAT)
-    if args.steps < 1 or args.repeat < 1:
-        parser.error("--steps and --repeat must be >= 1")
-    return args
+def parse_args(argv=None):
+    return timing_args("python -m bench.controller_step", __doc__.splitlines()[0], "steps",
+                       (QUICK_STEPS, QUICK_REPEAT), (DEFAULT_STEPS, DEFAULT_REPEAT), argv)
 
 
 def main(argv=None, out=None) -> tuple[list[dict], list[dict]]:

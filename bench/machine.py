@@ -73,3 +73,22 @@ def warm_up(seconds: float) -> None:
 def command_line(module: str, argv: list[str] | None) -> str:
     args = sys.argv[1:] if argv is None else list(argv)
     return " ".join([f"python -m {module}"] + args)
+
+
+def timing_args(prog: str, description: str, unit: str, quick: tuple[int, int], full: tuple[int, int],
+                argv=None):
+    """``--quick``, ``--<unit> N`` (per timed pass) and ``--repeat R`` for a timing loop;
+    ``quick``/``full`` are the (N, R) defaults of each mode."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--quick", action="store_true", help=f"{quick[0]} {unit}, repeat {quick[1]} (CI)")
+    parser.add_argument(f"--{unit}", type=int, help=f"{unit} per timed pass (default {full[0]})")
+    parser.add_argument("--repeat", type=int, help=f"timed passes, best and median kept (default {full[1]})")
+    args = parser.parse_args(argv)
+    mode = quick if args.quick else full
+    setattr(args, unit, getattr(args, unit) or mode[0])
+    args.repeat = args.repeat or mode[1]
+    if getattr(args, unit) < 1 or args.repeat < 1:
+        parser.error(f"--{unit} and --repeat must be >= 1")
+    return args
