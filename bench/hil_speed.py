@@ -2,7 +2,7 @@
 
 Run ``python -m bench.hil_speed [--quick] [--repeat R]``.
 
-The job is the main one (``fieldloop hil``): ``fieldloop_cli.hil.run_hil`` with the shipped PI
+The job is the main one (``fieldloop hil``): ``fieldloop.boiler.run_hil`` with the shipped PI
 baseline, the python-can ``virtual`` bus (a fresh channel per run), virtual time, a 30 kpph
 header load step at minute 10. Speed is plant seconds simulated per wall second (``x real
 time``, the plant time of the run over ``HilReport.wall_time_s``, the executor's loop without
@@ -46,7 +46,8 @@ from bench.controller_step import boiler_pi, measurements_for
 from bench.machine import command_line, header_lines, warm_up
 from bench.profile_split import BUS_AND_RUNTIME, categorizer
 from bench.profile_split import attribute as _attribute
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from protocol.codec import MessageCodec, Receiver
 from protocol.database import load_database
 from runtime.io_map import runtime_io

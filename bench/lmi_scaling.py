@@ -29,7 +29,7 @@ compilation, Clarabel, controller recovery and the numpy checks) and the best wa
 One untimed run of each method at the smallest size comes first, so imports and first-call
 caches do not land in the baseline. Recorded per row: status, solver, wall s, ``solve s``
 (``result.solve_time_s``: the ``problem.solve()`` call, cvxpy compilation included), and, read
-from ``result.problem`` (``design.lmi.common.problem_stats``), the split of that into cvxpy
+from ``result.problem`` (``design.sdp.problem_stats``), the split of that into cvxpy
 compilation and Clarabel's own solve time, the number of free scalar decision variables
 (a symmetric k x k block counts k(k+1)/2) and the summed dimension of the LMIs; then the
 smallest alpha_i and the closed-loop largest real part (decoupled plant, and the coupled

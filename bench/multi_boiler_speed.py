@@ -44,7 +44,7 @@ from bench.machine import command_line, header_lines, warm_up
 from bench.profile_split import BUS_AND_RUNTIME, categorizer
 from bench.profile_split import attribute as _attribute
 from fieldloop_cli.fuel_economy import CaseRun, load_cases, run_case
-from runtime.kernel import make_kernel
+from runtime.kernels import make_kernel
 from simplant.multi_boiler_node import load_multi_boiler_database
 from simplant.node import LoadStep
 

@@ -27,6 +27,7 @@ radius with the ZOH plant and the float32 check (:func:`design.boiler_lmi.checke
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,7 @@ from design.boiler_lmi import DECENTRALIZED, BoilerLmiRecipe, checked_boiler_doc
 from design.boiler_pi import BASELINE
 from design.closed_loop import closed_loop_matrix
 from design.linearize import LinearModel, linearize
-from design.lmi.common import SynthesisCheckError
+from design.lmi.common import SynthesisCheckError, SynthesisError
 from design.lmi.structured_hinf import StructuredHinfResult, structured_hinf
 from simplant.boiler_header import BoilerHeader
 
@@ -90,11 +91,15 @@ def load_channel(lin: LinearModel, recipe: BoilerLmiRecipe, model) -> tuple[np.n
 
 
 def synthesize(structure=DECENTRALIZED, lin: LinearModel | None = None, progress=None,
-               recipe: BoilerLmiRecipe = BoilerLmiRecipe(), max_iterations: int | None = None) -> BoilerHinfDesign:
-    """The decentralized design, and with an overlapping ``structure`` the overlapping one,
-    started from five of its gains (:func:`overlap_starts`), the best certified run kept;
-    ``max_iterations`` per run (default MAX_ITERATIONS). Raises SynthesisError /
-    SynthesisCheckError as the method does."""
+               recipe: BoilerLmiRecipe = BoilerLmiRecipe(), max_iterations: int | None = None,
+               overlap_starts_from: Sequence[np.ndarray] | None = None) -> BoilerHinfDesign:
+    """The decentralized design, and with an overlapping ``structure`` the overlapping one:
+    started from ``overlap_starts_from`` (gains in design units, e.g. the winning start stored
+    in a shipped file's metadata) or, without them, from five gains of the decentralized run
+    (:func:`overlap_starts`); in both cases also from the decentralized best. The best certified
+    result is kept, and it is never worse than the decentralized one (a decentralized gain
+    meets any overlapping mask). ``max_iterations`` per run (default MAX_ITERATIONS). Raises
+    SynthesisError / SynthesisCheckError as the method does."""
     lin = lin or linearize(BoilerHeader())
     model = design_model(lin, recipe)
     Bw, Cz, Dzw = load_channel(lin, recipe, model)
@@ -108,23 +113,49 @@ def synthesize(structure=DECENTRALIZED, lin: LinearModel | None = None, progress
     if structure != DECENTRALIZED:
         mask = np.hstack([np.asarray(structure, bool)] * 2)  # a loop that sees y_j also sees z_j
         first = result
-        runs = [structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask, K0=K0, **common)
-                for K0 in overlap_starts(first)]
-        starts = tuple(runs)
-        result = min(runs, key=lambda r: r.gamma)
+        gains = overlap_starts(first) if overlap_starts_from is None else [*overlap_starts_from, first.K]
+        starts = tuple(structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask, K0=K0, **common)
+                       for K0 in gains)
+        result = min((first, *starts), key=lambda r: r.gamma)
     controller = real_controller(result.K, recipe)
     return BoilerHinfDesign(structure, result, controller, loop_blocks(controller),
                             real_checks(controller, lin), first, starts)
 
 
 def overlap_starts(decentralized: StructuredHinfResult) -> list[np.ndarray]:
-    """The gains the overlapping stage starts from: the decentralized run's iterates at 0, 1/4,
-    1/2 and 3/4 of its length, and its best gain. The V-K iteration is local and its fixed
-    points are not local optima: on the boiler, from the decentralized best gain the extra
-    channels found no descent, from earlier iterates they did (docs/lmi.md)."""
+    """The gains an exploring overlapping stage starts from: the decentralized run's iterates at
+    0, 1/4, 1/2 and 3/4 of its length, and its best gain. The V-K iteration is local and its
+    fixed points are not local optima: on the boiler, from the decentralized best gain the extra
+    channels found no descent, from earlier iterates they did (docs/lmi.md). Which iterate wins
+    depends on the run's length, which differs between machines (the last bits of every solve
+    differ with the BLAS kernels), so the winner is stored in the file
+    (:func:`boiler_hinf_document`) and a regeneration starts from it."""
     its = decentralized.iterates
     picks = [its[int(f * (len(its) - 1))] for f in (0.0, 0.25, 0.5, 0.75)] + [decentralized.K]
     return picks
+
+
+def winning_start(design: BoilerHinfDesign) -> np.ndarray | None:
+    """The start gain of the overlapping run that won (None for a decentralized design, or
+    when no overlapping run beat the decentralized result)."""
+    for run in design.starts:
+        if run is design.result:
+            return run.iterates[0]
+    return None
+
+
+def stored_start(document: dict) -> np.ndarray:
+    """The winning start gain stored in an overlapping file's metadata, checked: 3 x 6, finite,
+    decentralized (it is an iterate of the decentralized stage)."""
+    try:
+        K0 = np.array(document["metadata"]["design"]["overlap_start_gain"], float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SynthesisError(f"metadata.design.overlap_start_gain: missing or not a matrix ({exc})") from None
+    mask = np.hstack([np.asarray(DECENTRALIZED, bool)] * 2)
+    if K0.shape != mask.shape or not np.all(np.isfinite(K0)) or np.any(K0[~mask] != 0):
+        raise SynthesisError(f"metadata.design.overlap_start_gain: expected a finite decentralized "
+                             f"{mask.shape[0]} x {mask.shape[1]} gain, got shape {K0.shape}")
+    return K0
 
 
 def real_controller(K: np.ndarray, recipe: BoilerLmiRecipe) -> dict:
@@ -168,6 +199,7 @@ def boiler_hinf_document(design: BoilerHinfDesign, Ts: float = 6.0, discretizati
     lin = lin or linearize(BoilerHeader())
     r = design.result
     overlapping = design.structure != DECENTRALIZED
+    start = winning_start(design)
     meta = {
         "structure": [list(row) for row in design.structure],
         "objective": f"||load ({LOAD_UNIT_KPPH:g} kpph) -> weighted errors {list(ERROR_WEIGHTS)}||_inf",
@@ -178,6 +210,8 @@ def boiler_hinf_document(design: BoilerHinfDesign, Ts: float = 6.0, discretizati
             "iterations": design.decentralized.iterations, "status": design.decentralized.status},
         "overlap_starts": [{"start_hinf": s.start_hinf, "certified_bound": s.gamma, "iterations": s.iterations,
                             "status": s.status} for s in design.starts],
+        "gain_design_units": r.K.tolist(),
+        "overlap_start_gain": None if start is None else start.tolist(),
         "a_min_per_s": A_MIN, "gain_bound_design_units": GAIN_BOUND,
         "synthesis_checks": r.checks, "real_checks": design.checks, "loops": list(LOOPS),
         "convention": "continuous du = K(s) dy before discretization; file input e = setpoint - y",

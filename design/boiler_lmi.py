@@ -52,7 +52,7 @@ import scipy.linalg
 from scipy.signal import cont2discrete
 
 from design.boiler_io import LOOPS, boiler_fields
-from design.closed_loop import closed_loop_matrix, from_error_form
+from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import LinearModel, linearize
 from design.lmi.common import NominalPlant, Partition, SynthesisCheckError, SynthesisResult
 from design.lmi.dof import certificate_residual, controller_pattern, dynamic_output_feedback
@@ -479,7 +479,7 @@ def checked_boiler_document(controller: dict, Ts: float, discretization: str, de
     document = lti_document(controller, Ts, discretization, boiler_fields(BoilerHeader(), Ts), plant="boiler_header",
                             design_method=design_method, design=meta, loop_blocks=loop_blocks)
     rho = discrete_closed_loop_radius(document, lin)
-    if rho >= 1.0 - 1e-9:
+    if not schur_stable(rho):
         raise SynthesisCheckError(f"{design_method}: the discrete closed loop at Ts = {Ts:g} s has spectral radius "
                                   f"{rho:.6f} >= 1")
     document["metadata"]["design"]["discrete_closed_loop_spectral_radius"] = rho

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 from design.boiler_io import LOOPS, boiler_fields
-from design.closed_loop import closed_loop_matrix, from_error_form
+from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import linearize
 from design.lti_emit import discrete_document
 from design.pid import PidTuning, decentralized_pid
@@ -37,7 +37,6 @@ BASELINE = {
     "header_pressure": PidTuning(Kp=6.0, Ti=60.0),
     "steam_temperature": PidTuning(Kp=0.012, Ti=200.0),
 }
-_UNIT_CIRCLE = 1.0 - 1e-9
 
 
 def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
@@ -45,7 +44,7 @@ def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
     model = BoilerHeader()
     ctrl = decentralized_pid([tunings[name] for name in LOOPS], Ts)
     checks = closed_loop_checks(model, ctrl, Ts)
-    if checks["closed_loop_spectral_radius"] >= _UNIT_CIRCLE:
+    if not schur_stable(checks["closed_loop_spectral_radius"]):
         raise ValueError(
             f"the closed loop is unstable on the linearized plant "
             f"(spectral radius {checks['closed_loop_spectral_radius']:.6f}); refusing to emit"

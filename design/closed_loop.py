@@ -9,6 +9,24 @@ from __future__ import annotations
 
 import numpy as np
 
+# A discrete loop counts as asymptotically stable when its spectral radius is below
+# 1 - SCHUR_MARGIN. An eigenvalue at exactly 1 (an integrator nothing controls) comes out of
+# eigvals as 1 +- 1e-13 or so, on either side depending on the BLAS kernels, so the decision
+# needs a margin far above that rounding and far below any designed pole (1 - 1e-6 per sample
+# is a time constant of a million samples).
+SCHUR_MARGIN = 1e-6
+
+
+def schur_stable(rho: float) -> bool:
+    """True when a discrete loop of spectral radius ``rho`` is stable with the margin."""
+    return bool(rho < 1.0 - SCHUR_MARGIN)
+
+
+def schur_refusal(what: str, rho: float) -> str:
+    """The reason a loop of spectral radius ``rho`` is refused, with the margin."""
+    return (f"{what} has spectral radius {rho:.15g}, not below 1 - {SCHUR_MARGIN:g} (the stability margin): "
+            "not asymptotically stable")
+
 
 def closed_loop_matrix(A, B, C, ctrl: dict, D=None) -> np.ndarray:
     """The closed-loop state matrix; ``ctrl`` holds ``Ak, Bk, Ck, Dk``."""

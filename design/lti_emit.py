@@ -21,10 +21,11 @@ from typing import Sequence
 import numpy as np
 import scipy.linalg
 
+from design.closed_loop import SCHUR_MARGIN
 from design.discretize import discretize, float32_check
 from protocol.coefficients import FORMAT_V1
 
-_SCHUR = 1.0 - 1e-6
+_SCHUR = 1.0 - SCHUR_MARGIN
 
 
 class EmitError(ValueError):

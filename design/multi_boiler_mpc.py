@@ -241,7 +241,8 @@ def shared_header_alternative(pi: CoefficientSet, model: MultiBoilerHeader, Ts: 
     """The rejected arrangement, as a record: an MPC on (header pressure, CO2 steam) designed
     on the plant with the PI set but without its header master (UB firing held), then run
     with the master. Its own plant loop is stable; the combined loop is not asymptotically
-    stable: two integrators on one header pressure (eigenvalue 1, the load split)."""
+    stable: two integrators on one header pressure (eigenvalue 1, the load split). Returns the
+    plant loop check's verdict on the combined loop (it must refuse)."""
     c = pi.controller
     i = [b.name for b in pi.inputs].index("header_pressure")
     B, D = np.array(c.B), np.array(c.D)
@@ -261,6 +262,7 @@ def shared_header_alternative(pi: CoefficientSet, model: MultiBoilerHeader, Ts: 
         "cvs": list(cvs),
         "design_plant_loop_spectral_radius": design.checks["plant_loop_spectral_radius"],
         "combined_loop_spectral_radius": loop["spectral_radius"],
+        "refused": loop["refused"],
     }
 
 

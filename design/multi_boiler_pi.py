@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import cont2discrete
 
-from design.closed_loop import closed_loop_matrix, from_error_form
+from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import linearize
 from design.lti_emit import discrete_document
 from design.pid import DiscreteLti, PidTuning, pid_section
@@ -61,7 +61,6 @@ BASELINE = {
     "co_steam_flow": PidTuning(Kp=1e-4, Ti=20.0),
 }
 LOAD_STEP_KPPH = 100.0
-_UNIT_CIRCLE = 1.0 - 1e-9
 _RESPONSE_SAMPLES = 400  # 40 min of the linear load-step response
 
 # Per boiler input: DBC message of the command, actuator limits and rate per minute. Utility
@@ -261,7 +260,7 @@ def build_multi_boiler_pi_document(
     ctrl = assemble(plant_loops, Ts)  # every plant input; the CO firing rows are zero without its loops
     checks = closed_loop_checks(discrete_plant(model, plant_loops, Ts), ctrl, plant_loops, Ts)
     rho = checks["closed_loop_spectral_radius"]
-    if rho >= _UNIT_CIRCLE:
+    if not schur_stable(rho):
         raise ValueError(f"the closed loop is unstable on the linearized plant (spectral radius {rho:.6f}); refusing to emit")
     point = model.operating_point()
     y = np.array(point.y)

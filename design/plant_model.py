@@ -34,6 +34,18 @@ disturbance ``w`` entering ``dx/dt = ... + Bw w`` and the error it should not mo
 
 Files (``fieldloop.plant/1``, JSON) are read by :func:`load_plant_file` and written by
 :func:`dump_plant_file`; errors are :class:`PlantModelError` naming the JSON path.
+
+``fieldloop.plant/2`` files (:mod:`protocol.plant_file`: signals with units, ranges, operating
+point and delays) are read too, by :func:`load_plant_file` and :func:`load_plant` (which also
+returns the :class:`~protocol.plant_file.PlantDescription`). Their plant is in deviation
+variables, as above, with names from the signals; a discrete plant's input and output delays
+become states (:func:`protocol.plant_file.delay_states`: after the model's states, each delay
+state belonging to the subsystem that owns its input or output, with zero rows in ``G`` and
+``Bw`` and zero columns in ``H`` and ``Cz``). The LMI fields (``G``, ``H``, ``subsystems``,
+``structure``, ``disturbance``) mean what they mean in format 1 and index the model's own
+states. A callable (nonlinear) plant is linearized at its operating point (x0, u0), which must
+be a steady state with the declared outputs (:func:`linearize_described`). A continuous
+format-2 plant keeps ``Ts = None`` here (its ``Ts`` is the design period, in the description).
 """
 
 from __future__ import annotations
@@ -46,9 +58,19 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from design.linearize import linearize
-from protocol.strict_json import StrictJsonError, read_strict_json
+from design.linearize import LinearizationError, LinearModel, linearize
+from protocol.plant_file import FORMAT as FORMAT_V2
+from protocol.plant_file import (
+    LinearDynamics,
+    PlantDescription,
+    PlantFileError,
+    delay_states,
+    parse_plant_description,
+    read_plant_document,
+)
 from simplant.boiler_header import BoilerHeader
+from simplant.callable_plant import PlantDynamicsError
+from simplant.described import continuous_model
 from simplant.model import ContinuousModel
 
 FORMAT = "fieldloop.plant/1"
@@ -449,12 +471,128 @@ def _frozen_mask(a: Any) -> np.ndarray:
 
 
 def load_plant_file(path: str | Path) -> LinearPlant:
-    """Read and validate a ``fieldloop.plant/1`` JSON file (schema: :func:`parse_plant`)."""
+    """Read and validate a plant file: ``fieldloop.plant/1`` (schema: :func:`parse_plant`) or
+    ``fieldloop.plant/2`` (:func:`plant_from_description`)."""
+    return load_plant(path)[0]
+
+
+def load_plant(path: str | Path) -> tuple[LinearPlant, PlantDescription | None]:
+    """The plant in the file at ``path`` and, for a ``fieldloop.plant/2`` file, its description
+    (None for format 1). Size bounded and strict JSON for both formats."""
     try:
-        document = read_strict_json(path)
-    except StrictJsonError as exc:
-        raise PlantModelError("$", str(exc)) from exc
-    return parse_plant(document)
+        document = read_plant_document(path)
+    except PlantFileError as exc:
+        raise PlantModelError(exc.field, exc.reason) from exc
+    return plant_from_document(document, source=str(path))
+
+
+def plant_from_document(document: Any, source: str = "") -> tuple[LinearPlant, PlantDescription | None]:
+    """:func:`load_plant` on a parsed document."""
+    if not (isinstance(document, dict) and document.get("format") == FORMAT_V2):
+        return parse_plant(document), None
+    try:
+        desc = parse_plant_description(document, source=source)
+    except PlantFileError as exc:
+        raise PlantModelError(exc.field, exc.reason) from exc
+    return plant_from_description(desc, document), desc
+
+
+def plant_from_description(desc: PlantDescription, document: dict[str, Any] | None = None) -> LinearPlant:
+    """The :class:`LinearPlant` of a description, with the LMI fields of its file ``document``
+    (None: the format's defaults): a linear one with its delays as states (module docstring),
+    a callable one linearized at its operating point (:func:`linearize_described`)."""
+    if not isinstance(desc.dynamics, LinearDynamics):
+        lm = linearize_described(desc)
+        fields = _lmi_fields(document or {}, len(desc.state_names), len(desc.inputs), len(desc.outputs), [])
+        return make_plant(
+            desc.name, lm.A, lm.B, lm.C, lm.D, time="continuous", state_names=desc.state_names,
+            input_names=[s.name for s in desc.inputs], output_names=[s.name for s in desc.outputs], **fields,
+        )
+    dyn, state_names = delay_states(desc)
+    n = len(desc.state_names)
+    # Which input (j) or output (p + i) each delay state delays, in delay_states' order.
+    delayed = [j for j, s in enumerate(desc.inputs) for _ in range(s.delay)]
+    delayed += [len(desc.inputs) + i for i, s in enumerate(desc.outputs) for _ in range(s.delay)]
+    fields = _lmi_fields(document or {}, n, len(desc.inputs), len(desc.outputs), delayed)
+    return make_plant(
+        desc.name, dyn.A, dyn.B, dyn.C, dyn.D, time=dyn.time,
+        Ts=desc.Ts if dyn.time == "discrete" else None, state_names=state_names,
+        input_names=[s.name for s in desc.inputs], output_names=[s.name for s in desc.outputs],
+        **fields,
+    )
+
+
+# A callable plant's (x0, u0) must be a steady state: at most this drift per sample, relative to
+# the state's size, and outputs within this fraction of their range of the declared y0.
+STEADY_STATE_TOLERANCE = 1e-6
+OUTPUT_TOLERANCE = 1e-4
+
+
+def linearize_described(desc: PlantDescription) -> LinearModel:
+    """The continuous linearization of a callable description at (x0, u0), after checking that
+    (x0, u0) is a steady state whose outputs are the declared ``y0``."""
+    try:
+        model = continuous_model(desc)
+        point = model.operating_point()
+        lm = linearize(model, point)
+    except PlantFileError as exc:  # a module:function that does not resolve
+        raise PlantModelError(exc.field, exc.reason) from exc
+    except (PlantDynamicsError, LinearizationError) as exc:
+        raise PlantModelError("$.dynamics", str(exc)) from exc
+    size = max(1.0, float(np.max(np.abs(desc.x0))))
+    if point.residual * desc.Ts > STEADY_STATE_TOLERANCE * size:
+        raise PlantModelError("$.x0", f"(x0, u0) is not a steady state: max |dx/dt| = {point.residual:.3g} per s "
+                              f"(drift {point.residual * desc.Ts:.3g} per sample of {desc.Ts:g} s)")
+    for i, (signal, y) in enumerate(zip(desc.outputs, point.y)):
+        if abs(y - signal.nominal) > OUTPUT_TOLERANCE * (signal.maximum - signal.minimum):
+            raise PlantModelError(f"$.outputs[{i}].y0", f"declared {signal.nominal!r}, but the output function "
+                                  f"gives {y!r} {signal.unit} at (x0, u0)".rstrip())
+    return lm
+
+
+def _lmi_fields(document: dict[str, Any], n: int, m: int, p: int, delayed: list[int]) -> dict[str, Any]:
+    """``make_plant``'s G, H, subsystems, structure and disturbance from a format-2 document,
+    extended over the delay states (``delayed[k]``: input j, or output ``m + i``, that delay
+    state ``n + k`` belongs to)."""
+    extra = len(delayed)
+    fields: dict[str, Any] = {}
+    if "subsystems" in document:
+        subsystems = _subsystems(document["subsystems"])
+        _check_partition(subsystems, n, m, p)
+        owner = {}
+        for i, s in enumerate(subsystems):
+            owner.update({("u", j): i for j in s.inputs})
+            owner.update({("y", k): i for k in s.outputs})
+        added: list[list[int]] = [[] for _ in subsystems]
+        for k, signal in enumerate(delayed):
+            key = ("u", signal) if signal < m else ("y", signal - m)
+            added[owner[key]].append(n + k)
+        fields["subsystems"] = tuple(
+            Subsystem(tuple(s.states) + tuple(add), s.inputs, s.outputs) for s, add in zip(subsystems, added))
+    if "G" in document:
+        fields["G"] = _pad(_matrix(document["G"], "$.G"), rows=extra, n=n)
+    if "H" in document:
+        fields["H"] = tuple(_pad(h, cols=extra, n=n) for h in _matrix_list(document["H"], "$.H"))
+    if "structure" in document:
+        fields["structure"] = _matrix(document["structure"], "$.structure", mask=True)
+    if "disturbance" in document:
+        channel = _disturbance_fields(document["disturbance"])
+        if "Bw" in channel:
+            channel["Bw"] = _pad(channel["Bw"], rows=extra, n=n)
+        if "Cz" in channel:
+            channel["Cz"] = _pad(channel["Cz"], cols=extra, n=n)
+        fields["disturbance"] = channel
+    return fields
+
+
+def _pad(M: np.ndarray, n: int, rows: int = 0, cols: int = 0) -> np.ndarray:
+    """``M`` with zero rows (or columns) for the delay states when it has one per model state;
+    any other shape is passed on for make_plant to refuse with its path."""
+    if rows and M.shape[0] == n:
+        return np.vstack([M, np.zeros((rows, M.shape[1]))])
+    if cols and M.ndim == 2 and M.shape[1] == n:
+        return np.hstack([M, np.zeros((M.shape[0], cols))])
+    return M
 
 
 def parse_plant(document: Any) -> LinearPlant:

@@ -14,7 +14,13 @@ from design.lmi.api import METHODS, synthesize
 from design.lmi.common import SynthesisCheckError, SynthesisError
 from design.lmi.regions import PoleRegion
 from design.lti_emit import EmitError
+from design.integral import with_integrators
+from design.plant_lmi import plant_lmi_document
 from design.plant_model import PlantModelError
+from fieldloop.plant import wire
+from protocol.coefficients import dump_coefficients
+from protocol.errors import ProtocolError
+from protocol.strict_json import StrictJsonError, read_strict_json
 
 PLANTS = ("boiler_header",)
 RECIPES = ("plain", "boiler")
@@ -56,8 +62,11 @@ def _region(ctx, param, value):
 @click.option("--gain-bound", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Bound on every |K_ij| (method structured-hinf; without one the bound can buy "
                    "arbitrarily large gains).")
-@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
-              help="Sample period of the coefficient file, s.")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Sample period of the coefficient file, s [default: 6 for the boiler, the plant file's Ts].")
+@click.option("--integral/--no-integral", default=True, show_default=True,
+              help="--plant-file with -o, methods dof and observer: add one measured integrator per output "
+                   "(offset-free tracking; design/integral.py).")
 @click.option("--discretize", "discretization", default="tustin", show_default=True,
               metavar="zoh|tustin|tustin-prewarp:W", help="Discretization of the controller.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -67,20 +76,28 @@ def _region(ctx, param, value):
 @click.option("--structure", callback=_structure, default=None, metavar="ROWS",
               help="Gain mask, rows = inputs separated by ';', columns = measurements (e.g. 100;011;001); "
                    "overrides the plant's. Methods dof and overlapping.")
+@click.option("--overlap-start", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="--recipe boiler --method structured-hinf with an overlapping --structure: start the "
+                   "overlapping stage from the winning start gain stored in this coefficient file "
+                   "(examples/boiler_hinf_overlapping.json) instead of exploring five starts.")
 @click.option("--recipe", type=click.Choice(RECIPES), default="plain", show_default=True,
               help="boiler: the boiler_header designs with integral action (docs/lmi.md): --method dof "
                    "(design/boiler_lmi.py, one region per loop) or structured-hinf (design/boiler_hinf.py).")
 def design_lmi(plant, plant_file, method, region, observer_region, max_iterations, gain_bound, Ts,
-               discretization, output, report_path, structure, recipe) -> None:
+               discretization, output, report_path, structure, overlap_start, integral, recipe) -> None:
     """Robust decentralized / overlapping LMI synthesis (cvxpy), checked independently."""
     if (plant is None) == (plant_file is None):
         raise click.UsageError("give exactly one of --plant or --plant-file")
     if gain_bound is not None and (method != "structured-hinf" or recipe == "boiler"):
         raise click.UsageError("--gain-bound applies to --method structured-hinf without a recipe "
                                "(the boiler recipe sets its own)")
+    if overlap_start is not None and not (recipe == "boiler" and method == "structured-hinf"):
+        raise click.UsageError("--overlap-start applies to --recipe boiler --method structured-hinf")
+    if plant_file is None and Ts is None:
+        Ts = 6.0
     if recipe == "boiler" and method == "structured-hinf":
         _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, output, report_path,
-                     max_iterations)
+                     max_iterations, overlap_start)
         return
     if recipe == "boiler":
         if max_iterations is not None:
@@ -88,11 +105,15 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
         _boiler_recipe(plant, method, region, observer_region, structure, Ts, discretization, output, report_path)
         return
     try:
-        lin, fields = _load_plant(plant, plant_file, Ts)
+        lin, fields, desc = _load_plant(plant, plant_file, Ts)
         if structure is not None:
             lin = replace(lin, structure=structure)
-    except PlantModelError as exc:
+    except (PlantModelError, ProtocolError) as exc:
         raise click.ClickException(f"{plant_file or plant}: {exc}") from exc
+    if desc is not None and Ts is not None and Ts != desc.Ts:
+        raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
+    integral = bool(integral and desc is not None and output is not None and method in ("dof", "observer"))
+    design_plant = with_integrators(lin) if integral else lin
     options = {}
     if method == "overlapping":
         options["max_iterations"] = 50 if max_iterations is None else max_iterations
@@ -108,7 +129,7 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
               "region": region.as_dict() if region else None,
               "observer_region": observer_region.as_dict() if observer_region else None}
     try:
-        result = synthesize(lin, method, region, observer_region, **options)
+        result = synthesize(design_plant, method, region, observer_region, **options)
     except SynthesisCheckError as exc:
         write_report(report_path, {**report, "status": "check_failed", "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
@@ -121,13 +142,18 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
         raise click.ClickException(f"{method}: {result.status}: {result.message}")
     if output is not None:
         try:
-            sha = _emit(lin, result, fields, method, Ts, discretization, output)
-        except (EmitError, DiscretizeError, ValueError) as exc:
+            if desc is not None:
+                document = plant_lmi_document(desc, fields, lin, result, method, discretization, integral)
+                sha = dump_coefficients(document, output)
+            else:
+                sha = _emit(lin, result, fields, method, Ts, discretization, output)
+        except (EmitError, DiscretizeError, SynthesisCheckError, ValueError) as exc:
             report["emit"] = {"status": "refused", "message": str(exc)}
             write_report(report_path, report)
             raise click.ClickException(f"{output}: {exc}") from exc
         report["emit"] = {"status": "written", "path": str(output), "sha256": sha,
-                          "Ts": Ts, "discretization": discretization}
+                          "Ts": desc.Ts if desc is not None else Ts, "discretization": discretization,
+                          "integral_action": integral}
     write_report(report_path, report)
     alpha = ", ".join("-" if a is None else f"{a:.4g}" for a in result.alpha)
     bound = result.checks.get("hinf_bound")
@@ -141,7 +167,6 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
 def _boiler_recipe(plant, method, region, observer_region, structure, Ts, discretization, output, report_path):
     """``--recipe boiler``: design/boiler_lmi.py's dof design, its checks, and the file."""
     from design.boiler_lmi import BoilerLmiRecipe, boiler_lmi_document, synthesize_boiler
-    from protocol.coefficients import dump_coefficients
 
     if plant != "boiler_header" or method != "dof":
         raise click.UsageError("--recipe boiler designs the boiler_header plant with --method dof "
@@ -183,27 +208,30 @@ def _boiler_recipe(plant, method, region, observer_region, structure, Ts, discre
 
 
 def _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, output, report_path,
-                 max_iterations=None):
+                 max_iterations=None, overlap_start=None):
     """``--recipe boiler --method structured-hinf``: design/boiler_hinf.py, its checks, the file."""
     from design import boiler_hinf
     from design.boiler_lmi import DECENTRALIZED
-    from protocol.coefficients import dump_coefficients
 
     if plant != "boiler_header":
         raise click.UsageError("--recipe boiler designs --plant boiler_header")
     if region is not None or observer_region is not None:
         raise click.UsageError(f"--method structured-hinf sets its decay ({boiler_hinf.A_MIN} 1/s); no --region")
     structure = DECENTRALIZED if structure is None else structure
+    if overlap_start is not None and structure == DECENTRALIZED:
+        raise click.UsageError("--overlap-start needs an overlapping --structure (e.g. 100;011;001)")
     report = {"plant": plant, "method": "structured-hinf", "structure": [list(r) for r in structure]}
 
     def progress(k, bound):
         click.echo(f"  iteration {k:3d}: ||T_zw||_inf bound {bound:.6g}", err=True)
 
     try:
+        starts = None if overlap_start is None else [boiler_hinf.stored_start(read_strict_json(overlap_start))]
         design = boiler_hinf.synthesize(structure, progress=progress,
-                                        max_iterations=max_iterations or boiler_hinf.MAX_ITERATIONS)
+                                        max_iterations=max_iterations or boiler_hinf.MAX_ITERATIONS,
+                                        overlap_starts_from=starts)
         document = boiler_hinf.boiler_hinf_document(design, Ts, discretization) if output is not None else None
-    except (SynthesisError, EmitError, DiscretizeError) as exc:
+    except (SynthesisError, EmitError, DiscretizeError, StrictJsonError) as exc:
         write_report(report_path, {**report, "status": "check_failed" if isinstance(exc, SynthesisCheckError) else "error",
                                    "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
@@ -231,22 +259,25 @@ def _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, 
 
 
 def _load_plant(plant, plant_file, Ts):
-    from design.plant_model import boiler_header_plant, load_plant_file
+    """``(plant, fields, description)``: for a format-2 plant file ``fields`` is its generated
+    bus contract (the plant's signals), for format 1 None (report only)."""
+    from design.plant_model import boiler_header_plant, load_plant
 
     if plant_file is not None:
-        return load_plant_file(plant_file), None
+        lin, desc = load_plant(plant_file)
+        return lin, (None if desc is None else wire(desc)[1]), desc
     from design.boiler_io import boiler_fields
     from simplant.boiler_header import BoilerHeader
 
-    return boiler_header_plant(), boiler_fields(BoilerHeader(), Ts)
+    return boiler_header_plant(), boiler_fields(BoilerHeader(), Ts), None
 
 
 def _emit(lin, result, fields, method, Ts, discretization, output) -> str:
     from design.lti_emit import lti_document
-    from protocol.coefficients import dump_coefficients
 
     if fields is None:
-        raise EmitError("a plant file carries no signal bindings; only --report is available for it")
+        raise EmitError("a fieldloop.plant/1 file carries no signal ranges or operating point; write it as "
+                        "fieldloop.plant/2 (docs/api.md) for a runnable file, or give only --report")
     if method == "static-sf":
         raise EmitError("static state feedback needs every state on the bus; the plant's frames carry "
                         "only its outputs (use dof, observer or overlapping)")

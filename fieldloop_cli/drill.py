@@ -57,7 +57,8 @@ from pathlib import Path
 import click
 import numpy as np
 
-from fieldloop_cli.hil import plant_wall_loop
+from fieldloop.hil import plant_wall_loop
+from fieldloop.shipped import find_file
 from runtime.realtime import RealtimeSettings
 
 REPORT_FORMAT = "fieldloop.drill.timing/1"
@@ -69,7 +70,6 @@ REPORT_KEYS = (
 PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
 QUICK_CYCLES = 300
 DEFAULT_COEFFS = "examples/boiler_pi.json"
-REPO_ROOT = Path(__file__).resolve().parents[1]
 LOAD_GRACE_S = 2.0
 
 
@@ -463,7 +463,7 @@ def timing(coeffs_path, rate_hz, seconds, spin_s, fifo_priority, pm_qos, affinit
     from protocol.database import load_database
 
     db = load_database()
-    path = coeffs_path or (Path(DEFAULT_COEFFS) if Path(DEFAULT_COEFFS).exists() else REPO_ROOT / DEFAULT_COEFFS)
+    path = coeffs_path or find_file(DEFAULT_COEFFS)
     try:
         coeffs = load_coefficients(path, db=db)
     except CoefficientError as exc:

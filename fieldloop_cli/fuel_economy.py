@@ -32,7 +32,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from fieldloop_cli.hil import loop_figures
+from fieldloop.hil import loop_figures
 from protocol.coefficients import CoefficientSet, load_coefficients
 from runtime.can_io import CanIO
 from runtime.clock import VirtualClock
@@ -45,10 +45,11 @@ from simplant.boiler_header import KPPH_TO_KG_S
 from simplant.multi_boiler import CO_BOILERS, OUTPUT_NAMES, UTILITY_BOILERS, input_index
 from simplant.multi_boiler_node import MultiBoilerNode, load_multi_boiler_database
 from simplant.node import LoadStep, Scenario
+from fieldloop.shipped import shipped
 
 THESIS_SAVING_PERCENT = 11.5  # digest 2g: UB natural gas during a 100 kpph header load increase
 HEADER_SETPOINT_MPA = 6.306
-_EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+_EXAMPLES = shipped("examples")
 
 
 @dataclass(frozen=True)

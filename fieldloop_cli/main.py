@@ -14,14 +14,13 @@ from protocol.coefficients import CoefficientError, MarginalControllerWarning, l
 from protocol.database import load_database, resolve_signal
 from protocol.errors import ProtocolError
 from runtime.slot import CoefficientSlot
+from fieldloop.shipped import find_file
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 
 
 def _default_coeffs_path() -> Path:
-    here = Path(DEFAULT_COEFFS)
-    return here if here.exists() else REPO_ROOT / DEFAULT_COEFFS
+    return find_file(DEFAULT_COEFFS)
 
 
 class LazyGroup(click.Group):
@@ -52,6 +51,8 @@ class LazyGroup(click.Group):
     "run": "fieldloop_cli.node_commands:run",
     "replay": "fieldloop_cli.replay:replay",
     "monitor": "fieldloop_cli.monitor:monitor",
+    "dbc": "fieldloop_cli.dbc_command:dbc",
+    "import": "fieldloop_cli.import_command:import_group",
 })
 @click.version_option(package_name="fieldloop")
 def cli() -> None:
@@ -61,8 +62,8 @@ def cli() -> None:
 @cli.command()
 @click.option("--coeffs", "coeffs_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help=f"Coefficient file [default: {DEFAULT_COEFFS}].")
-@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True,
-              help="Plant time to simulate.")
+@click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Plant time to simulate [default: 60; with --plant-file, long enough for every step].")
 @click.option("--load-step", "load_step_kpph", type=float, default=30.0, show_default=True,
               help="Header load step, kpph.")
 @click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True,
@@ -97,11 +98,43 @@ def cli() -> None:
               help="Run the CAN server, the plant and the runtime as separate processes in wall time.")
 @click.option("--bench-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
               help="With --processes: a bench TOML (examples/benches/one_host.toml).")
+@click.option("--plant-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="Your own plant (fieldloop.plant/2) instead of the boiler; needs --coeffs.")
+@click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="--plant-file: your own DBC (with --bindings) instead of the generated contract.")
+@click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="--plant-file: the binding map of --dbc.")
+@click.option("--step", "steps", multiple=True, metavar="OUTPUT:DELTA@MIN",
+              help="--plant-file: a setpoint step (output's unit) at a plant minute; repeat. Default: 10 %% "
+                   "of range on each output in turn.")
+@click.option("--disturbance", "disturbances", multiple=True, metavar="INPUT:DELTA@MIN",
+              help="--plant-file: a load step added to a plant input (its unit) at a plant minute; repeat.")
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
         spin_s, overrun_policy, out_dir, no_plot, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
-        scenario, processes, bench_file) -> None:
-    """Boiler plant + coefficient file over CAN in one process (the main job)."""
-    from fieldloop_cli.hil import BusConfig, BusOpenError, HilConfig, plot, run_hil
+        scenario, processes, bench_file, plant_file, dbc, bindings, steps, disturbances) -> None:
+    """A plant + coefficient file over CAN in one process: the boiler (the main job), or your own
+    plant with --plant-file."""
+    from fieldloop.boiler import HilConfig, run_hil
+    from fieldloop.hil import BusConfig, BusOpenError, RunConfig, plot
+
+    if plant_file is not None:
+        from fieldloop_cli.hil_plant import hil_plant, parse_timed
+
+        if processes:
+            _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json)
+            return
+        if bench_file or scenario != "load-step" or freeze_output:
+            raise click.UsageError("--plant-file takes no --bench-file, --scenario or --freeze-output")
+        _check_wall_options(clock, rate_hz, spin_s)
+        run = RunConfig(clock=clock, rate_hz=rate_hz, spin_s=spin_s, overrun_policy=overrun_policy,
+                        zenoh_listen=() if zenoh_listen == "off" else (zenoh_listen,), bench=bench)
+        hil_plant(plant_file, coeffs_path, dbc, bindings, [parse_timed(s, "--step") for s in steps],
+                  [parse_timed(s, "--disturbance") for s in disturbances], minutes, BusConfig(interface, channel),
+                  run, out_dir, no_plot, as_json, _print_table)
+        return
+    if steps or disturbances or dbc or bindings:
+        raise click.UsageError("--step, --disturbance, --dbc and --bindings need --plant-file")
+    minutes = 60.0 if minutes is None else minutes
 
     if scenario == "fuel-economy":
         from fieldloop_cli.fuel_economy import cli_fuel_economy
@@ -114,10 +147,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
                        out_dir, as_json)
         return
 
-    if rate_hz is not None and clock != "wall":
-        raise click.UsageError("--rate needs --clock wall (virtual time runs as fast as it can)")
-    if spin_s and clock != "wall":
-        raise click.UsageError("--spin needs --clock wall")
+    _check_wall_options(clock, rate_hz, spin_s)
     if load_step_kpph and load_step_minute >= minutes:
         click.echo(f"warning: the load step at minute {load_step_minute:g} is at or after the end of "
                    f"the run ({minutes:g} min); no disturbance will act (see --load-step-at)", err=True)
@@ -154,6 +184,13 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     _print_table(report, units, out_dir, no_plot)
 
 
+def _check_wall_options(clock, rate_hz, spin_s) -> None:
+    if rate_hz is not None and clock != "wall":
+        raise click.UsageError("--rate needs --clock wall (virtual time runs as fast as it can)")
+    if spin_s and clock != "wall":
+        raise click.UsageError("--spin needs --clock wall")
+
+
 def _freeze(spec: str | None) -> dict:
     if spec is None:
         return {}
@@ -166,9 +203,25 @@ def _freeze(spec: str | None) -> dict:
         raise click.BadParameter(f"{spec!r}: expected SIGNAL@MIN", param_hint="--freeze-output") from None
 
 
+def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json) -> None:
+    """``--processes --plant-file``: CAN server, your plant and the runtime as processes; the
+    scenario is the --disturbance load steps (setpoints stay at the operating point)."""
+    from fieldloop_cli.orchestrate import BenchSpec
+
+    if coeffs_path is None:
+        raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
+    try:
+        Ts = load_coefficients(coeffs_path).Ts
+    except CoefficientError as exc:
+        raise click.ClickException(f"{coeffs_path}: {exc}") from exc
+    spec = BenchSpec(coeffs=coeffs_path, minutes=minutes or 10.0, rate_hz=rate_hz or 20.0, Ts=Ts, bench=bench,
+                     load_steps=(), safe=(), plant_file=plant_file.resolve(), disturbances=tuple(disturbances))
+    _run_bench(spec, out_dir, as_json)
+
+
 def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_hz, bench, bench_file, out_dir,
                    as_json) -> None:
-    from fieldloop_cli.orchestrate import BenchSpec, load_bench_file, run_process_bench
+    from fieldloop_cli.orchestrate import BenchSpec, load_bench_file
 
     if bench_file:
         try:
@@ -178,6 +231,12 @@ def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_
     else:
         spec = BenchSpec(coeffs=coeffs_path or _default_coeffs_path(), minutes=minutes, rate_hz=rate_hz or 20.0,
                          bench=bench, load_steps=((load_step_minute, load_step_kpph),) if load_step_kpph else ())
+    _run_bench(spec, out_dir, as_json)
+
+
+def _run_bench(spec, out_dir, as_json) -> None:
+    from fieldloop_cli.orchestrate import run_process_bench
+
     try:
         report = run_process_bench(spec, out_dir)
     except RuntimeError as exc:
@@ -223,7 +282,8 @@ def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None
 @click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True)
 def compare(coeff_files, minutes, load_step_kpph, load_step_minute) -> None:
     """Run the main job for each coefficient file; print a Markdown table per loop (IAE, max |e|)."""
-    from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+    from fieldloop.boiler import HilConfig, run_hil
+    from fieldloop.hil import BusConfig
 
     db = load_database()
     config = HilConfig(minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute)
@@ -248,43 +308,10 @@ def compare(coeff_files, minutes, load_step_kpph, load_step_minute) -> None:
     "lmi": "fieldloop_cli.design_lmi:design_lmi",
     "mu": "fieldloop_cli.design_mu:design_mu",
     "mpc": "fieldloop_cli.design_mpc:design_mpc",
+    "pid": "fieldloop_cli.design_pid:design_pid",
 })
 def design() -> None:
     """Offline design tools that emit coefficient files."""
-
-
-@design.command("pid")
-@click.option("--plant", type=click.Choice(["boiler_header"]), default="boiler_header", show_default=True)
-@click.option("--loop", "loops", multiple=True, metavar="NAME:KP,TI[,TD[,N]]",
-              help="Tuning of one loop (Ti, Td in s; Ti=inf for no integral). Repeat per loop; "
-                   "default: the shipped baseline.")
-@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
-              help="Sample period, s.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
-def design_pid(plant, loops, Ts, output) -> None:
-    """Discrete PI/PID loops as one state-space coefficient file."""
-    from design.boiler_pi import BASELINE, build_boiler_pid_document
-    from design.pid import PidTuning
-    from protocol.coefficients import dump_coefficients
-
-    tunings = dict(BASELINE)
-    for spec in loops:
-        name, _, values = spec.partition(":")
-        if name not in tunings:
-            raise click.BadParameter(f"unknown loop {name!r}; loops: {', '.join(tunings)}", param_hint="--loop")
-        try:
-            numbers = [float(v) for v in values.split(",")]
-            tunings[name] = PidTuning(*numbers)
-        except (TypeError, ValueError) as exc:
-            raise click.BadParameter(f"{spec!r}: {exc}", param_hint="--loop") from exc
-    try:
-        document = build_boiler_pid_document(tunings, Ts)
-    except ValueError as exc:
-        raise click.ClickException(str(exc)) from exc
-    digest = dump_coefficients(document, output)
-    checks = document["metadata"]["design"]["checks"]
-    click.echo(f"wrote {output} (sha256 {digest[:16]}...); closed-loop spectral radius "
-               f"{checks['closed_loop_spectral_radius']:.6f} on the linearized plant")
 
 
 @design.command("thesis")

@@ -32,27 +32,77 @@ def _with_bus_options(fn):
     return fn
 
 
+_plant_file_options = [
+    click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                 help="Your own plant (fieldloop.plant/2) and its generated wire contract."),
+    click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+                 help="The bus's DBC: your own (with --plant-file, also --bindings); default the boiler's, "
+                      "or the one generated from --plant-file."),
+    click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+                 help="With --plant-file and --dbc: where each plant signal travels on that DBC."),
+]
+
+
+def _with_plant_file_options(fn):
+    for option in reversed(_plant_file_options):
+        fn = option(fn)
+    return fn
+
+
+def _bus_database(plant_file, dbc, bindings):
+    """``(db, plant)``: the DBC the node runs on, and the described plant (None: the boiler)."""
+    from design.plant_model import PlantModelError
+    from fieldloop.plant import load_plant
+    from protocol.database import load_database
+    from protocol.errors import ProtocolError
+
+    try:
+        if plant_file is not None:
+            plant = load_plant(plant_file, dbc, bindings)
+            return plant.db, plant
+        if bindings is not None:
+            raise click.UsageError("--bindings needs --plant-file")
+        return load_database(dbc), None
+    except (PlantModelError, ProtocolError, ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from exc
+
+
 @click.command()
-@click.argument("model", type=click.Choice(["boiler_header"]))
+@click.argument("model", type=click.Choice(["boiler_header"]), required=False)
 @_with_bus_options
+@_with_plant_file_options
 @click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
               help="The runtime's period, s (one plant exchange per period).")
 @click.option("--load-step", "load_steps", multiple=True, metavar="MIN:KPPH",
               help="Header load step of KPPH at plant minute MIN (repeatable).")
+@click.option("--disturbance", "disturbances", multiple=True, metavar="INPUT:DELTA@MIN",
+              help="--plant-file: a load step added to a plant input at a plant minute (repeatable).")
 @click.option("--watchdog", "watchdog_s", type=float, default=30.0, show_default=True,
               help="Plant seconds without actuator frames before the safe values (0: off).")
-@click.option("--safe", "safe", multiple=True, metavar="SIGNAL=VALUE", default=["FiringRate=0.3"], show_default=True,
-              help="Actuator value on watchdog trip (others hold).")
+@click.option("--safe", "safe", multiple=True, metavar="SIGNAL=VALUE", default=None,
+              help="Actuator value on watchdog trip (others hold) [default: FiringRate=0.3 for the boiler].")
 @click.option("--start-minute", type=float, default=0.0, help="Plant time to start at (a restarted node).")
 @click.option("--zenoh-connect", "zenoh_connect", default=None, help="Zenoh endpoint for the presence token.")
 @click.option("--bench", default="default", show_default=True)
-def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, Ts, load_steps,
-          watchdog_s, safe, start_minute, zenoh_connect, bench) -> None:
-    """Run a simulated plant as a bus node in wall time (one of the bench's programs)."""
-    from fieldloop_cli.hil import BusConfig, BusOpenError
+def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, plant_file, dbc,
+          bindings, Ts, load_steps, disturbances, watchdog_s, safe, start_minute, zenoh_connect, bench) -> None:
+    """Run a simulated plant as a bus node in wall time (one of the bench's programs): the
+    boiler (MODEL boiler_header, the default) or your own (--plant-file)."""
+    from fieldloop.hil import BusConfig, BusOpenError
+    from fieldloop_cli.hil_plant import parse_timed
     from fieldloop_cli.nodes import PlantProcessConfig, StopFlag, rendezvous, run_plant, write_report
-    from protocol.database import load_database
     from simplant.node import LoadStep
+    from simplant.plant_scenario import InputStep
+
+    if model is not None and plant_file is not None:
+        raise click.UsageError("give MODEL or --plant-file, not both")
+    if plant_file is None and disturbances:
+        raise click.UsageError("--disturbance needs --plant-file (the boiler takes --load-step)")
+    db, described = _bus_database(plant_file, dbc, bindings)
+    if safe is None:
+        safe = () if described is not None else ("FiringRate=0.3",)
+    inputs = [] if described is None else [(n, 60.0 * m, d) for n, d, m in
+                                           (parse_timed(spec, "--disturbance") for spec in disturbances)]
 
     steps = []
     for spec in load_steps:
@@ -71,11 +121,12 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
     config = PlantProcessConfig(Ts=Ts, rate_hz=rate_hz, minutes=minutes, load_steps=tuple(steps), sync=sync,
                                 watchdog_s=watchdog_s or None, safe_u=safe_u, epoch_ns=epoch_ns,
                                 start_s=60.0 * start_minute, rendezvous=rendezvous(rendezvous_dir, "plant"),
-                                bench=bench)
+                                bench=bench, plant=described,
+                                input_steps=tuple(InputStep(t, n, d) for n, t, d in inputs))
     stop = StopFlag()
     token = _presence(zenoh_connect, bench, "plant")
     try:
-        report = run_plant(BusConfig(interface, channel), load_database(), config, stop.event)
+        report = run_plant(BusConfig(interface, channel), db, config, stop.event)
     except (BusOpenError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     finally:
@@ -88,6 +139,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
 @click.command()
 @click.argument("coeff_file", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @_with_bus_options
+@_with_plant_file_options
 @click.option("--zenoh", "zenoh_listen", default="tcp/127.0.0.1:7447", show_default=True,
               help="Zenoh endpoint to listen on for deploy/status/commands/telemetry; 'off' for none.")
 @click.option("--bench", default="default", show_default=True)
@@ -97,15 +149,17 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
               help="Write the bus traffic (bus.asc, bus.log: python-can writers) and cycles.csv here.")
 @click.option("--supervisor", "supervisor_path", type=click.Path(dir_okay=False, exists=True, path_type=Path),
               default=None, help="Supervisor policy TOML (runtime/config.py).")
-def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, zenoh_listen,
-        bench, state_dir, capture_dir, supervisor_path) -> None:
-    """Run the runtime against a plant over the bus in wall time (one of the bench's programs)."""
-    from fieldloop_cli.hil import BusConfig, BusOpenError
+def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, plant_file,
+        dbc, bindings, zenoh_listen, bench, state_dir, capture_dir, supervisor_path) -> None:
+    """Run the runtime against a plant over the bus in wall time (one of the bench's programs),
+    on the boiler's DBC, the one generated from --plant-file, or --dbc."""
+    from fieldloop.hil import BusConfig, BusOpenError
     from fieldloop_cli.nodes import RuntimeProcessConfig, StopFlag, rendezvous, run_runtime, write_report
     from protocol.coefficients import CoefficientError
-    from protocol.database import load_database
     from protocol.errors import ProtocolError
     from runtime.config import SupervisorConfig, load_supervisor_config
+
+    db, _ = _bus_database(plant_file, dbc, bindings)
 
     try:
         supervisor = load_supervisor_config(supervisor_path) if supervisor_path else SupervisorConfig()
@@ -118,7 +172,7 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
     )
     stop = StopFlag()
     try:
-        report = run_runtime(coeff_file, BusConfig(interface, channel), load_database(), config, stop.event)
+        report = run_runtime(coeff_file, BusConfig(interface, channel), db, config, stop.event)
     except (BusOpenError, CoefficientError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     write_report(report_path, report)

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldloop_cli.buslog import TappedBus
-from fieldloop_cli.hil import BusConfig, loop_figures
+from fieldloop.buslog import TappedBus
+from fieldloop.hil import BusConfig, loop_figures
 from protocol.coefficients import CoefficientError, load_coefficients
 from runtime.bus import ResilientBus
 from runtime.can_io import CanIO
@@ -33,7 +33,10 @@ from runtime.io_map import runtime_io
 from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
-from simplant.node import SENSOR_SIGNALS, LoadStep, PlantNode, Scenario
+from fieldloop.plant import Plant
+from simplant.described import described_node
+from simplant.node import LoadStep, PlantNode, Scenario
+from simplant.plant_scenario import InputStep, PlantScenario
 
 ACTIVE_FILE = "active.json"
 
@@ -82,6 +85,8 @@ class PlantProcessConfig:
     start_s: float = 0.0  # plant time to start at (a restarted plant resumes the timeline)
     rendezvous: Rendezvous | None = None
     bench: str = "default"  # the Zenoh key chunk, for --bus zenoh
+    plant: Plant | None = None  # a described plant instead of the boiler (its DBC is the bus's)
+    input_steps: tuple[InputStep, ...] = ()  # a described plant's load steps on its inputs
 
 
 @dataclass(frozen=True)
@@ -109,7 +114,8 @@ class StopFlag:
 
 
 def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Event) -> dict:
-    """The boiler plant node in wall time until ``stop`` or the end; returns its report."""
+    """The plant node (the boiler, or ``config.plant``) in wall time until ``stop`` or the end;
+    returns its report."""
     scale = config.Ts * config.rate_hz
     session = None
     if bus.interface == "zenoh":  # plant I/O as signal samples; channel: the runtime's endpoint
@@ -123,8 +129,13 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     else:
         can_bus = ResilientBus(bus.open)
     try:
-        plant = PlantNode(can_bus, db, scenario=Scenario(config.load_steps), watchdog_s=config.watchdog_s,
-                          safe_u=config.safe_u)
+        if config.plant is None:
+            plant = PlantNode(can_bus, db, scenario=Scenario(config.load_steps), watchdog_s=config.watchdog_s,
+                              safe_u=config.safe_u)
+        else:
+            plant = described_node(can_bus, db, config.plant.desc, config.plant.contract,
+                                   scenario=PlantScenario(input_steps=config.input_steps),
+                                   watchdog_s=config.watchdog_s, safe_u=config.safe_u)
         plant.start_at(config.start_s)
         horizon = config.minutes * 60.0
         epoch = _epoch(config.epoch_ns, config.rendezvous)
@@ -157,6 +168,7 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
             session.close()
     return {
         "node": "plant", "t": plant.history_t, "y": np.array(plant.history_y).tolist(),
+        "sensors": [{"signal": w.signal, "output": w.output, "scale": w.scale} for w in plant.wiring.sensors],
         "u": np.array(plant.history_u).tolist(), "watchdog_trips": plant.watchdog_trips,
         "bus_errors": getattr(can_bus, "errors", 0), "bus_reconnects": getattr(can_bus, "reconnects", 0),
         "counters": plant.counters().__dict__,
@@ -243,12 +255,16 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
 
 
 def truth_figures(plant_report: dict, setpoints: dict[str, float]) -> list[dict]:
-    """IAE and peak deviation per loop from the plant's own history."""
+    """IAE and peak deviation per loop from the plant's own history: every sensor signal the
+    runtime holds a setpoint for (``setpoints`` by qualified name)."""
     t = np.array(plant_report["t"])
     y = np.array(plant_report["y"]).reshape(len(t), -1)
     out = []
-    for k, name in enumerate(SENSOR_SIGNALS):
-        fig = loop_figures(name, setpoints[name], t, y[:, k])
+    for wire in plant_report["sensors"]:
+        if setpoints.get(wire["signal"]) is None:
+            continue
+        name = wire["signal"].split(".", 1)[1]
+        fig = loop_figures(name, setpoints[wire["signal"]], t, y[:, wire["output"]] * wire["scale"])
         out.append({"signal": name, "iae": fig.iae, "peak_deviation": fig.max_abs_error, "final_error": fig.final_error})
     return out
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fieldloop_cli.nodes import wait_for_port
+from fieldloop.shipped import find_file
 
 LOOPBACK = "127.0.0.1"
 
@@ -57,6 +58,8 @@ class BenchSpec:
     state_dir: Path | None = None
     supervisor: Path | None = None
     startup_s: float = 0.3  # wall time from "everyone ready" to loop time 0
+    plant_file: Path | None = None  # your own plant (its generated contract) instead of the boiler
+    disturbances: tuple[str, ...] = ()  # with plant_file: INPUT:DELTA@MIN load steps on its inputs
 
 
 @dataclass
@@ -111,11 +114,14 @@ class ProcessBench:
 
     def start_plant(self, start_minute: float = 0.0) -> None:
         s = self.spec
-        args = ["plant", "boiler_header", *self._bus_args(), "--ts", str(s.Ts), "--watchdog", str(s.watchdog_s),
+        model = ["--plant-file", str(s.plant_file)] if s.plant_file else ["boiler_header"]
+        args = ["plant", *model, *self._bus_args(), "--ts", str(s.Ts), "--watchdog", str(s.watchdog_s),
                 "--report", str(self.out_dir / "plant.json"), "--start-minute", str(start_minute),
                 "--zenoh-connect", f"tcp/{LOOPBACK}:{self.zenoh_port}", "--bench", s.bench]
         for minute, kpph in s.load_steps:
             args += ["--load-step", f"{minute}:{kpph}"]
+        for spec in s.disturbances:
+            args += ["--disturbance", spec]
         for safe in s.safe:
             args += ["--safe", safe]
         self._spawn("plant", self._fieldloop(args))
@@ -129,6 +135,8 @@ class ProcessBench:
             args += ["--state-dir", str(s.state_dir)]
         if s.supervisor:
             args += ["--supervisor", str(s.supervisor)]
+        if s.plant_file:
+            args += ["--plant-file", str(s.plant_file)]
         self._spawn("runtime", self._fieldloop(args))
 
     def _bus_args(self) -> list[str]:
@@ -223,7 +231,7 @@ def run_process_bench(spec: BenchSpec, out_dir: Path) -> dict:
                                                "lateness_p99_s", "lateness_max_s", "coeffs_sha256", "counters",
                                                "events")})
     if runtime and plant:
-        sp = dict(zip((n.split(".", 1)[1] for n in runtime["inputs"]), runtime["setpoints"]))
+        sp = dict(zip(runtime["inputs"], runtime["setpoints"]))
         report["loops"] = truth_figures(plant, sp)
         report["plant_watchdog_trips"] = plant["watchdog_trips"]
     return report
@@ -253,8 +261,8 @@ def load_bench_file(path: str | Path) -> BenchSpec:
         raise ValueError(f"{path}: [plant] model must be 'boiler_header'")
     base = path.parent
     return BenchSpec(
-        coeffs=base / runtime["coefficients"],
-        supervisor=base / runtime["supervisor"] if "supervisor" in runtime else None,
+        coeffs=find_file(runtime["coefficients"], base),
+        supervisor=find_file(runtime["supervisor"], base) if "supervisor" in runtime else None,
         state_dir=base / runtime["state_dir"] if "state_dir" in runtime else None,
         Ts=float(runtime.get("Ts", 6.0)),
         bench=str(bench.get("name", "bench")), minutes=float(bench.get("minutes", 10.0)),

@@ -1,16 +1,22 @@
-"""Failure drills: a TOML timeline run on the boiler plant in virtual time, with a report.
+"""Failure drills: a TOML timeline run on a plant in virtual time, with a report.
 
 A drill file (see drills/*.toml and docs/supervisor.md)::
 
     name = "drum level transmitter fails"
     minutes = 30
+    [plant]                             # optional: your own plant instead of the boiler
+    # file = "mixing.json"              #   a fieldloop.plant/2 file (its generated contract),
+    # dbc = "mine.dbc"                  #   or your DBC with its binding map
+    # bindings = "map.json"
     [controllers]                       # name = coefficient file (relative to the drill file)
     pi = "../examples/boiler_pi.json"
     active = ["pi"]                     # optional, default: the first
     [supervisor]                        # optional: runtime.config's schema, inline
     [[events]]                          # any number, each with at_min and one action:
     at_min = 5
-    load_step_kpph = 30                 #   a header load step
+    load_step_kpph = 30                 #   a header load step (the boiler)
+    # disturbance = "Pump2"             #   a load step on a plant input (your plant), with
+    # delta = 0.5                       #   its size in the input's unit
     # fault = "sensor_fail"             #   a plant fault (simplant.faults kinds), with
     # target = "DrumLevel"              #   target / until_min / rate / position as needed
     # command = {op = "acknowledge", loop = "FeedwaterFlow"}   # an operator command
@@ -24,7 +30,8 @@ A drill file (see drills/*.toml and docs/supervisor.md)::
 
 Commands and deployments act at the first cycle boundary at or after their time; a fault is
 visible on the bus from the first plant exchange at or after its start, which is the cycle
-detection latencies are counted from.
+detection latencies are counted from. Fault targets, ``max_deviation`` and ``final_error`` name
+signals as the DBC does (the boiler's ``DrumLevel``; a plant file's signal names).
 """
 
 from __future__ import annotations
@@ -45,13 +52,19 @@ from runtime.config import SupervisorConfig, parse_supervisor_config
 from runtime.can_io import CanIO
 from runtime.executor import Executor
 from runtime.io_map import runtime_io
-from runtime.kernel import make_kernel
+from runtime.kernels import make_kernel
 from runtime.modes import LoopMode
 from runtime.record import CycleLog
 from runtime.supervisor import Deployment, Supervisor
 from simplant.faults import FaultSchedule, FaultWindow
-from simplant.node import SENSOR_SIGNALS, LoadStep, PlantNode, Scenario
-from fieldloop_cli.hil import BusConfig, loop_figures
+from simplant.described import described_node
+from simplant.node import LoadStep, PlantNode, Scenario
+from simplant.plant_node import PlantBusNode
+from simplant.plant_scenario import InputStep, PlantScenario
+from fieldloop.hil import BusConfig, loop_figures
+from fieldloop.plant import Plant, load_plant
+from fieldloop.shipped import find_file
+from design.plant_model import PlantModelError
 
 
 class DrillError(ValueError):
@@ -81,6 +94,8 @@ class Drill:
     actions: tuple[TimedAction, ...]
     expect: dict[str, Any]
     source: str = "<memory>"
+    plant: Plant | None = None  # None: the boiler
+    input_steps: tuple[InputStep, ...] = ()  # your plant's load steps
 
 
 @dataclass(frozen=True)
@@ -105,8 +120,9 @@ class DrillReport:
         return asdict(self)
 
 
-_EVENT_KEYS = {"at_min", "load_step_kpph", "fault", "target", "until_min", "rate", "position",
-               "command", "deploy", "name", "activate"}
+_EVENT_KEYS = {"at_min", "load_step_kpph", "disturbance", "delta", "fault", "target", "until_min", "rate",
+               "position", "command", "deploy", "name", "activate"}
+_PLANT_KEYS = {"file", "dbc", "bindings"}
 
 
 def load_drill(path: str | Path) -> Drill:
@@ -120,14 +136,16 @@ def load_drill(path: str | Path) -> Drill:
 
 
 def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> Drill:
-    unknown = set(doc) - {"name", "minutes", "controllers", "supervisor", "events", "expect", "seed", "description"}
+    unknown = set(doc) - {"name", "minutes", "plant", "controllers", "supervisor", "events", "expect", "seed",
+                          "description"}
     if unknown:
         raise DrillError(sorted(unknown)[0], "unknown key")
+    plant = _plant(doc.get("plant"), base)
     controllers = dict(doc.get("controllers", {}))
     active = controllers.pop("active", None)
     if not controllers:
         raise DrillError("controllers", "name at least one coefficient file")
-    paths = {name: (base / p) for name, p in controllers.items()}
+    paths = {name: find_file(p, base) for name, p in controllers.items()}
     active = tuple(active or [next(iter(paths))])
     for name in active:
         if name not in paths:
@@ -137,7 +155,7 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
     except ProtocolError as exc:
         raise DrillError("supervisor", str(exc)) from exc
     minutes = float(doc.get("minutes", 30.0))
-    loads, windows, actions = [], [], []
+    loads, windows, actions, inputs_steps = [], [], [], []
     for i, ev in enumerate(doc.get("events", [])):
         where = f"events[{i}]"
         extra = set(ev) - _EVENT_KEYS
@@ -147,7 +165,15 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
             raise DrillError(f"{where}.at_min", "missing")
         at = 60.0 * float(ev["at_min"])
         if "load_step_kpph" in ev:
+            if plant is not None:
+                raise DrillError(f"{where}.load_step_kpph", "the boiler's header load; your plant takes disturbance")
             loads.append(LoadStep(at, float(ev["load_step_kpph"])))
+        elif "disturbance" in ev:
+            inputs = [] if plant is None else [s.name for s in plant.desc.inputs]
+            if ev["disturbance"] not in inputs:
+                raise DrillError(f"{where}.disturbance", f"{ev['disturbance']!r} is not an input of the plant; "
+                                 f"inputs: {', '.join(inputs) or 'none (the boiler takes load_step_kpph)'}")
+            inputs_steps.append(InputStep(at, str(ev["disturbance"]), float(ev.get("delta", 0.0))))
         elif "fault" in ev:
             until = ev.get("until_min")
             try:
@@ -164,16 +190,32 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
                 raise DrillError(f"{where}.command", str(exc)) from exc
             actions.append(TimedAction(at, "command", command))
         elif "deploy" in ev:
-            actions.append(TimedAction(at, "deploy", (base / ev["deploy"], ev.get("name"), bool(ev.get("activate", True)))))
+            actions.append(TimedAction(at, "deploy", (find_file(ev["deploy"], base), ev.get("name"), bool(ev.get("activate", True)))))
         else:
-            raise DrillError(where, "needs one of load_step_kpph, fault, command, deploy")
+            raise DrillError(where, "needs one of load_step_kpph, disturbance, fault, command, deploy")
     return Drill(
         name=str(doc.get("name", source)), minutes=minutes, controllers=paths, active=active,
         supervisor=supervisor, load_steps=tuple(loads),
         faults=FaultSchedule(tuple(windows), seed=int(doc.get("seed", 0))),
         actions=tuple(sorted(actions, key=lambda a: a.at_s)), expect=dict(doc.get("expect", {})),
-        source=source,
+        source=source, plant=plant, input_steps=tuple(inputs_steps),
     )
+
+
+def _plant(section: Any, base: Path) -> Plant | None:
+    """The ``[plant]`` table: a plant file (and optionally a DBC with its binding map)."""
+    if section is None:
+        return None
+    if not isinstance(section, dict) or "file" not in section:
+        raise DrillError("plant.file", "name a fieldloop.plant/2 file")
+    extra = set(section) - _PLANT_KEYS
+    if extra:
+        raise DrillError(f"plant.{sorted(extra)[0]}", "unknown key")
+    paths = {k: find_file(section[k], base) for k in _PLANT_KEYS if k in section}
+    try:
+        return load_plant(paths["file"], paths.get("dbc"), paths.get("bindings"))
+    except (PlantModelError, ProtocolError, ValueError, OSError) as exc:
+        raise DrillError("plant.file", str(exc)) from exc
 
 
 @dataclass
@@ -183,13 +225,16 @@ class DrillRun:
     drill: Drill
     supervisor: Supervisor
     log: CycleLog
-    plant: PlantNode
+    plant: PlantBusNode
     results: list = field(default_factory=list)  # (cycle, action, Result or rejection text)
 
 
 def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = True) -> DrillRun:
-    """Run ``drill`` in virtual time over a python-can bus (virtual by default)."""
+    """Run ``drill`` in virtual time over a python-can bus (virtual by default); ``db`` is the
+    boiler's DBC (a drill on your own plant runs on that plant's)."""
     bus = bus or BusConfig("virtual", f"drill-{id(drill)}")
+    if drill.plant is not None:
+        db = drill.plant.db
     try:
         controllers = {name: load_coefficients(p, db=db) for name, p in drill.controllers.items()}
     except (CoefficientError, OSError) as exc:
@@ -200,7 +245,11 @@ def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = T
     plant_bus = bus.open()
     runtime_bus = bus.open()
     try:
-        plant = PlantNode(plant_bus, db, scenario=Scenario(drill.load_steps), faults=drill.faults)
+        if drill.plant is None:
+            plant = PlantNode(plant_bus, db, scenario=Scenario(drill.load_steps), faults=drill.faults)
+        else:
+            plant = described_node(plant_bus, db, drill.plant.desc, drill.plant.contract,
+                                   scenario=PlantScenario(input_steps=drill.input_steps), faults=drill.faults)
         io = CanIO(runtime_bus, db, rio, timeout_cycles=drill.supervisor.detection.timeout_cycles)
         log = CycleLog(n_cycles, [n.split(".", 1)[1] for n in rio.inputs],
                        [rio.loop_label(j) for j in range(len(rio.outputs))])
@@ -273,14 +322,23 @@ def _latencies(drill: Drill, sup: Supervisor, Ts: float) -> list[dict]:
     return out
 
 
-def _loop_figures(sup: Supervisor, log: CycleLog, plant: PlantNode) -> list[dict]:
+def _truth(plant: PlantBusNode, sup: Supervisor):
+    """``(t, [(signal, controller input index, true values)])`` for every plant sensor the
+    runtime reads, in the plant's wiring order."""
     t = np.array(plant.history_t)
-    y = np.array(plant.history_y)
+    y = np.array(plant.history_y).reshape(len(t), -1)
+    rows = []
+    for wire in plant.wiring.sensors:
+        rows.append((wire.signal.split(".", 1)[1], sup.io.input_index(wire.signal), y[:, wire.output] * wire.scale))
+    return t, rows
+
+
+def _loop_figures(sup: Supervisor, log: CycleLog, plant: PlantBusNode) -> list[dict]:
+    t, rows = _truth(plant, sup)
     out = []
-    for k, signal in enumerate(SENSOR_SIGNALS):
-        i = sup.io.input_index(signal)
+    for signal, i, y in rows:
         sp = float(sup.setpoints[i])
-        fig = loop_figures(signal, sp, t, y[:, k])
+        fig = loop_figures(signal, sp, t, y)
         out.append({"signal": signal, "setpoint": sp, "iae": fig.iae, "peak_deviation": fig.max_abs_error,
                     "final_error": fig.final_error})
     return out
@@ -327,18 +385,20 @@ def plot(run: DrillRun, rep: DrillReport, path: str | Path) -> None:
     import matplotlib.pyplot as plt
 
     sup, log, plant = run.supervisor, run.log, run.plant
-    t_true = np.array(plant.history_t) / 60.0
-    y_true = np.array(plant.history_y)
+    t_true, rows = _truth(plant, sup)
+    t_true = t_true / 60.0
     t = log.view("t") / 60.0
-    fig, axes = plt.subplots(len(SENSOR_SIGNALS), 2, figsize=(12, 8), sharex=True)
-    for k, signal in enumerate(SENSOR_SIGNALS):
+    n = max(len(rows), len(log.output_names))
+    fig, axes = plt.subplots(n, 2, figsize=(12, 8), sharex=True, squeeze=False)
+    for k, (signal, i, y) in enumerate(rows):
         ax = axes[k, 0]
-        ax.plot(t_true, y_true[:, k], label=f"{signal} (plant)")
-        ax.axhline(sup.setpoints[sup.io.input_index(signal)], color="k", lw=0.6, ls="--")
+        ax.plot(t_true, y, label=f"{signal} (plant)")
+        ax.axhline(sup.setpoints[i], color="k", lw=0.6, ls="--")
         ax.set_ylabel(signal)
+    for k, name in enumerate(log.output_names):
         ax = axes[k, 1]
-        ax.step(t, log.view("u")[:, k], where="post", label=log.output_names[k])
-        ax.set_ylabel(log.output_names[k])
+        ax.step(t, log.view("u")[:, k], where="post", label=name)
+        ax.set_ylabel(name)
     for e in rep.events:
         if e["kind"] in ("inject", "mode", "switch", "deploy", "rollback", "fault"):
             for ax in axes.flat:

@@ -66,19 +66,3 @@ class ControllerKernel(ABC):
     @abstractmethod
     def reset(self) -> None:
         """Back to the initial state (output ``u0`` at zero error)."""
-
-
-def make_kernel(coeffs, qp=None) -> ControllerKernel:
-    """The kernel for a validated coefficient set, by its kind: ``lti`` -> LtiKernel,
-    ``laguerre_mpc`` -> MpcKernel (``qp``: its :class:`runtime.qp.QpConfig`; None: DAQP with a
-    1 ms budget and the clamped fallback)."""
-    # Imported here: runtime.lti and runtime.mpc import this module for the ABC.
-    if coeffs.kind == "lti":
-        from runtime.lti import LtiKernel
-
-        return LtiKernel(coeffs)
-    if coeffs.kind == "laguerre_mpc":
-        from runtime.mpc import MpcKernel
-
-        return MpcKernel(coeffs, qp)
-    raise ValueError(f"no runtime kernel for coefficient kind {coeffs.kind!r}")

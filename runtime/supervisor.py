@@ -44,7 +44,8 @@ from runtime.commands import (
 from runtime.config import Recovery, Substitute, SupervisorConfig
 from runtime.detection import FaultDetector
 from runtime.io_map import RuntimeIo
-from runtime.kernel import ControllerKernel, make_kernel
+from runtime.kernel import ControllerKernel
+from runtime.kernels import make_kernel
 from runtime.modes import Fault, LoopMode
 from runtime.slots import ControllerSlot
 from runtime.transitions import Request, decide

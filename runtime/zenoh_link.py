@@ -28,7 +28,7 @@ from protocol import keys
 from protocol.coefficients import CoefficientError, parse_coefficients
 from protocol.strict_json import StrictJsonError, parse_strict_json
 from runtime.commands import CommandError, Refusal, Result, from_json
-from runtime.kernel import make_kernel
+from runtime.kernels import make_kernel
 from runtime.supervisor import Deployment, Event, StatusQuery, Supervisor
 
 

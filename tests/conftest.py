@@ -1,14 +1,19 @@
-"""Shared fixtures: the packaged DBC and the shipped baseline coefficient file."""
+"""Shared fixtures: the packaged DBC and the shipped baseline coefficient file; the hypothesis
+profile (no per-example deadline: on a loaded 2-core machine one example can take seconds)."""
 
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from protocol.coefficients import load_coefficients
 from protocol.database import load_database
 
 REPO = Path(__file__).resolve().parents[1]
 BASELINE = REPO / "examples" / "boiler_pi.json"
+
+settings.register_profile("fieldloop", deadline=None)
+settings.load_profile("fieldloop")
 
 
 @pytest.fixture(scope="session")

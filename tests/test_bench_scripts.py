@@ -69,6 +69,7 @@ def test_the_obvious_supervisor_check_detects_a_different_rule(monkeypatch):
     assert not check["same_modes_and_faults"]
 
 
+@pytest.mark.slow
 def test_controller_step_quick_prints_its_table_for_both_controllers():
     out = io.StringIO()
     rows, whole, split = controller_step.main(["--quick"], out=out)
@@ -157,6 +158,7 @@ def test_codec_quick_prints_the_bus_limit_and_throughput_tables():
 # --- HIL speed ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hil_speed_quick_runs_the_hour_and_prints_speed_profile_and_components():
     out = io.StringIO()
     result = hil_speed.main(["--quick", "--top", "5"], out=out)

@@ -187,6 +187,7 @@ def test_nothing_requested_changes_nothing():
 
 
 @pytest.mark.skipif(not (shutil.which("cyclictest") or shutil.which("gcc")), reason="no cyclictest and no gcc")
+@pytest.mark.slow
 def test_timer_floor_quick_runs_with_the_c_loop_when_asked():
     from bench.timer_floor import main
 
@@ -204,11 +205,13 @@ def test_timer_floor_quick_runs_with_the_c_loop_when_asked():
     assert "| plain | drill |" in text and "noisy" in text and "machine:" in text
 
 
+@pytest.mark.slow
 def test_the_timing_drill_runs_on_a_process_bench_and_its_report_parses(tmp_path):
     bench = os.path.join(os.path.dirname(__file__), "..", "examples", "benches", "one_host.toml")
     result = CliRunner().invoke(drill, ["timing", "--bench", bench, "--rate", "50", "--quick",
                                         "--json", "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output.strip().splitlines()[-1])
-    assert report["cycles"] == QUICK_CYCLES and report["cleanup"] == {"alive_children": [], "bound_ports": []}
+    assert report["cycles"] + report["skipped_deadlines"] == QUICK_CYCLES  # wall time: a stall skips deadlines
+    assert report["cleanup"] == {"alive_children": [], "bound_ports": []}
     assert set(report["lateness_us"]) == {"p50", "p99", "p99_9", "max"}

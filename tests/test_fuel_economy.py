@@ -12,7 +12,8 @@ import pytest
 from design.laguerre.plant import boiler_header_plant
 from design.laguerre.scaled import design_scaled_mpc, scaled_plant
 from design.laguerre.synthesis import MpcDesignError, MpcTuning, design_laguerre_mpc
-from design.multi_boiler_mpc import TS, build_multi_boiler_mpc_document, pi_closed_loop
+from design.closed_loop import SCHUR_MARGIN
+from design.multi_boiler_mpc import TS, build_multi_boiler_mpc_document, pi_closed_loop, single_cv_alternative
 from design.multi_boiler_pi import build_multi_boiler_pi_document
 from fieldloop_cli.fuel_economy import (
     THESIS_SAVING_PERCENT, format_table, load_cases, run_case, run_fuel_economy, saving_percent,
@@ -22,6 +23,7 @@ from runtime.mpc import MpcKernel
 from simplant.multi_boiler import CO_FIRING_LIMITS, MultiBoilerHeader
 from simplant.multi_boiler_node import load_multi_boiler_database
 from simplant.node import LoadStep
+from tests.numerics import assert_mpc_controller_reproduced
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 DU_MAX = CO_FIRING_LIMITS.rate_per_s * TS  # 0.016 per 6 s sample
@@ -64,10 +66,8 @@ def test_pi_without_co_loops_leaves_exactly_the_cofiring_frame(pi_ub, db):
 def test_shipped_mpc_is_what_the_emitter_builds_from_the_shipped_pi(cases):
     mpc = cases[1]["mpc"]
     document = build_multi_boiler_mpc_document(cases[1]["pi"])
-    c = document["controller"]
-    for key in ("A", "B", "Kf", "Omega", "Psi", "K", "M_du", "M_u"):
-        expected = np.array(c[key])
-        assert getattr(mpc.controller, key) == pytest.approx(expected, rel=1e-9, abs=1e-12 * np.abs(expected).max()), key
+    shipped = json.loads((EXAMPLES / "multi_boiler_mpc.json").read_text(encoding="utf-8"))
+    assert_mpc_controller_reproduced(document["controller"], shipped["controller"], shipped["metadata"]["design"]["checks"])
     assert mpc.metadata["design"]["pi_set"]["sha256"] == cases[1]["pi"].sha256
 
 
@@ -88,9 +88,19 @@ def test_the_mpc_design_checks_the_whole_loop_and_records_the_rejected_arrangeme
     assert abs(step["ub1_gas_flow"]["final_deviation"]) < 1e-4  # the gas goes back: CO1 took the load
     assert abs(design["linear_load_step"]["pi_alone_co_firing_held"]["ub1_gas_flow"]["final_deviation"]) > 0.03
     # Two integrators on the header pressure: the load split is left to an eigenvalue at 1.
-    assert design["rejected_header_pressure_mpc"]["design_plant_loop_spectral_radius"] < 1.0
+    assert design["rejected_header_pressure_mpc"]["design_plant_loop_spectral_radius"] < 1.0 - SCHUR_MARGIN
     assert design["rejected_header_pressure_mpc"]["combined_loop_spectral_radius"] == pytest.approx(1.0, abs=1e-9)
-    assert "spectral radius 1" in design["rejected_gas_flow_only_mpc"]["refused"]
+    assert "stability margin" in design["rejected_header_pressure_mpc"]["refused"]
+    assert "stability margin" in design["rejected_gas_flow_only_mpc"]["refused"]
+
+
+def test_an_uncontrolled_integrator_is_refused_with_the_margin_not_solved(cases):
+    # The gas-only arrangement leaves the CO1-CO2 difference to an eigenvalue at exactly 1,
+    # which eigvals puts at 1 +- 1e-13 depending on the BLAS kernels: the check refuses it by
+    # the stability margin on every machine, and never solves the singular I - Acl.
+    verdict = single_cv_alternative(pi_closed_loop(cases[1]["pi"], MultiBoilerHeader(), TS))
+    assert verdict["plant_loop_spectral_radius"] == pytest.approx(1.0, abs=1e-9)
+    assert f"not below 1 - {SCHUR_MARGIN:g} (the stability margin)" in verdict["refused"]
 
 
 # --- design.laguerre.scaled ------------------------------------------------------------------

@@ -8,7 +8,8 @@ import time
 import pytest
 from click.testing import CliRunner
 
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from fieldloop_cli.main import cli
 
 # Documented bounds for the 30 kpph load step at minute 10 (README, "The main job").

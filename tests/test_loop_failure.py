@@ -5,7 +5,8 @@ what the centralized controller does is reported (docs/mu.md), not asserted."""
 
 from pathlib import Path
 
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from protocol.coefficients import load_coefficients
 
 REPO = Path(__file__).resolve().parents[1]

@@ -10,7 +10,8 @@ from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from fieldloop_cli.replay import (
     RecordedCycle, ReplayError, read_capture, replay, replay_capture, runtime_frames, split_cycles,
 )

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from design.closed_loop import schur_refusal, schur_stable
 from design.laguerre.plant import MpcPlant
 
 
@@ -37,15 +38,20 @@ def plant_loop(plant: MpcPlant, K: np.ndarray, Kf: np.ndarray, Ca: np.ndarray, A
 
 
 def plant_loop_checks(plant: MpcPlant, K, Kf, Ca, Aa, Ba) -> dict:
-    """Spectral radius and steady-state tracking error of the plant loop."""
+    """Spectral radius and steady-state tracking error of the plant loop; ``refused`` is None
+    or why the loop is not asymptotically stable (with the margin of
+    :data:`design.closed_loop.SCHUR_MARGIN`; such a loop has no steady-state gain, and its
+    ``dc_gain_error`` is inf)."""
     Acl, Bcl, Ccl = plant_loop(plant, K, Kf, Ca, Aa, Ba)
     eig = np.linalg.eigvals(Acl)
     rho = float(np.max(np.abs(eig)))
-    dc_error = float("inf")
-    if rho < 1.0:
-        gain = Ccl @ np.linalg.solve(np.eye(Acl.shape[0]) - Acl, Bcl)
-        dc_error = float(np.max(np.abs(gain - np.eye(gain.shape[0]))))
-    return {"spectral_radius": rho, "dc_gain_error": dc_error, "eigenvalues": _pairs(eig)}
+    checks = {"spectral_radius": rho, "dc_gain_error": float("inf"), "eigenvalues": _pairs(eig), "refused": None}
+    if not schur_stable(rho):
+        checks["refused"] = schur_refusal("the plant loop (plant with estimator and unconstrained MPC)", rho)
+        return checks
+    gain = Ccl @ np.linalg.solve(np.eye(Acl.shape[0]) - Acl, Bcl)
+    checks["dc_gain_error"] = float(np.max(np.abs(gain - np.eye(gain.shape[0]))))
+    return checks
 
 
 def _pairs(eig: np.ndarray) -> list[list[float]]:

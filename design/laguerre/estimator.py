@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from design.closed_loop import schur_refusal, schur_stable
 from design.laguerre.prediction import AugmentedModel
 
 
@@ -52,6 +53,6 @@ def kalman_gain(model: AugmentedModel, noise: NoiseModel) -> tuple[np.ndarray, f
         raise EstimatorError(f"no steady-state Kalman filter: the augmented (C, A) is not detectable ({exc})") from exc
     Kf = P @ model.C.T @ np.linalg.inv(model.C @ P @ model.C.T + V)
     rho = float(np.max(np.abs(np.linalg.eigvals(model.A @ (np.eye(model.n_states) - Kf @ model.C)))))
-    if not rho < 1.0 - 1e-9:
-        raise EstimatorError(f"the Kalman filter's error dynamics A (I - Kf C) have spectral radius {rho:.6g} (>= 1)")
+    if not schur_stable(rho):
+        raise EstimatorError(schur_refusal("the Kalman filter's error dynamics A (I - Kf C)", rho))
     return Kf, rho

@@ -23,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from design.closed_loop import schur_stable
 from design.laguerre.checks import plant_loop_checks, spectral
 from design.laguerre.plant import MpcPlant
 from design.laguerre.prediction import augment
@@ -68,7 +69,7 @@ def design_scaled_mpc(plant: MpcPlant, tuning: MpcTuning, output_scale: Sequence
     for name, back, own in (("closed loop", rho_cl, scaled.checks["closed_loop_spectral_radius"]),
                             ("estimator", rho_est, scaled.checks["estimator_spectral_radius"]),
                             ("plant loop", loop["spectral_radius"], scaled.checks["plant_loop_spectral_radius"])):
-        if not (back < 1.0 - 1e-9 and abs(back - own) <= _AGREE):
+        if not (schur_stable(back) and abs(back - own) <= _AGREE):
             raise MpcCheckError(f"{name} in signal units: spectral radius {back:.9g}, scaled design {own:.9g}", checks)
     if not loop["dc_gain_error"] <= DC_GAIN_TOL:
         raise MpcCheckError(f"the unscaled plant loop does not track (dc gain error {loop['dc_gain_error']:.3g})", checks)

@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from design.closed_loop import schur_refusal, schur_stable
 from design.laguerre.checks import plant_loop_checks, spectral
 from design.laguerre.constraints import constraint_matrices
 from design.laguerre.estimator import EstimatorError, NoiseModel, kalman_gain
@@ -161,8 +162,8 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
     K = unconstrained_gain(Omega, Psi, networks)
     rho, eig = spectral(model.A - model.B @ K)
     checks["closed_loop_spectral_radius"], checks["closed_loop_eigenvalues"] = rho, eig
-    if not rho < 1.0 - 1e-9:
-        raise MpcCheckError(f"the unconstrained closed loop A - B K has spectral radius {rho:.6g} (>= 1)", checks)
+    if not schur_stable(rho):
+        raise MpcCheckError(schur_refusal("the unconstrained closed loop A - B K", rho), checks)
     try:
         Kf, rho_est = kalman_gain(model, tuning.noise)
     except EstimatorError as exc:
@@ -172,10 +173,8 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
     checks["plant_loop_spectral_radius"] = loop["spectral_radius"]
     checks["plant_loop_dc_gain_error"] = loop["dc_gain_error"]
     checks["plant_loop_eigenvalues"] = loop["eigenvalues"]
-    if not loop["spectral_radius"] < 1.0 - 1e-9:
-        raise MpcCheckError(
-            f"the plant loop (plant with estimator and unconstrained MPC) has spectral radius "
-            f"{loop['spectral_radius']:.6g} (>= 1)", checks)
+    if loop["refused"] is not None:
+        raise MpcCheckError(loop["refused"], checks)
     if not loop["dc_gain_error"] <= DC_GAIN_TOL:
         raise MpcCheckError(
             f"the plant loop does not track: steady-state gain from setpoint to output differs from I by "

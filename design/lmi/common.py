@@ -7,8 +7,6 @@ matrices, ``Y = sum_i E_i Y_i E_i'``, so subsystems need not be contiguous.
 
 from __future__ import annotations
 
-import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -16,9 +14,9 @@ import cvxpy as cp
 import numpy as np
 
 from design.closed_loop import closed_loop_matrix
+from design.sdp import SOLVED, SolveInfo
 
 EPS = 1e-7  # strictness margin of every "< 0" and "> 0" in the LMIs
-SOLVED = ("optimal", "optimal_inaccurate")
 
 
 class SynthesisError(ValueError):
@@ -129,54 +127,6 @@ def nominal_max_real(nominal: NominalPlant, ctrl: dict) -> float:
     """Largest real part of the closed loop of ``nominal`` with a dynamic controller."""
     return float(np.linalg.eigvals(
         closed_loop_matrix(nominal.A, nominal.B, nominal.C, ctrl, nominal.D)).real.max())
-
-
-@dataclass(frozen=True)
-class SolveInfo:
-    status: str
-    solver: str
-    solve_time_s: float  # the whole problem.solve() call, cvxpy compilation included
-    attempts: tuple[str, ...] = field(default_factory=tuple)
-    stats: dict = field(default_factory=dict)  # see problem_stats()
-
-
-def problem_stats(problem: cp.Problem) -> dict:
-    """Size and time split of a solved problem: free scalar variables, summed LMI dimension,
-    cvxpy compile seconds and the solver's own seconds (None when not reported)."""
-    variables = 0
-    for v in problem.variables():
-        k = v.shape[0] if v.ndim == 2 else 0
-        variables += k * (k + 1) // 2 if v.attributes.get("symmetric") and v.ndim == 2 else int(v.size)
-    lmi_dim = sum(c.args[0].shape[0] for c in problem.constraints if isinstance(c, cp.constraints.PSD))
-    stats = problem.solver_stats
-    return {
-        "variables": variables,
-        "lmi_dim": lmi_dim,
-        "compile_s": getattr(problem, "compilation_time", None),
-        "solver_s": getattr(stats, "solve_time", None) if stats is not None else None,
-    }
-
-
-def solve(problem: cp.Problem, solver: str = "CLARABEL", fallback: str | None = "SCS") -> SolveInfo:
-    """Solve with ``solver``; on failure or an unsolved status, retry with ``fallback``."""
-    attempts = []
-    t0 = time.perf_counter()
-    for name in (solver, fallback):
-        if name is None:
-            continue
-        try:
-            # An inaccurate solve is recorded (solver_status) and judged by the independent
-            # checks, so cvxpy's warning about it is silenced here.
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                problem.solve(solver=name)
-        except cp.error.SolverError as exc:
-            attempts.append(f"{name}: {exc}")
-            continue
-        attempts.append(f"{name}: {problem.status}")
-        if problem.status in SOLVED or problem.status in ("infeasible", "infeasible_inaccurate"):
-            return SolveInfo(problem.status, name, time.perf_counter() - t0, tuple(attempts), problem_stats(problem))
-    return SolveInfo(problem.status or "solver_error", attempts[-1].split(":")[0], time.perf_counter() - t0, tuple(attempts))
 
 
 def max_eig_sym(x: np.ndarray) -> float:

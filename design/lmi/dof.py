@@ -54,10 +54,9 @@ import numpy as np
 import scipy.sparse as sparse
 
 from design.lmi.common import (
-    EPS, NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, accept,
-    active_bounds, block_matrix, block_symmetric, closed_loop_matrix, gamma_objective, max_eig_sym, nominal_max_real,
-    robust_lmi, setup, solve, solved_or_failed, sym,
+    EPS, NominalPlant, Partition, SynthesisCheckError, SynthesisError, SynthesisResult, accept, active_bounds, block_matrix, block_symmetric, closed_loop_matrix, gamma_objective, max_eig_sym, nominal_max_real, robust_lmi, setup, solved_or_failed, sym,
 )
+from design.sdp import solve
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
 
 METHOD = "dof"

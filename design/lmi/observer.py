@@ -36,10 +36,9 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, NominalPlant, Partition, SynthesisError, SynthesisResult, accept, block_matrix,
-    block_symmetric, closed_loop_matrix, gamma_objective, max_eig_sym, nominal_max_real,
-    robust_lmi, setup, solve, solved_or_failed, sym,
+    EPS, NominalPlant, Partition, SynthesisError, SynthesisResult, accept, block_matrix, block_symmetric, closed_loop_matrix, gamma_objective, max_eig_sym, nominal_max_real, robust_lmi, setup, solved_or_failed, sym,
 )
+from design.sdp import solve
 from design.lmi.dof import forward_variables, recover
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
 

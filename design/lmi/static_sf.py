@@ -19,9 +19,9 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import (
-    EPS, NominalPlant, Partition, SynthesisResult, accept, block_matrix, block_symmetric,
-    gamma_objective, max_eig_sym, robust_lmi, setup, solve, solved_or_failed, sym,
+    EPS, NominalPlant, Partition, SynthesisResult, accept, block_matrix, block_symmetric, gamma_objective, max_eig_sym, robust_lmi, setup, solved_or_failed, sym,
 )
+from design.sdp import solve
 from design.lmi.regions import PoleRegion, region_constraints, region_residual
 
 METHOD = "static-sf"

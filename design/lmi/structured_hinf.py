@@ -49,7 +49,8 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
-from design.lmi.common import SynthesisCheckError, SynthesisError, max_eig_sym, solve, sym
+from design.lmi.common import SynthesisCheckError, SynthesisError, max_eig_sym, sym
+from design.sdp import solve
 from design.mu.approximation import hinf_norm
 from design.mu.frequency import StateSpace
 

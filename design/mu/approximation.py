@@ -30,10 +30,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
 from design.mu.frequency import StateSpace, minimal, split_unstable, unstable_count
+from design.sdp import solve
 
 AXIS_TOL = 1e-9
 _PRESENCE = 1e-3  # residue floor, as a fraction of the mode's largest residue in G
@@ -161,10 +163,6 @@ def _assign(mode: _Mode, p: int) -> int:
 
 def _fit_unstable(g_u: StateSpace, mine: list[_Mode], loop: int):
     """``(gtilde_u,i, gamma, D_r)``: the assigned poles with the LMI-fitted numerator."""
-    import cvxpy as cp
-
-    from design.lmi.common import solve
-
     norm_u = _mirror_norm(g_u) if g_u.n else 0.0
     scale = 1.0 / norm_u if norm_u > 0 else None
     if not mine:

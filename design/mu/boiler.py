@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from design.boiler_io import LOOPS, boiler_fields
-from design.closed_loop import closed_loop_matrix, from_error_form
+from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.discretize import discretize
 from design.linearize import linearize
 from design.lti_emit import lti_document
@@ -67,7 +67,7 @@ def centralized_document(Ts: float = TS, rho: float = 1.0, w_I: float = 0.005) -
     plant = discrete_plant(Ts)
     k = from_error_form(*(np.asarray(c[key], float) for key in ("A", "B", "C", "D")))
     rho_cl = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(plant["A"], plant["B"], plant["C"], k, plant["D"])))))
-    if not rho_cl < 1.0:
+    if not schur_stable(rho_cl):
         raise ValueError(f"the centralized controller does not stabilize the discrete plant (spectral radius {rho_cl:.6g})")
     document["metadata"]["design"]["checks"] = {"closed_loop_spectral_radius": rho_cl}
     return document

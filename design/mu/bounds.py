@@ -31,10 +31,12 @@ import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
+import cvxpy as cp
 import numpy as np
 from scipy.optimize import minimize
 
 from design.mu.structure import Structure, StructureError
+from design.sdp import solve
 
 METHODS = ("scaling", "lmi")
 _P_SCHEDULE = (4.0, 32.0, 256.0, 2048.0, math.inf)  # inf: sigma_max itself, a nonsmooth polish
@@ -269,8 +271,6 @@ class LmiUpperBound:
     """
 
     def __init__(self, structure: Structure, solver: str = "CLARABEL", fallback: str | None = "SCS"):
-        import cvxpy as cp
-
         self.structure = structure
         self.solver, self.fallback = solver, fallback
         n = structure.size
@@ -292,8 +292,6 @@ class LmiUpperBound:
 
     def feasible_scaling(self, M: np.ndarray, beta: float) -> np.ndarray | None:
         """A D-scaling proving ``mu <= beta`` (up to solver accuracy), or None."""
-        from design.lmi.common import solve
-
         self._M.value, self._MH.value, self._beta2.value = M, M.conj().T, beta**2
         with warnings.catch_warnings():
             # cvxpy's own complex-to-real reduction builds a Constant from a nested list (cvxpy 1.9).

@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.closed_loop import closed_loop_matrix
+from design.closed_loop import closed_loop_matrix, schur_stable
 from design.discretize import discretize
 from design.mu.frequency import StateSpace, log_grid, unstable_count
+from design.mu.loop_design import block_diagonal
 from design.mu.interaction import W0, loop_failure_bound, relative_error, steady_state_dic, steady_state_frequency
 from design.mu.bounds import mu_bounds_grid
 from design.mu.structure import Structure
@@ -88,7 +89,7 @@ class Certificate:
 
     @property
     def holds(self) -> bool:
-        return (self.margin > 0 and all(self.loops_stable) and self.closed_loop_spectral_radius < 1
+        return (self.margin > 0 and all(self.loops_stable) and schur_stable(self.closed_loop_spectral_radius)
                 and self.unstable_counts["plant"] == self.unstable_counts["approximation"])
 
     def report(self) -> dict:
@@ -142,7 +143,7 @@ def certify(
         h[:, i] = np.abs(loop / (1.0 + loop))
         ctrl = {"Ak": k.A, "Bk": -k.B, "Ck": k.C, "Dk": -k.D}  # error form: u = k e = -k y
         rho = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(g.A, g.B, g.C, ctrl, g.D)))))
-        stable.append(rho < 1.0)
+        stable.append(schur_stable(rho))
     slack = c_h - h.max(axis=1)
     failure = tuple(_failure(E, h, w, f, names, Gd, gd) for f in range(p))
     counts = {"plant": unstable_count(Gd), "approximation": sum(unstable_count(e) for e in gd)}
@@ -185,8 +186,6 @@ def _failure(E, h, w, f: int, names, Gd: StateSpace, gd) -> dict:
 
 def _full_loop_radius(Gd: StateSpace, loops: list[StateSpace]) -> float:
     """Spectral radius of the discrete closed loop: plant and block-diagonal controller."""
-    from design.mu.loop_design import block_diagonal
-
     k = block_diagonal(loops)  # error form per loop; the file's u = k e = -k y
     ctrl = {"Ak": k["Ak"], "Bk": -k["Bk"], "Ck": k["Ck"], "Dk": -k["Dk"]}
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(Gd.A, Gd.B, Gd.C, ctrl, Gd.D)))))

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.closed_loop import from_error_form
+from design.closed_loop import from_error_form, schur_stable
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +39,7 @@ class FailureRun:
 
     @property
     def stable_and_bounded(self) -> bool:
-        return self.spectral_radius < 1.0 and self.growth <= 1.5
+        return schur_stable(self.spectral_radius) and self.growth <= 1.5
 
     def report(self) -> dict:
         return {"spectral_radius": self.spectral_radius, "growth_last_vs_second_quarter": self.growth,

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from design.closed_loop import closed_loop_matrix
+from design.closed_loop import closed_loop_matrix, schur_stable
 from design.discretize import discretize
 from design.mu.frequency import StateSpace
 
@@ -150,7 +150,7 @@ def _discrete_figures(k: StateSpace, g_d: StateSpace, gd_resp: np.ndarray, w: np
     kd_ss = StateSpace(kd.A, kd.B, kd.C, kd.D, Ts)
     ctrl = {"Ak": kd.A, "Bk": kd.B, "Ck": kd.C, "Dk": kd.D}
     rho = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(g_d.A, g_d.B, g_d.C, ctrl, g_d.D)))))
-    if not rho < 1.0 - 1e-9:
+    if not schur_stable(rho):
         return None
     loop = -gd_resp * kd_ss.response(w)[:, 0, 0]  # K_e = -K
     s = 1.0 / (1.0 + loop)

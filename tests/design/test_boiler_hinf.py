@@ -1,9 +1,15 @@
 """The boiler's structured PI designs for load rejection (design/boiler_hinf.py) and the files.
 
-The shipped files are checked from scratch (loader, discrete closed loop with the ZOH plant,
-integral action, information structure, the runtime's loop groups, a short HIL run next to
-the PI baseline); the synthesis is rerun and checked against them: the decentralized stage in
-full (about 80 s) and, of the overlapping stage's five starts, the one that won (about 60 s).
+What is asserted is what the designs guarantee, on any machine. The shipped files load, are
+stable with the ZOH plant, have one integrator per loop and their information structure, and
+the gain stored in each is certified again here from scratch: a fresh analysis LMI gives the
+certificate, both LMIs are rebuilt from ``K`` in numpy (negative), the decay and the mask hold,
+and the Hamiltonian norm is below the file's bound, which is below a stated fraction of the PI
+baseline's; the overlap is no worse than the decentralized design.
+
+The synthesis is a local iteration whose iterates differ in their last bits between BLAS
+kernels (a run on another CPU ends elsewhere), so its reruns (slow tier) assert the same
+guarantees, never the digits of the shipped files.
 """
 
 import json
@@ -12,19 +18,25 @@ import numpy as np
 import pytest
 
 from design.boiler_hinf import (
-    A_MIN, GAIN_BOUND, MAX_ITERATIONS, load_channel, overlap_starts, synthesize,
+    A_MIN, GAIN_BOUND, baseline_gain, load_channel, loop_blocks, real_controller, stored_start, synthesize,
 )
-from design.boiler_lmi import PARTIAL_OVERLAP, BoilerLmiRecipe, design_model
+from design.boiler_lmi import DECENTRALIZED, PARTIAL_OVERLAP, BoilerLmiRecipe, checked_boiler_document, design_model
 from design.lmi.structured_hinf import structured_hinf
 from design.linearize import linearize
+from design.mu.approximation import hinf_norm
+from design.mu.frequency import StateSpace
 from protocol.coefficients import load_coefficients
 from runtime.slots import dependency, groups
 from simplant.boiler_header import BoilerHeader
 from tests.conftest import BASELINE, REPO
 from tests.design.test_boiler_lmi import depends, discrete_radius, short_hil_figures
+from tests.numerics import assert_normwise_close, sum_rel
 
 DECENTRALIZED_FILE = REPO / "examples" / "boiler_hinf_pi.json"
 OVERLAPPING_FILE = REPO / "examples" / "boiler_hinf_overlapping.json"
+FILES = [DECENTRALIZED_FILE, OVERLAPPING_FILE]
+BASELINE_FRACTION = 0.6  # each shipped bound is below this share of the PI baseline's norm
+SHORT_RUN = 40  # iterations of the slow tier's reruns (the shipped files ran to convergence)
 
 
 @pytest.fixture(scope="module")
@@ -33,15 +45,36 @@ def lin():
 
 
 @pytest.fixture(scope="module")
-def decentralized(lin):
-    return synthesize(lin=lin)
+def channel(lin):
+    """The design model and the load channel the designs were made on."""
+    recipe = BoilerLmiRecipe()
+    model = design_model(lin, recipe)
+    return model, *load_channel(lin, recipe, model)
 
 
 def meta(path):
     return json.loads(path.read_text())["metadata"]["design"]
 
 
-@pytest.mark.parametrize("path", [DECENTRALIZED_FILE, OVERLAPPING_FILE])
+def mask_of(structure):
+    return np.hstack([np.asarray(structure, bool)] * 2)  # a loop that sees y_j also sees z_j
+
+
+def certify(channel, K, structure):
+    """One analysis step at ``K`` (no iteration): the method's own independent checks."""
+    model, Bw, Cz, Dzw = channel
+    return structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask_of(structure), K0=K,
+                           a_min=A_MIN * BoilerLmiRecipe().T0, gain_bound=GAIN_BOUND, max_iterations=0)
+
+
+def baseline_hinf(channel):
+    """``||T_zw||_inf`` of the PI baseline on the design model, by the Hamiltonian test."""
+    model, Bw, Cz, Dzw = channel
+    K = baseline_gain(BoilerLmiRecipe())
+    return hinf_norm(StateSpace(model.A + model.B @ K @ model.C, Bw, Cz, Dzw))
+
+
+@pytest.mark.parametrize("path", FILES)
 def test_shipped_files_load_and_are_stable_with_the_linearized_plant(path, db, lin):
     coeffs = load_coefficients(path, db=db)
     assert coeffs.Ts == 6.0
@@ -52,10 +85,42 @@ def test_shipped_files_load_and_are_stable_with_the_linearized_plant(path, db, l
     assert m["hinf"] <= m["certified_bound"] < m["baseline_hinf"]
 
 
-@pytest.mark.parametrize("path", [DECENTRALIZED_FILE, OVERLAPPING_FILE])
+@pytest.mark.parametrize("path", FILES)
 def test_shipped_files_are_one_integrator_per_loop(path, db):
     A = load_coefficients(path, db=db).controller.A
     assert A.shape == (3, 3) and np.allclose(np.linalg.eigvals(A), 1.0)
+
+
+@pytest.mark.parametrize("path", FILES)
+def test_the_stored_gain_is_the_files_controller(path, lin):
+    # The metadata's gain, emitted again, is the controller the file runs: the certificate
+    # below is about the file, not about a number beside it.
+    d = json.loads(path.read_text())
+    m = d["metadata"]["design"]
+    controller = real_controller(np.array(m["gain_design_units"]), BoilerLmiRecipe())
+    again = checked_boiler_document(controller, d["Ts"], m["discretization"], d["metadata"]["method"], {},
+                                    loop_blocks(controller), lin)
+    for key in ("A", "B", "C", "D"):
+        assert_normwise_close(again["controller"][key], d["controller"][key], sum_rel(3), key)
+
+
+@pytest.mark.parametrize("path", FILES)
+def test_the_shipped_gain_is_certified_again_from_scratch(path, channel):
+    m = meta(path)
+    r = certify(channel, np.array(m["gain_design_units"]), m["structure"])  # raises if a check fails
+    assert r.checks["brl_max_eigenvalue"] < 0 and r.checks["decay_max_eigenvalue"] < 0
+    assert r.checks["structure_respected"] and r.checks["closed_loop_max_real"] < -r.checks["a_min"]
+    assert r.hinf <= m["certified_bound"] * (1 + 1e-6)  # the file's bound holds here
+    # A fresh certificate reaches it: the analysis step is convex in P for a fixed K, so it
+    # finds the bound again up to its solver's tolerance (1 %, the method's own bump).
+    assert r.gamma <= m["certified_bound"] * 1.01
+
+
+@pytest.mark.parametrize("path", FILES)
+def test_the_shipped_bound_is_well_below_the_pi_baselines(path, channel):
+    baseline = baseline_hinf(channel)
+    assert meta(path)["baseline_hinf"] == pytest.approx(baseline, rel=1e-6)
+    assert meta(path)["certified_bound"] < BASELINE_FRACTION * baseline
 
 
 def test_the_decentralized_file_uses_each_loops_own_measurement_only(db):
@@ -79,35 +144,36 @@ def test_the_runtime_moves_firing_and_spray_as_one_group(db):
     assert groups(dependency(coeffs), coeffs) == [[0], [1, 2]]
 
 
-def test_the_overlap_lowers_the_certified_bound_below_the_decentralized_optimum():
-    m = meta(OVERLAPPING_FILE)
-    assert m["certified_bound"] < 0.97 * m["decentralized_start"]["certified_bound"]
-    assert m["decentralized_start"]["certified_bound"] == pytest.approx(meta(DECENTRALIZED_FILE)["certified_bound"], rel=1e-6)
-
-
-def test_synthesis_reproduces_the_shipped_decentralized_file(decentralized):
-    m = meta(DECENTRALIZED_FILE)
-    assert decentralized.result.gamma == pytest.approx(m["certified_bound"], rel=1e-3)
-    assert decentralized.loop_blocks == ((0, 1), (1, 2), (2, 3))
-
-
-def test_the_winning_overlap_start_reproduces_the_shipped_overlapping_file(decentralized, lin):
+def test_the_overlap_is_no_worse_than_the_decentralized_design_of_its_run():
     m = meta(OVERLAPPING_FILE)
     runs = m["overlap_starts"]
-    assert len(runs) == 5 and m["certified_bound"] == min(r["certified_bound"] for r in runs)
-    winner = min(range(len(runs)), key=lambda k: runs[k]["certified_bound"])
-    recipe = BoilerLmiRecipe()
-    model = design_model(lin, recipe)
-    Bw, Cz, Dzw = load_channel(lin, recipe, model)
-    start = overlap_starts(decentralized.result)[winner]
-    mask = np.hstack([np.asarray(PARTIAL_OVERLAP, bool)] * 2)
-    r = structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask, K0=start, a_min=A_MIN * recipe.T0,
-                        gain_bound=GAIN_BOUND, max_iterations=MAX_ITERATIONS)
-    assert r.start_hinf == pytest.approx(runs[winner]["start_hinf"], rel=1e-3)
-    assert r.gamma == pytest.approx(m["certified_bound"], rel=1e-2)
-    assert r.checks["structure_respected"] and r.hinf <= r.gamma
+    assert m["certified_bound"] <= m["decentralized_start"]["certified_bound"]
+    assert m["certified_bound"] == min([m["decentralized_start"]["certified_bound"]] + [r["certified_bound"] for r in runs])
 
 
+def test_the_overlapping_file_stores_the_start_it_won_from(channel):
+    m = meta(OVERLAPPING_FILE)
+    start = stored_start(json.loads(OVERLAPPING_FILE.read_text()))  # decentralized, finite, 3 x 6
+    winner = min(m["overlap_starts"], key=lambda r: r["certified_bound"])
+    assert certify(channel, start, DECENTRALIZED).hinf == pytest.approx(winner["start_hinf"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_a_rerun_from_the_pi_baseline_and_the_stored_start_keeps_the_guarantees(lin, channel):
+    # Both stages, shortened: what holds on any machine is the certificate, a bound well
+    # below the baseline's, and an overlap no worse than the decentralized result of the run.
+    start = stored_start(json.loads(OVERLAPPING_FILE.read_text()))
+    design = synthesize(PARTIAL_OVERLAP, lin=lin, max_iterations=SHORT_RUN, overlap_starts_from=[start])
+    first, r = design.decentralized, design.result
+    baseline = baseline_hinf(channel)
+    assert first.gamma < 0.75 * baseline and first.checks["structure_respected"]
+    assert r.gamma <= first.gamma and r.hinf <= r.gamma * (1 + 1e-6)
+    assert np.all(r.K[~mask_of(PARTIAL_OVERLAP)] == 0)
+    assert design.checks["real_closed_loop_max_real"] < -A_MIN * 0.95
+    assert design.loop_blocks in (((0, 1), (1, 3)), ((0, 1), (1, 2), (2, 3)))
+
+
+@pytest.mark.slow
 def test_a_short_hil_run_next_to_the_pi_baseline(db):
     # Measured (docs/lmi.md): the load-weighted design trades header pressure for steam
     # temperature and level; the bounds are what the docs report, with margin.

@@ -18,7 +18,8 @@ from design.boiler_lmi import (
 from design.closed_loop import closed_loop_matrix, from_error_form
 from design.linearize import linearize
 from design.lmi.common import SynthesisCheckError
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from protocol.coefficients import load_coefficients
 from simplant.boiler_header import BoilerHeader
 from tests.conftest import BASELINE, REPO

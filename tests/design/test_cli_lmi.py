@@ -63,11 +63,12 @@ def test_a_bad_plant_file_is_refused_naming_the_field(tmp_path, edit, field):
     assert field in result.output
 
 
-def test_a_plant_file_without_bindings_cannot_emit_a_coefficient_file(tmp_path):
+def test_a_format_1_plant_file_cannot_emit_a_coefficient_file(tmp_path):
+    # Format 1 has no signal ranges or operating point: report only, and the refusal says how on.
     result = _run(["--plant-file", str(PENDULA), "--method", "dof", "--region", REGION,
                    "--report", str(tmp_path / "r.json"), "-o", str(tmp_path / "c.json")])
     assert result.exit_code != 0
-    assert "no signal bindings" in result.output
+    assert "fieldloop.plant/1" in result.output and "fieldloop.plant/2" in result.output
     assert not (tmp_path / "c.json").exists()
 
 

@@ -1,5 +1,6 @@
 """``fieldloop design mu`` and ``fieldloop analyze interaction`` on plant files."""
 
+import pytest
 import json
 
 from click.testing import CliRunner
@@ -10,6 +11,7 @@ from tests.conftest import REPO
 PLANTS = REPO / "examples" / "plants"
 
 
+@pytest.mark.slow
 def test_design_mu_on_a_plant_file_certifies_and_writes_the_report(tmp_path):
     report = tmp_path / "r.json"
     result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(PLANTS / "unstable_2x2.json"),

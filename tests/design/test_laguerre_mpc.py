@@ -23,6 +23,8 @@ from fieldloop_cli.main import cli
 from protocol.coefficients import load_coefficients
 from protocol.database import load_database
 from simplant.boiler_header import BoilerHeader
+from tests.conftest import REPO
+from tests.numerics import assert_mpc_controller_reproduced
 
 TS = 6.0
 
@@ -185,7 +187,7 @@ def _nmp_plant():
 
 
 def test_a_design_whose_closed_loop_is_unstable_is_refused():
-    with pytest.raises(MpcCheckError, match="spectral radius 2") as info:
+    with pytest.raises(MpcCheckError, match=r"spectral radius (2|1\.9999).*stability margin") as info:
         design_laguerre_mpc(_nmp_plant(), MpcTuning(a=(0.0,), N=(1,), Np=1, R=(1e-8,), instants=(0,)))
     assert info.value.checks["closed_loop_spectral_radius"] > 1
 
@@ -285,12 +287,11 @@ def test_the_shipped_example_is_what_the_documented_command_produces(tmp_path):
     result = CliRunner().invoke(cli, ["design", "mpc", "--plant", "boiler_header", "--q-weight", "100,1e4,0.1",
                                       "--R", "1e-3,0.3,1", "-o", str(out), "--report", str(tmp_path / "r.json")])
     assert result.exit_code == 0, result.output
-    shipped = json.loads(open("examples/boiler_mpc.json", encoding="utf-8").read())
+    shipped = json.loads((REPO / "examples" / "boiler_mpc.json").read_text(encoding="utf-8"))
     made = json.loads(out.read_text())
     for key in ("format", "kind", "Ts", "operating_point", "limits", "bindings"):
         assert made[key] == shipped[key], key
-    assert made["controller"]["laguerre"] == shipped["controller"]["laguerre"]
-    for key, value in shipped["controller"].items():
-        if key == "laguerre":
-            continue
-        assert np.allclose(np.array(made["controller"][key], float), np.array(value, float), rtol=1e-9, atol=1e-12), key
+    assert made["controller"].keys() == shipped["controller"].keys()
+    # Normwise, with bounds from each matrix's conditioning (tests/numerics.py): Omega has a
+    # condition number near 2e9 here, so an elementwise comparison would test the BLAS kernels.
+    assert_mpc_controller_reproduced(made["controller"], shipped["controller"], shipped["metadata"]["design"]["checks"])

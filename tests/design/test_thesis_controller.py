@@ -7,7 +7,8 @@ from click.testing import CliRunner
 from design.boiler_thesis import CH3_PARTIAL_OVERLAPPING, ch3_partial_overlapping
 from design.linearize import linearize
 from design.lmi.common import closed_loop_matrix
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from fieldloop_cli.main import cli
 from protocol.coefficients import load_coefficients
 from simplant.boiler_header import BoilerHeader

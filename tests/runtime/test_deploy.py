@@ -186,11 +186,11 @@ def test_every_cycle_is_published_as_telemetry(db, request):
         sub = b.client.session.declare_subscriber(telemetry_key("test"),
                                                   lambda s: samples.append(json.loads(s.payload.to_bytes())))
         publisher = TelemetryPublisher(b.link.session, "test", b.sup.io, ring, period_s=0.005)
-        for _ in range(50):  # until the subscriber's interest has reached the runtime
+        deadline = time.monotonic() + 10.0
+        while not samples and time.monotonic() < deadline:  # until the subscriber's interest has reached the runtime
             b.step(1)
             time.sleep(0.01)
-            if samples:
-                break
+        assert samples, "no telemetry sample arrived within 10 s"
         first = samples[0]["k"]
         b.step(120)  # more than the ring: the publisher keeps up or counts what it dropped
         publisher.close()

@@ -15,7 +15,7 @@ from design.laguerre.checks import plant_loop
 from design.laguerre.emit import mpc_document
 from design.linearize import linearize
 from protocol.coefficients import load_coefficients, parse_coefficients, seal
-from runtime.kernel import make_kernel
+from runtime.kernels import make_kernel
 from runtime.lti import LtiKernel
 from runtime.mpc import MpcKernel
 from runtime.qp import QpConfig, QpSolver, QpStatus

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from fieldloop_cli.hil import BusConfig, HilConfig, run_hil
+from fieldloop.boiler import HilConfig, run_hil
+from fieldloop.hil import BusConfig
 from protocol.coefficients import load_coefficients
 from protocol.zenoh_sample import encode_sample
 from runtime.can_io import CanIO
@@ -98,7 +99,9 @@ def test_a_sample_replayed_under_another_key_is_refused(db, sessions):
         payload = encode_sample("fieldloop/zr/plant/SteamTemp", 500.0, 1, 0.0)
         for key in ("DrumLevel", "HeaderPressure", "SteamTemp", "HeaderLoad"):
             sessions[0].put(f"fieldloop/zr/plant/{key}", payload)
-        time.sleep(0.3)
-        assert bus.bad_samples == 3  # only the SteamTemp key's CRC matches
+        deadline = time.monotonic() + 10.0  # loopback delivery time is the machine's, not ours
+        while bus.bad_samples < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert bus.bad_samples == 3  # only the SteamTemp key's CRC matches: never a fourth
     finally:
         bus.shutdown()

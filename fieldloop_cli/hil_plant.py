@@ -1,0 +1,66 @@
+"""``fieldloop hil --plant-file P``: the main job for your own plant (parse, call, print)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import click
+
+from design.plant_model import PlantModelError
+from fieldloop.hil import BusConfig, BusOpenError, RunConfig, plot
+from fieldloop.plant import load_plant
+from fieldloop.plant_hil import SetpointStep, run_hil
+from protocol.coefficients import CoefficientError
+from protocol.database import resolve_signal
+from protocol.errors import ProtocolError
+from runtime.slot import CoefficientSlot
+from simplant.plant_scenario import InputStep
+
+
+def parse_timed(spec: str, option: str) -> tuple[str, float, float]:
+    """``NAME:DELTA@MIN`` as (name, delta, minute)."""
+    name, _, rest = spec.partition(":")
+    delta, _, minute = rest.partition("@")
+    try:
+        return name, float(delta), float(minute)
+    except ValueError:
+        raise click.BadParameter(f"{spec!r}: expected NAME:DELTA@MIN", param_hint=option) from None
+
+
+def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, disturbances, minutes, bus: BusConfig,
+              run: RunConfig, out_dir: Path, no_plot: bool, as_json: bool, print_table) -> None:
+    if coeffs_path is None:
+        raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
+    try:
+        plant = load_plant(plant_file, dbc, bindings)
+        coeffs = CoefficientSlot(plant.db).load(coeffs_path)
+    except (PlantModelError, CoefficientError, ProtocolError, ValueError, OSError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    desc = plant.desc
+    inputs = [s.name for s in desc.inputs]
+    for name, _, _ in disturbances:
+        if name not in inputs:
+            raise click.BadParameter(f"{name!r}: not a plant input; inputs: {', '.join(inputs)}",
+                                     param_hint="--disturbance")
+    schedule = tuple(SetpointStep(n, d, m) for n, d, m in steps) or None
+    loads = tuple(InputStep(60.0 * m, n, d) for n, d, m in disturbances)
+    run = dataclasses.replace(run, capture=(str(out_dir / "bus.asc"), str(out_dir / "bus.log")))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        result = run_hil(plant, coeffs, schedule, loads, minutes, bus, run)
+    except (BusOpenError, ProtocolError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    result.log.write_csv(out_dir / "cycles.csv")
+    if not no_plot:
+        units = {s.name: s.unit for s in desc.inputs + desc.outputs}
+        plot(result.log, out_dir / "hil.png", f"fieldloop hil: {desc.name}, {coeffs_path.name}", units)
+    if as_json:
+        click.echo(json.dumps({**result.report.as_dict(), "plant": desc.name,
+                               "steps": [dataclasses.asdict(f) for f in result.steps]}))
+        return
+    print_table(result.report, [resolve_signal(plant.db, b.signal).unit or "1" for b in coeffs.inputs], out_dir, no_plot)
+    for f in result.steps:
+        click.echo(f"step {f.output} {f.delta:+.4g} at minute {f.minute:g}: error before the next event "
+                   f"{f.settle_error:.3g} ({'settled' if f.settled else 'NOT settled'} within 2 % of the step)")

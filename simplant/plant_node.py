@@ -1,0 +1,327 @@
+"""A simulated plant as a CAN node: actuator frames in, sensor, feedback and heartbeat frames out.
+
+:class:`PlantBusNode` is the bus side every simulated plant shares; a subclass supplies the
+model (its state, :meth:`~PlantBusNode._integrate_to` with the inputs held, and
+:meth:`~PlantBusNode.outputs`). What the node does on the bus, per exchange:
+
+- **Actuators in.** Every good frame (E2E checked; a bad one is counted and the last good
+  command held, as a drive holds its last command) sets ``command``; an actuator under an
+  ``actuator_stuck``/``output_frozen`` fault ignores it (or moves to the fault's position).
+  With ``watchdog_s`` set, actuators whose frames stop for longer than that (plant time) go to
+  their safe values, as a drive or valve positioner does on loss of communication, and follow
+  commands again when good frames return. An exchange reads the frames, and judges the
+  silence, at the plant time it starts from (the previous exchange's). By default the drives
+  take ``command`` at once (``u = command``); a plant whose drives have dynamics overrides
+  :meth:`~PlantBusNode._apply_commands`. Remote and error frames are no commands.
+- **Sensors out**, one frame per sensor message: each transmitter saturates at its range
+  (:func:`transmitter_reading`), a failed one reads the bottom of its DBC signal's range
+  (NAMUR NE 43: below range), a frozen one repeats its last reading; the fault schedule can
+  silence the sensor frames and the feedback (``frame_loss``), make a hung gateway repeat
+  them (``frame_frozen``) or flip a payload bit (``corrupt``). Then the feedback frames (the
+  positions ``u`` actually applied) and the heartbeat, when the wiring has one.
+
+Two ways to meet the runtime: free-running (:meth:`advance_to` on the plant's own clock,
+sending sensors at every exchange) or SYNC (CANopen style: :meth:`serve_sync` waits for the
+runtime's SYNC frame, integrates one runtime period and answers with its sensor frames, so
+plant time advances with the runtime's cycles even across processes).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import can
+import numpy as np
+from cantools.database.can import Database
+from numpy.typing import ArrayLike
+
+from protocol.codec import MessageCodec
+from protocol.e2e import E2EStatus
+from simplant.faults import FaultSchedule
+from simplant.node_wiring import NodeWiring, message_plan
+
+NODE_OPERATIONAL = 5  # CANopen NMT state in the heartbeat
+
+
+@dataclass(frozen=True)
+class PlantCounters:
+    frames_tx: int
+    frames_rx: int
+    integrity_errors: int
+    sensor_saturations: int
+    frames_corrupted: int = 0  # by fault injection
+
+
+class PlantBusNode(ABC):
+    """One simulated plant on one bus. Subclasses own the model and call ``__init__`` with the
+    wiring and the initial inputs ``u0`` (model units, model order)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        db: Database,
+        wiring: NodeWiring,
+        u0: ArrayLike,
+        faults: FaultSchedule | None = None,
+        watchdog_s: float | None = None,
+        safe_u: dict[str, float] | None = None,
+    ):
+        """``safe_u``: actuator name -> value on watchdog trip (absent: hold last)."""
+        self.bus = bus
+        self.wiring = wiring
+        self.t = 0.0
+        self.u = np.array(u0, dtype=float)  # applied inputs
+        self.command = self.u.copy()  # what each drive is told: last good command, or a fault's or the watchdog's
+        self.faults = faults or FaultSchedule()
+        self._plan = message_plan(db, wiring)
+        self._actuator_names = tuple(w.name for w in wiring.actuators)
+        self._watchdog_s = watchdog_s
+        self._safe_u = dict(safe_u or {})
+        unknown = set(self._safe_u) - set(self._actuator_names)
+        if unknown:
+            raise ValueError(f"safe_u: unknown actuator signals {sorted(unknown)}")
+        self._last_command_t = 0.0
+        self.watchdog_tripped = False
+        self.watchdog_trips = 0
+        self._pending_syncs = 0
+        self._fault_rng = np.random.default_rng(self.faults.seed)
+        self._last_frames: dict[int, bytes] = {}  # last fresh sensor frame per frame ID, for frame_frozen
+        self._frozen: dict[str, float] = {}
+        self._last_readings: dict[str, float] = {}
+        self._counter = 0
+        self._tx = self._rx = self._bad = self._saturated = self._corrupted = 0
+        # Truth, for reports: plant time, the model outputs (before sensor quantization) and
+        # the inputs actually applied, at every sensor exchange.
+        self.history_t: list[float] = []
+        self.history_y: list[np.ndarray] = []
+        self.history_u: list[np.ndarray] = []
+
+    # --- the model, from the subclass ----------------------------------------------------
+
+    @abstractmethod
+    def outputs(self) -> np.ndarray:
+        """True model outputs now, in model order and units."""
+
+    @abstractmethod
+    def _integrate_to(self, t: float) -> None:
+        """Advance the model from ``self.t`` to plant time ``t`` with ``u`` held (``self.t``
+        may move along; it is ``max(self.t, t)`` afterwards)."""
+
+    def _disturbance_readings(self) -> tuple[float, ...]:
+        """Measured disturbances now, in the order of ``wiring.disturbances``, bus units."""
+        return ()
+
+    def _apply_commands(self) -> None:
+        """At an exchange, after the commands are read: ideal drives take them at once."""
+        self.u[:] = self.command
+
+    def _record_truth(self, y: np.ndarray) -> None:
+        self.history_t.append(self.t)
+        self.history_y.append(y)
+        self.history_u.append(self.u.copy())
+
+    # --- running -------------------------------------------------------------------------
+
+    def advance_to(self, t: float, send: bool = True) -> None:
+        """Apply the latest actuator frames, integrate to plant time ``t``, send sensors."""
+        self._poll_actuators()
+        self._watchdog()
+        self._apply_commands()
+        self._integrate_to(t)
+        self.t = max(self.t, t)
+        if send:
+            self._send_sensors()
+
+    def start_at(self, t: float) -> None:
+        """Begin at plant time ``t`` (a node joining a running bench), watchdog fresh."""
+        self.t = t
+        self._last_command_t = t
+
+    def serve_sync(self, period_s: float, timeout_s: float) -> bool:
+        """SYNC mode: wait up to ``timeout_s`` (wall) for a SYNC frame; on one, integrate one
+        ``period_s`` of plant time and answer with the sensor frames. False on timeout."""
+        if self._plan.sync_id is None:
+            raise ValueError("this plant's bus has no SYNC message")
+        deadline = time.monotonic() + timeout_s
+        while not self._pending_syncs:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.bus.recv(timeout=remaining)
+            if msg is not None:
+                self._take(msg)
+        self._pending_syncs -= 1
+        self.advance_to(self.t + period_s)
+        return True
+
+    def run_wall(self, clock, period_s: float, until_s: float, stop: threading.Event) -> None:
+        """Free-running: every ``period_s`` of loop time on ``clock`` (anything with ``start()``
+        and ``wait_until(t)``, e.g. the runtime's clocks), advance and send."""
+        clock.start()
+        k = 0
+        while not stop.is_set() and k * period_s <= until_s:
+            clock.wait_until(k * period_s)
+            self.advance_to(k * period_s)
+            k += 1
+
+    def counters(self) -> PlantCounters:
+        return PlantCounters(self._tx, self._rx, self._bad, self._saturated, self._corrupted)
+
+    # --- actuators in --------------------------------------------------------------------
+
+    def _watchdog(self) -> None:
+        if self._watchdog_s is None:
+            return
+        silent = self.t - self._last_command_t > self._watchdog_s
+        if silent and not self.watchdog_tripped:
+            self.watchdog_trips += 1
+        self.watchdog_tripped = silent
+        if silent:
+            for j, name in enumerate(self._actuator_names):
+                if name in self._safe_u:
+                    self.command[j] = self._safe_u[name]
+
+    def _poll_actuators(self) -> None:
+        while True:
+            msg = self.bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            self._take(msg)
+
+    def _take(self, msg: can.Message) -> None:
+        self._rx += 1
+        if msg.is_remote_frame or msg.is_error_frame:
+            return  # a request or a bus error, no command
+        if msg.arbitration_id == self._plan.sync_id:
+            self._pending_syncs += 1
+            return
+        entry = self._plan.actuators.get(msg.arbitration_id)
+        if entry is None:
+            return
+        reception = entry.receiver.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
+        if reception.status is not E2EStatus.OK:
+            self._bad += 1
+            return
+        self._last_command_t = self.t
+        for signal, j in entry.inputs:
+            name = self._actuator_names[j]
+            if not self.faults.actuator_held(name, self.t):
+                self.command[j] = reception.values[signal]
+            else:
+                stuck = self.faults.stuck_position(name, self.t)
+                if stuck is not None:
+                    self.command[j] = stuck
+
+    # --- sensors out ---------------------------------------------------------------------
+
+    def _send_sensors(self) -> None:
+        y = self.outputs()
+        self._record_truth(y)
+        readings = self._sensor_readings(y)
+        disturbances = [self._saturate(float(v), r)
+                        for v, r in zip(self._disturbance_readings(), self._plan.disturbance_ranges)]
+        faults, t = self.faults, self.t
+        if not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
+            frozen = faults.frame_frozen(t)
+            for message in self._plan.sensors:
+                values = {s: readings[i] for s, i in message.sensors}
+                values.update((s, disturbances[k]) for s, k in message.disturbances)
+                self._send_sensor_frame(message.codec, values, frozen)
+            for fb in self._plan.feedback:
+                values = {s: self._clamp_feedback(fb.codec.name, s, float(self.u[j])) for s, j in fb.inputs}
+                self._send(fb.codec.frame_id, fb.codec.encode(values, self._counter))
+        if self._plan.heartbeat is not None:
+            hb = self._plan.heartbeat
+            self._send(hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
+        self._counter = (self._counter + 1) & 0xF
+
+    def _sensor_readings(self, y: np.ndarray) -> list[float]:
+        """What each transmitter reads now (wiring order, bus units), faults applied."""
+        faults, t = self.faults, self.t
+        readings = []
+        plan = self._plan
+        for wire, span, dead in zip(self.wiring.sensors, plan.sensor_ranges, plan.sensor_failed):
+            value = self._saturate(float(y[wire.output]) * wire.scale, span)
+            if faults.sensor_failed(wire.name, t):
+                value = dead  # NAMUR NE 43: a dead transmitter reads below range
+            elif faults.sensor_frozen(wire.name, t):
+                value = self._frozen.setdefault(wire.name, self._last_readings.get(wire.name, value))
+            else:
+                self._frozen.pop(wire.name, None)
+            readings.append(value)
+        self._last_readings = {w.name: v for w, v in zip(self.wiring.sensors, readings)}
+        return readings
+
+    def _send_sensor_frame(self, codec: MessageCodec, values: dict[str, float], frozen: bool) -> None:
+        last = self._last_frames.get(codec.frame_id)
+        if frozen and last is not None:
+            self._send(codec.frame_id, last)  # a hung gateway repeats the last frame byte for byte
+            return
+        frame = codec.encode(values, self._counter)
+        self._last_frames[codec.frame_id] = frame
+        rate = self.faults.corruption_rate(self.t)
+        if rate > 0 and self._fault_rng.random() < rate:
+            frame = _flip_bit(frame, int(self._fault_rng.integers(8, 8 * len(frame))))
+            self._corrupted += 1
+        self._send(codec.frame_id, frame)
+
+    def _clamp_feedback(self, message: str, signal: str, value: float) -> float:
+        lo, hi = self._plan.feedback_ranges[f"{message}.{signal}"]
+        return min(max(value, lo), hi)
+
+    def _saturate(self, value: float, span: tuple[float, float]) -> float:
+        reading, saturated = transmitter_reading(value, *span)
+        self._saturated += saturated
+        return reading
+
+    def _send(self, frame_id: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self._tx += 1
+
+
+class FixedStepNode(PlantBusNode):
+    """A plant integrated at a fixed step of at most ``step_s`` (the last step of an interval
+    is shorter), so a run is deterministic and its cost per simulated second known."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        db: Database,
+        wiring: NodeWiring,
+        u0: ArrayLike,
+        step_s: float,
+        faults: FaultSchedule | None = None,
+        watchdog_s: float | None = None,
+        safe_u: dict[str, float] | None = None,
+    ):
+        if not step_s > 0:
+            raise ValueError(f"integration step must be > 0 s, got {step_s}")
+        self.step_s = step_s
+        super().__init__(bus, db, wiring, u0, faults, watchdog_s, safe_u)
+
+    @abstractmethod
+    def _step(self, h: float) -> None:
+        """Advance the model state by ``h`` seconds from plant time ``self.t``, ``u`` held."""
+
+    def _integrate_to(self, t: float) -> None:
+        while self.t < t - 1e-12:
+            h = min(self.step_s, t - self.t)
+            self._step(h)
+            self.t += h
+
+
+def transmitter_reading(value: float, lo: float, hi: float) -> tuple[float, bool]:
+    """What a transmitter with range [lo, hi] reads, and whether it saturated: it clamps at its
+    range ends, and a non-finite value reads as the low end (a failed sensing element)."""
+    if value < lo or value > hi or value != value:
+        return (lo if not value > lo else hi), True
+    return value, False
+
+
+def _flip_bit(frame: bytes, bit: int) -> bytes:
+    data = bytearray(frame)
+    data[bit // 8] ^= 1 << (bit % 8)
+    return bytes(data)
