@@ -50,9 +50,7 @@ from fieldloop.boiler import HilConfig, run_hil
 from fieldloop.hil import BusConfig
 from protocol.codec import MessageCodec, Receiver
 from protocol.database import load_database
-from runtime.io_map import runtime_io
-from runtime.record import CycleLog
-from runtime.supervisor import Supervisor
+from runtime.runtime import Runtime
 from simplant.node import LoadStep, PlantNode, Scenario
 
 TARGET = 1000.0
@@ -175,8 +173,9 @@ def components(coeffs, db, report, wall_s: float, repeat: int = 5) -> list[dict]
             node.advance_to(k * Ts)
         state["k"] = k0 + n
 
-    rio = runtime_io(db)
-    sup = Supervisor(rio, {"main": coeffs})
+    # A supervisor and a cycle log as every runtime builds them (the null bus is never read).
+    runtime = Runtime(_NullBus(), db, {"main": coeffs}, 2000)
+    rio, sup, log = runtime.io_map, runtime.supervisor, runtime.log
     (y,) = measurements_for(coeffs, rio, [np.zeros(len(coeffs.inputs))])
     p, m = len(rio.inputs), len(rio.outputs)
     ok, no, fb_ok = np.ones(p, dtype=bool), np.zeros(p, dtype=bool), np.ones(m, dtype=bool)
@@ -230,7 +229,6 @@ def components(coeffs, db, report, wall_s: float, repeat: int = 5) -> list[dict]
             rx.recv(timeout=0.0)
             rx.recv(timeout=0.0)
 
-    log = CycleLog(2000, [n.split(".", 1)[1] for n in rio.inputs], [rio.loop_label(j) for j in range(m)])
     modes, faults, u = np.zeros(m, dtype=np.int8), np.zeros(m, dtype=np.int64), np.zeros(m)
 
     def log_rows(n):  # Executor._cycle's record of one cycle

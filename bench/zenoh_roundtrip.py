@@ -49,9 +49,7 @@ def responder(endpoint: str, rounds: int) -> None:
 
     from protocol.coefficients import load_coefficients
     from protocol.database import load_database
-    from runtime.can_io import CanIO
-    from runtime.io_map import runtime_io
-    from runtime.supervisor import Supervisor
+    from runtime.runtime import Runtime
     from runtime.zenoh_bus import ZenohBus
     from runtime.zenoh_link import peer_config
 
@@ -60,9 +58,11 @@ def responder(endpoint: str, rounds: int) -> None:
     pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong")
     sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/ping", lambda s: pong.put(s.payload))
     db = load_database()
-    rio = runtime_io(db)
-    sup = Supervisor(rio, {"pi": load_coefficients("examples/boiler_pi.json", db=db)})
-    io = CanIO(ZenohBus(session, db, BENCH, "Runtime"), db, rio)
+    runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime"), db,
+                      {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
+    # The executor paces cycles by deadlines; this side answers each arrival, so it runs the
+    # executor's cycle (read, update, write) itself, on the runtime's own adapter and supervisor.
+    rio, sup, io = runtime.io_map, runtime.supervisor, runtime.io
     y, fb = np.zeros(len(rio.inputs)), np.zeros(len(rio.outputs))
     fb_ok = np.zeros(len(rio.outputs), dtype=bool)
     print("ready", flush=True)

@@ -49,18 +49,20 @@ import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 from scipy.signal import cont2discrete
 
+from protocol.errors import ConfigurationError
+
 U32 = 2.0**-24  # float32 unit roundoff
 INTEGRATOR_TOL = 1e-9  # |1 - |z|| below which a float64 eigenvalue counts as an integrator
 PREWARP = "tustin-prewarp:"
 
 
-class DiscretizeError(ValueError):
-    """An argument was rejected; ``path`` names it (``$.Ts``, ``$.method``, ``$.blocks[1]``)."""
+class DiscretizeError(ConfigurationError):
+    """An argument was rejected; ``field`` (also ``path``) names it (``$.Ts``, ``$.method``, ``$.blocks[1]``)."""
 
-    def __init__(self, path: str, reason: str):
-        super().__init__(f"{path}: {reason}")
-        self.path = path
-        self.reason = reason
+    @property
+    def path(self) -> str:
+        """The JSON path, ``field`` under its historical name."""
+        return self.field
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: arrays have no single truth value

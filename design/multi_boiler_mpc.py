@@ -35,7 +35,6 @@ exactly as :mod:`design.closed_loop` does.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,17 +301,3 @@ def emit(pi_path: str | Path, output: str | Path, tuning: MpcTuning = TUNING) ->
     document = build_multi_boiler_mpc_document(pi, tuning)
     parse_coefficients(seal(document), db=db, source=str(output))
     return dump_coefficients(document, output)
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pi", default="examples/multi_boiler_pi_ub.json",
-                        help="the PI set the MPC runs with (default %(default)s)")
-    parser.add_argument("-o", "--output", default="examples/multi_boiler_mpc.json")
-    args = parser.parse_args(argv)
-    digest = emit(args.pi, args.output)
-    print(f"wrote {args.output} (sha256 {digest})")
-
-
-if __name__ == "__main__":
-    main()

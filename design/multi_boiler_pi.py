@@ -29,7 +29,6 @@ against its rate limit). Tuning: see docs/multi_boiler.md.
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 
@@ -40,7 +39,6 @@ from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import linearize
 from design.lti_emit import discrete_document
 from design.pid import DiscreteLti, PidTuning, pid_section
-from protocol.coefficients import dump_coefficients
 from simplant.boiler_header import KPPH_TO_KG_S
 from simplant.multi_boiler import (
     BOILERS,
@@ -302,22 +300,3 @@ def build_multi_boiler_pi_document(
 
 def _kind(name: str) -> str:
     return name if name == "header_pressure" else name.partition("_")[2]
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("-o", "--output", default=None,
-                        help="default examples/multi_boiler_pi.json (examples/multi_boiler_pi_ub.json without CO loops)")
-    parser.add_argument("--ts", type=float, default=TS)
-    parser.add_argument("--without-co-steam-flow", action="store_true",
-                        help="leave out the CO steam-flow loops and the COFiring outputs (the fuel-economy MPC case)")
-    args = parser.parse_args(argv)
-    co = not args.without_co_steam_flow
-    if args.output is None:
-        args.output = "examples/multi_boiler_pi.json" if co else "examples/multi_boiler_pi_ub.json"
-    digest = dump_coefficients(build_multi_boiler_pi_document(Ts=args.ts, co_steam_flow=co), args.output)
-    print(f"wrote {args.output} (sha256 {digest})")
-
-
-if __name__ == "__main__":
-    main()

@@ -59,6 +59,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from design.linearize import LinearizationError, LinearModel, linearize
+from protocol.errors import ConfigurationError
 from protocol.plant_file import FORMAT as FORMAT_V2
 from protocol.plant_file import (
     LinearDynamics,
@@ -86,13 +87,13 @@ _SUBSYSTEM_FIELDS = ("states", "inputs", "outputs")
 _ROLES = (("states", "state", "n"), ("inputs", "input", "m"), ("outputs", "output", "p"))
 
 
-class PlantModelError(ValueError):
-    """A plant description was rejected; ``path`` is the JSON path of the offending field."""
+class PlantModelError(ConfigurationError):
+    """A plant description was rejected; ``field`` (also ``path``) is the JSON path of the offending field."""
 
-    def __init__(self, path: str, reason: str):
-        super().__init__(f"{path}: {reason}")
-        self.path = path
-        self.reason = reason
+    @property
+    def path(self) -> str:
+        """The JSON path, ``field`` under its historical name."""
+        return self.field
 
 
 @dataclass(frozen=True)

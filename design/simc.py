@@ -32,19 +32,15 @@ from scipy.signal import cont2discrete
 
 from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.pid import PidTuning, decentralized_pid
+from protocol.errors import ConfigurationError
 from protocol.plant_file import realize_delays
 
 DETUNING = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
 POINTS_PER_SAMPLE = 20  # resolution of a continuous step response per controller period
 
 
-class SimcError(ValueError):
+class SimcError(ConfigurationError):
     """A loop cannot be tuned by SIMC; ``field`` names the loop (``pair[k]``) or the option."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from design.integral import with_integrators
-from design.lmi.api import synthesize
-from design.lmi.common import SynthesisError
-from design.lmi.regions import PoleRegion
 from design.pid import PidTuning
-from design.plant_lmi import plant_lmi_document
 from design.plant_pid import plant_pid
 from fieldloop.plant import Plant
 from protocol.coefficients import CoefficientSet, dump_coefficients, load_coefficients, parse_coefficients, seal
@@ -30,12 +25,19 @@ def design_pi(plant: Plant, pairs: Mapping[str, str] | None = None,
     return plant_pid(plant.desc, plant.model, plant.contract, pairs, tunings)
 
 
-def design_lmi(plant: Plant, method: str = "dof", region: PoleRegion | str | None = None,
+def design_lmi(plant: Plant, method: str = "dof", region: str | None = None,
                integral: bool = True, discretization: str = "tustin") -> dict:
     """An LMI output-feedback design (``dof`` or ``observer``; ``overlapping`` and
     ``structured-hinf`` as static gains, without integral action) on the plant's linear model,
     discretized at its ``Ts`` and checked on the discrete closed loop. ``region``: the pole
-    region (``"A_MIN,ZETA,W_NMAX"``, ``-`` for a free field)."""
+    region, a ``design.lmi.regions.PoleRegion`` or its text (``"A_MIN,ZETA,W_NMAX"``, ``-`` for a free field)."""
+    # Imported here: the LMI methods load cvxpy, which `import fieldloop` need not pay for.
+    from design.integral import with_integrators
+    from design.lmi.api import synthesize
+    from design.lmi.common import SynthesisError
+    from design.lmi.regions import PoleRegion
+    from design.plant_lmi import plant_lmi_document
+
     if isinstance(region, str):
         region = PoleRegion.parse(region)
     integral = integral and method in ("dof", "observer")

@@ -187,8 +187,7 @@ def _run_wall(coeffs, plant, runtime: Runtime, policy, n_cycles, run: RunConfig)
     offset = 0.5 * coeffs.Ts
     horizon = n_cycles * coeffs.Ts
     thread = threading.Thread(
-        target=plant_wall_loop, args=(plant, plant_clock, coeffs.Ts, offset, horizon, stop),
-        name="plant", daemon=True,
+        target=plant.run_wall, args=(plant_clock, coeffs.Ts, offset, horizon, stop), name="plant", daemon=True,
     )
     plant.advance_to(0.0)
     thread.start()
@@ -197,17 +196,6 @@ def _run_wall(coeffs, plant, runtime: Runtime, policy, n_cycles, run: RunConfig)
     finally:
         stop.set()
         thread.join()
-
-
-def plant_wall_loop(plant, clock: WallClock, period, offset, horizon, stop: threading.Event) -> None:
-    """The plant's own free-running loop; waits on ``stop`` so a shutdown never hangs."""
-    k = 1
-    while k * period - offset <= horizon:
-        t = k * period - offset
-        if stop.wait(max(clock.wall_remaining(t), 0.0)):
-            return
-        plant.advance_to(t)
-        k += 1
 
 
 def _report(coeffs, stats: RunStats, runtime: Runtime, plant: PlantBusNode, clock: str,

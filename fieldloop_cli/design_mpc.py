@@ -13,6 +13,7 @@ from design.laguerre import (
 )
 from design.plant_model import PlantModelError
 from protocol.coefficients import CoefficientError
+from protocol.errors import ProtocolError
 
 PLANTS = ("boiler_header",)
 
@@ -46,7 +47,8 @@ def _names(values):
 @click.command("mpc")
 @click.option("--plant", type=click.Choice(PLANTS), default=None, help="A simplant model, linearized at its operating point.")
 @click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="A fieldloop.plant/1 JSON file (report only: it carries no signal bindings).")
+              help="A plant file; format 2 can be written as a coefficient file (-o), bound to its generated "
+                   "contract (format 1: --report only).")
 @click.option("--mv", "mvs", multiple=True, help="Manipulated variable (plant input name); repeat or comma-separate. Default: all.")
 @click.option("--cv", "cvs", multiple=True, help="Controlled output (plant output name); repeat or comma-separate. Default: all.")
 @click.option("--a", "a", callback=_floats, default="0.7", show_default=True, help="Laguerre pole per MV (one value: all).")
@@ -63,8 +65,8 @@ def _names(values):
 @click.option("--kf-wx", type=float, default=1.0, show_default=True, help="Kalman: process noise per plant-state increment.")
 @click.option("--kf-wy", type=float, default=1.0, show_default=True, help="Kalman: process noise per output state.")
 @click.option("--kf-v", type=float, default=1.0, show_default=True, help="Kalman: measurement noise.")
-@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
-              help="Sample period, s.")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Sample period, s [default: 6 for the boiler, the plant file's Ts].")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Coefficient file to write (kind laguerre_mpc), checked against the plant's DBC first.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
@@ -77,7 +79,7 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
     mvs, cvs = _names(mvs), _names(cvs)
     report: dict = {"plant": plant or str(plant_file), "status": "error"}
     try:
-        mpc_plant, fields_for = _load_plant(plant, plant_file, mvs, cvs, Ts)
+        mpc_plant, fields_for, db, Ts = _load_plant(plant, plant_file, mvs, cvs, Ts)
         tuning = MpcTuning(
             a=a, N=N, Np=Np, R=R, q_weights=q_weights,
             instants=instants if instants is not None else tuple(range(min(10, Np))),
@@ -85,7 +87,7 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
         )
         report.update(mvs=list(mpc_plant.mv_names), cvs=list(mpc_plant.cv_names))
         result = design_laguerre_mpc(mpc_plant, tuning)
-    except (MpcPlantError, MpcDesignError, EstimatorError, PlantModelError) as exc:
+    except (MpcPlantError, MpcDesignError, EstimatorError, PlantModelError, ProtocolError) as exc:
         write_report(report_path, {**report, "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
     except MpcCheckError as exc:
@@ -96,8 +98,9 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
     if output is not None:
         try:
             if fields_for is None:
-                raise CoefficientError("$.bindings", "a plant file carries no signal bindings; only --report is available for it")
-            sha = _emit(result, fields_for(u_min, u_max, du_max), Ts, output)
+                raise CoefficientError("$.bindings", "a fieldloop.plant/1 file carries no signal ranges or operating "
+                                       "point; write it as fieldloop.plant/2 (docs/api.md), or give only --report")
+            sha = _emit(result, fields_for(u_min, u_max, du_max), Ts, output, db)
         except CoefficientError as exc:
             report["emit"] = {"status": "refused", "message": str(exc)}
             write_report(report_path, report)
@@ -112,38 +115,68 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
 
 
 def _load_plant(plant, plant_file, mvs, cvs, Ts):
-    """``(MpcPlant, fields_for)``; ``fields_for(u_min, u_max, du_max)`` gives the file's plant
-    fields, None for a plant file."""
+    """``(MpcPlant, fields_for, db, Ts)``; ``fields_for(u_min, u_max, du_max)`` gives the file's
+    plant fields (None for a format-1 plant file), ``db`` the DBC it is checked against."""
     if plant_file is not None:
-        from design.laguerre.plant import from_linear_plant
-        from design.plant_model import load_plant_file
-
-        return from_linear_plant(load_plant_file(plant_file), mvs, cvs, Ts), None
+        return _plant_file(plant_file, mvs, cvs, Ts)
     from design.laguerre.boiler import CVS, MVS, boiler_mpc_fields
     from design.laguerre.plant import boiler_header_plant
+    from protocol.database import load_database
     from simplant.boiler_header import BoilerHeader
 
+    Ts = 6.0 if Ts is None else Ts
     model = BoilerHeader()
     mvs, cvs = mvs or MVS, cvs or CVS
     mpc_plant = boiler_header_plant(mvs, cvs, Ts, model)
 
     def fields_for(u_min, u_max, du_max):
-        for name, values in (("u-min", u_min), ("u-max", u_max), ("du-max", du_max)):
-            if values is not None and len(values) != len(mvs):
-                raise CoefficientError(f"$.limits.{name.replace('-', '_')}", f"--{name}: expected {len(mvs)} values (one per MV), got {len(values)}")
+        _check_lengths(len(mvs), u_min, u_max, du_max)
         return boiler_mpc_fields(model, mvs, cvs, Ts, u_min, u_max, du_max)
 
-    return mpc_plant, fields_for
+    return mpc_plant, fields_for, load_database(), Ts
 
 
-def _emit(result, fields, Ts, output) -> str:
+def _plant_file(plant_file, mvs, cvs, Ts):
+    from design.laguerre.plant import from_linear_plant
+    from design.plant_fields import plant_fields
+    from design.plant_model import load_plant
+    from fieldloop.plant import wire
+
+    lin, desc = load_plant(plant_file)
+    if desc is None:
+        return from_linear_plant(lin, mvs, cvs, 6.0 if Ts is None else Ts), None, None, Ts
+    if Ts is not None and Ts != desc.Ts:
+        raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
+    mpc_plant = from_linear_plant(lin, mvs, cvs, desc.Ts)
+    db, contract = wire(desc)
+    rows = [lin.output_names.index(n) for n in mpc_plant.cv_names]
+    cols = [lin.input_names.index(n) for n in mpc_plant.mv_names]
+
+    def fields_for(u_min, u_max, du_max):
+        _check_lengths(len(cols), u_min, u_max, du_max)
+        fields = plant_fields(desc, contract, rows, cols)
+        for key, values in (("u_min", u_min), ("u_max", u_max), ("du_max", du_max)):
+            if values is not None:
+                fields["limits"][key] = list(values)
+        return fields
+
+    return mpc_plant, fields_for, db, desc.Ts
+
+
+def _check_lengths(n, u_min, u_max, du_max) -> None:
+    for name, values in (("u-min", u_min), ("u-max", u_max), ("du-max", du_max)):
+        if values is not None and len(values) != n:
+            raise CoefficientError(f"$.limits.{name.replace('-', '_')}",
+                                   f"--{name}: expected {n} values (one per MV), got {len(values)}")
+
+
+def _emit(result, fields, Ts, output, db) -> str:
     """Validate against the DBC before anything is written; returns the sha256."""
     from design.laguerre.emit import mpc_document
     from protocol.coefficients import dump_coefficients, parse_coefficients, seal
-    from protocol.database import load_database
 
     document = mpc_document(result, Ts, fields)
-    parse_coefficients(seal(document), db=load_database(), source=str(output))
+    parse_coefficients(seal(document), db=db, source=str(output))
     return dump_coefficients(document, output)
 
 

@@ -23,14 +23,15 @@ _ERRORS = (PlantModelError, ApproximationError, InteractionError, LoopDesignErro
 @click.command("mu")
 @click.option("--plant", type=click.Choice(PLANTS), default=None, help="A simplant model, linearized at its operating point.")
 @click.option("--plant-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="A fieldloop.plant/1 JSON file (continuous, square; loops paired by its subsystems).")
-@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
-              help="Sample period of the discrete controller, s.")
+              help="A plant file (continuous, square; loops paired by its subsystems); format 2 can be "
+                   "written as a coefficient file (-o), bound to its generated contract.")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Sample period of the discrete controller, s [default: 6 for the boiler, the plant file's Ts].")
 @click.option("--margin", type=click.FloatRange(min=0, max=1, max_open=True), default=0.05, show_default=True,
               help="Design margin: |htilde_i| <= (1 - margin) c_H.")
 @click.option("--points", type=click.IntRange(min=10), default=200, show_default=True, help="Grid points.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Coefficient file to write (plants with signal bindings only: boiler_header).")
+              help="Coefficient file to write (the boiler, or a fieldloop.plant/2 file).")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Report JSON (written on failure too).")
 @click.option("--centralized", is_flag=True,
@@ -41,6 +42,8 @@ def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centra
         raise click.UsageError("give exactly one of --plant or --plant-file")
     if centralized and plant != "boiler_header":
         raise click.UsageError("--centralized is available for --plant boiler_header")
+    if plant_file is None and Ts is None:
+        Ts = 6.0
     report = {"plant": plant or str(plant_file), "Ts": Ts, "margin": margin}
     try:
         if centralized:
@@ -68,16 +71,34 @@ def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centra
                 sha = dump_coefficients(document, output)
                 report["emit"] = {"status": "written", "path": str(output), "sha256": sha}
         else:
-            if output is not None:
-                raise EmitError("a plant file carries no signal bindings; only --report is available for it")
+            from design.mu.emit import independent_document
             from design.mu.independent import design_independent
-            from design.mu.interaction import paired_system
-            from design.plant_model import load_plant_file
+            from design.mu.interaction import Pairing, paired_system
+            from design.plant_fields import plant_fields
+            from design.plant_model import load_plant
+            from fieldloop.plant import wire
+            from protocol.coefficients import dump_coefficients
 
-            lin = load_plant_file(plant_file)
+            lin, desc = load_plant(plant_file)
+            if output is not None and desc is None:
+                raise EmitError("a fieldloop.plant/1 file carries no signal ranges or operating point; write it "
+                                "as fieldloop.plant/2 (docs/api.md) for a runnable file, or give only --report")
+            if desc is not None:
+                if Ts is not None and Ts != desc.Ts:
+                    raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
+                Ts = desc.Ts
+            report["Ts"] = Ts
             G = paired_system(lin)
-            design = design_independent(G, Ts, lin.output_names, margin=margin, points=points)
-            report.update(status="certified", **design.report(lin.output_names))
+            if output is None:
+                design = design_independent(G, Ts, lin.output_names, margin=margin, points=points)
+                report.update(status="certified", **design.report(lin.output_names))
+            else:
+                pairing = Pairing.from_plant(lin)
+                fields = plant_fields(desc, wire(desc)[1], range(len(desc.outputs)), pairing.inputs)
+                document, design = independent_document(G, lin.output_names, fields, desc.name, Ts, points, margin)
+                report.update(status="certified", **design.report(lin.output_names),
+                              certificate_from_emitted=document["metadata"]["design"]["certificate"])
+                report["emit"] = {"status": "written", "path": str(output), "sha256": dump_coefficients(document, output)}
     except _ERRORS as exc:
         write_report(report_path, {**report, "status": "error", "message": str(exc)})
         raise click.ClickException(str(exc)) from exc

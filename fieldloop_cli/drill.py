@@ -1,11 +1,11 @@
 """``fieldloop drill timing``: how close the real runtime runs to its deadlines in wall time.
 
-The drill runs the same code as ``fieldloop hil --clock wall``: :class:`runtime.executor.Executor`
-on a :class:`runtime.clock.WallClock` (absolute deadlines on ``time.monotonic_ns``, optional
-final spin), :class:`runtime.supervisor.Supervisor` and :class:`runtime.can_io.CanIO` on a
-python-can ``virtual`` bus, against the boiler plant node (:mod:`simplant.node`) on its own
-thread and clock, both clocks on one epoch, the plant sampling half a period before each
-runtime deadline.
+The drill runs the same code as ``fieldloop hil --clock wall``: :class:`runtime.runtime.Runtime`
+(the executor on a :class:`runtime.clock.WallClock`: absolute deadlines on ``time.monotonic_ns``,
+optional final spin; the supervisor and the CAN adapter) on a python-can ``virtual`` bus,
+against the boiler plant node (:mod:`simplant.node`) on its own thread and clock
+(:meth:`~simplant.plant_node.PlantBusNode.run_wall`), both clocks on one epoch, the plant
+sampling half a period before each runtime deadline.
 Plant time is scaled so that one controller period (Ts = 6 s for ``examples/boiler_pi.json``)
 takes ``1 / rate`` wall seconds. The scenario is the main job's: a 30 kpph header load step at
 plant minute 10.
@@ -54,12 +54,17 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
 import click
 import numpy as np
 
-from fieldloop.hil import plant_wall_loop
 from fieldloop.shipped import find_file
-from runtime.realtime import RealtimeSettings
+from runtime.clock import WallClock
+from runtime.executor import OverrunPolicy
+from runtime.modes import LoopMode
+from runtime.realtime import RealtimeSettings, realtime
+from runtime.runtime import Runtime
+from simplant.node import LoadStep, PlantNode, Scenario
 
 REPORT_FORMAT = "fieldloop.drill.timing/1"
 REPORT_KEYS = (
@@ -240,18 +245,6 @@ class DrillResult:
 
 def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
     """Run the wall-time drill; return the report (without ``files``) and the cycle log."""
-    import can
-
-    from runtime.can_io import CanIO
-    from runtime.clock import WallClock
-    from runtime.executor import Executor, OverrunPolicy
-    from runtime.io_map import runtime_io
-    from runtime.modes import LoopMode
-    from runtime.realtime import realtime
-    from runtime.record import CycleLog
-    from runtime.supervisor import Supervisor
-    from simplant.node import LoadStep, PlantNode, Scenario
-
     settings = config.realtime
     settings = RealtimeSettings(  # the drill's gc choice is the runtime's own loop setting
         settings.pm_qos_us, settings.fifo_priority, settings.affinity, settings.timer_slack_ns,
@@ -271,11 +264,7 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
     load = None
     try:
         plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
-        rio = runtime_io(db)
-        io = CanIO(runtime_bus, db, rio, timeout_cycles=config.timeout_cycles)
-        core = Supervisor(rio, {"main": coeffs})
-        log = CycleLog(n, [name.split(".", 1)[1] for name in rio.inputs],
-                       [rio.loop_label(j) for j in range(len(rio.outputs))])
+        runtime = Runtime(runtime_bus, db, {"main": coeffs}, n, timeout_cycles=config.timeout_cycles)
         load_info = {"enabled": False, "cpu": None, "pinned": None, "detail": "no load"}
         if config.load:
             cpu = _load_cpu(config, settings.affinity)
@@ -297,11 +286,10 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
                 shared["clock"] = WallClock(time_scale=scale, epoch_ns=epoch)
                 plant.advance_to(0.0)
                 start.set()
-                executor = Executor(core, io, WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch),
-                                    log, policy, disable_gc=not config.gc_in_loop)
+                clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
                 busy0, self0, load0 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
                 gc0 = [g["collections"] for g in gc.get_stats()]
-                stats = executor.run(n)
+                stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop)
                 gc1 = [g["collections"] for g in gc.get_stats()]
                 busy1, self1, load1 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
         finally:
@@ -314,7 +302,8 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
         plant_bus.shutdown()
         runtime_bus.shutdown()
 
-    rt, pl = io.counters(), plant.counters()
+    log = runtime.log
+    rt, pl = runtime.io.counters(), plant.counters()
     report = {
         "format": REPORT_FORMAT,
         "rate_hz": config.rate_hz,
@@ -356,7 +345,7 @@ def _plant_loop(plant, shared, period, offset, horizon, start, stop, errors) -> 
     if clock is None:
         return
     try:
-        plant_wall_loop(plant, clock, period, offset, horizon, stop)
+        plant.run_wall(clock, period, offset, horizon, stop)
     except Exception as exc:  # reported, never swallowed: the runtime then sees a silent plant
         errors.append(f"{type(exc).__name__}: {exc}")
 

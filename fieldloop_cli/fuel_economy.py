@@ -1,8 +1,8 @@
 """Scenario ``fuel-economy`` (issue 5): natural gas saved when the CO boilers take part.
 
-Two runs of the multi-boiler plant (:mod:`simplant.multi_boiler_node`) against the runtime's
-own stack (python-can ``virtual`` bus, :class:`~runtime.can_io.CanIO`, one
-:class:`~runtime.supervisor.Supervisor`, the executor in virtual time), each with the same
+Two runs of the multi-boiler plant (:mod:`simplant.multi_boiler_node`) against the runtime
+(:class:`~runtime.runtime.Runtime`: python-can ``virtual`` bus, the CAN adapter, one
+supervisor, the executor in virtual time), each with the same
 header-load step (100 kpph at minute 2 by default):
 
 - **baseline**: the PI set ``examples/multi_boiler_pi.json``; the CO boilers hold 375 kpph
@@ -34,13 +34,10 @@ import numpy as np
 
 from fieldloop.hil import loop_figures
 from protocol.coefficients import CoefficientSet, load_coefficients
-from runtime.can_io import CanIO
 from runtime.clock import VirtualClock
-from runtime.executor import Executor
-from runtime.io_map import runtime_io
 from runtime.modes import LoopMode
 from runtime.record import CycleLog
-from runtime.supervisor import Supervisor
+from runtime.runtime import Runtime
 from simplant.boiler_header import KPPH_TO_KG_S
 from simplant.multi_boiler import CO_BOILERS, OUTPUT_NAMES, UTILITY_BOILERS, input_index
 from simplant.multi_boiler_node import MultiBoilerNode, load_multi_boiler_database
@@ -145,11 +142,8 @@ def run_case(name: str, db, controllers: dict[str, CoefficientSet], minutes: flo
     runtime_bus = can.Bus(interface="virtual", channel=channel)
     try:
         plant = MultiBoilerNode(plant_bus, db, scenario=Scenario(tuple(load_steps)))
-        rio = runtime_io(db)
-        io = CanIO(runtime_bus, db, rio)
-        supervisor = Supervisor(rio, controllers, active=list(controllers))
         n = int(round(minutes * 60.0 / first.Ts)) + 1
-        log = CycleLog(n, list(rio.inputs), list(rio.outputs))
+        runtime = Runtime(runtime_bus, db, controllers, n, active=list(controllers))
         plant_wall = [0.0]
 
         def advance(t: float) -> None:  # times the plant's share of the run (bench/multi_boiler_speed.py)
@@ -157,10 +151,11 @@ def run_case(name: str, db, controllers: dict[str, CoefficientSet], minutes: flo
             plant.advance_to(t)
             plant_wall[0] += time.perf_counter() - t0
 
-        stats = Executor(supervisor, io, VirtualClock(advance), log).run(n)
+        stats = runtime.run(VirtualClock(advance))
     finally:
         plant_bus.shutdown()
         runtime_bus.shutdown()
+    rio, supervisor = runtime.io_map, runtime.supervisor
     y = np.array(plant.history_y)
     u = np.array(plant.history_u)
     boilers = UTILITY_BOILERS + CO_BOILERS
@@ -171,9 +166,9 @@ def run_case(name: str, db, controllers: dict[str, CoefficientSet], minutes: flo
         gas_used=np.array(plant.history_gas),
         steam=y[:, [OUTPUT_NAMES.index(f"{b}_steam_flow") for b in boilers]] / KPPH_TO_KG_S,
         firing=u[:, [input_index(b, "firing_rate") for b in boilers]],
-        log=log, outputs=tuple(rio.outputs), inputs=tuple(rio.inputs),
+        log=runtime.log, outputs=tuple(rio.outputs), inputs=tuple(rio.inputs),
         safe_moves=supervisor.safe_moves,
-        integrity_errors=io.counters().integrity_errors + plant.counters().integrity_errors,
+        integrity_errors=runtime.io.counters().integrity_errors + plant.counters().integrity_errors,
         sensor_saturations=plant.counters().sensor_saturations,
         wall_time_s=stats.wall_time_s,
         plant_wall_s=plant_wall[0],

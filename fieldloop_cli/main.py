@@ -14,12 +14,15 @@ from protocol.coefficients import CoefficientError, MarginalControllerWarning, l
 from protocol.database import load_database, resolve_signal
 from protocol.errors import ProtocolError
 from runtime.slot import CoefficientSlot
-from fieldloop.shipped import find_file
 
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 
 
 def _default_coeffs_path() -> Path:
+    # Imported here: the fieldloop package is the whole front door (design included), which
+    # `fieldloop run` and `fieldloop status` must not pay for at start-up.
+    from fieldloop.shipped import find_file
+
     return find_file(DEFAULT_COEFFS)
 
 
@@ -309,6 +312,8 @@ def compare(coeff_files, minutes, load_step_kpph, load_step_minute) -> None:
     "mu": "fieldloop_cli.design_mu:design_mu",
     "mpc": "fieldloop_cli.design_mpc:design_mpc",
     "pid": "fieldloop_cli.design_pid:design_pid",
+    "multi-boiler-pi": "fieldloop_cli.design_multi_boiler:design_multi_boiler_pi",
+    "multi-boiler-mpc": "fieldloop_cli.design_multi_boiler:design_multi_boiler_mpc",
 })
 def design() -> None:
     """Offline design tools that emit coefficient files."""

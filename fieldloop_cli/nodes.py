@@ -11,28 +11,27 @@ side runs on its own epoch (free-running) or the runtime paces the plant (SYNC).
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
+import can
 import numpy as np
+import zenoh
 
 from fieldloop.buslog import TappedBus
-from fieldloop.hil import BusConfig, loop_figures
+from fieldloop.hil import BusConfig, BusOpenError, loop_figures
 from protocol.coefficients import CoefficientError, load_coefficients
 from runtime.bus import ResilientBus
-from runtime.can_io import CanIO
 from runtime.clock import WallClock
 from runtime.config import SupervisorConfig
-from runtime.executor import Executor
-from runtime.io_map import runtime_io
-from runtime.record import CycleLog
-from runtime.supervisor import Supervisor
-from runtime.telemetry import TelemetryPublisher, TelemetryRing
+from runtime.runtime import LinkOpenError, LinkOptions, Runtime
+from runtime.zenoh_bus import ZenohBus
+from runtime.zenoh_link import peer_config
 from fieldloop.plant import Plant
 from simplant.described import described_node
 from simplant.node import LoadStep, PlantNode, Scenario
@@ -119,11 +118,6 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     scale = config.Ts * config.rate_hz
     session = None
     if bus.interface == "zenoh":  # plant I/O as signal samples; channel: the runtime's endpoint
-        import zenoh
-
-        from runtime.zenoh_bus import ZenohBus
-        from runtime.zenoh_link import peer_config
-
         session = zenoh.open(peer_config(connect=[bus.channel]))
         can_bus = ZenohBus(session, db, config.bench, "Plant")
     else:
@@ -147,21 +141,7 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
             clock = WallClock(time_scale=scale, epoch_ns=epoch)
             clock.start()
             plant.start_at(max(config.start_s, clock.now()))  # a late or restarted node joins now
-            k = math.floor(plant.t / config.Ts + 0.5) + 1
-            while not stop.is_set():
-                t = k * config.Ts - 0.5 * config.Ts  # half a period before the runtime's deadline
-                if t > horizon:
-                    break
-                if stop.wait(max(clock.wall_remaining(t), 0.0)):
-                    break
-                # Paused or starved past a whole period: integrate the gap in one step and
-                # answer once (the process was away; the plant itself was not).
-                behind = math.floor((clock.now() - t) / config.Ts)
-                if behind > 0:
-                    k += behind
-                    t = k * config.Ts - 0.5 * config.Ts
-                plant.advance_to(t)
-                k += 1
+            plant.run_wall(clock, config.Ts, 0.5 * config.Ts, horizon, stop, catch_up=True)
     finally:
         can_bus.shutdown()
         if session is not None:
@@ -199,59 +179,50 @@ def persist_deployment(state_dir: Path, data: bytes) -> None:
 def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessConfig, stop: threading.Event) -> dict:
     """The runtime in wall time: CAN I/O, supervisor, Zenoh link and telemetry."""
     coeffs, origin = initial_coefficients(coeffs_path, db, config.state_dir)
-    rio = runtime_io(db)
-    sup = Supervisor(rio, {str(coeffs.metadata["method"]): coeffs}, config.supervisor)
     n_cycles = int(round(config.minutes * 60.0 / coeffs.Ts)) + 1
-    log = CycleLog(n_cycles, [n.split(".", 1)[1] for n in rio.inputs], [rio.loop_label(j) for j in range(len(rio.outputs))])
-    link = publisher = can_bus = None
+    link = None
+    if config.zenoh_listen:
+        persist = partial(persist_deployment, config.state_dir) if config.state_dir else None
+        link = LinkOptions(listen=config.zenoh_listen, bench=config.bench, on_accepted=persist)
     try:
-        ring = None
-        if config.zenoh_listen:
-            from runtime.zenoh_link import ZenohLink
-
-            link = ZenohLink(sup, db, config.bench, listen=config.zenoh_listen,
-                             on_accepted=(lambda data: persist_deployment(config.state_dir, data))
-                             if config.state_dir else None)
-            sup.set_event_sink(link.publish_event)
-            ring = TelemetryRing(rio)
-            publisher = TelemetryPublisher(link.session, config.bench, rio, ring)
-        if bus.interface == "zenoh":  # plant I/O as signal samples on the link's session
-            if link is None:
-                raise ValueError("--bus zenoh needs the Zenoh link (--zenoh ENDPOINT)")
-            from runtime.zenoh_bus import ZenohBus
-
-            can_bus = ZenohBus(link.session, db, config.bench, "Runtime")
-        else:
-            can_bus = ResilientBus(bus.open)
-        if config.capture_dir is not None:
-            config.capture_dir.mkdir(parents=True, exist_ok=True)
-            can_bus = TappedBus(can_bus, [config.capture_dir / "bus.asc", config.capture_dir / "bus.log"])
-        io = CanIO(can_bus, db, rio, timeout_cycles=config.supervisor.detection.timeout_cycles)
+        runtime = Runtime(partial(_open_runtime_bus, bus, db, config), db, {str(coeffs.metadata["method"]): coeffs},
+                          n_cycles, config.supervisor, link=link)
+    except LinkOpenError as exc:
+        raise BusOpenError(str(exc)) from exc
+    with runtime:
         epoch = _epoch(config.epoch_ns, config.rendezvous)
         clock = WallClock(time_scale=coeffs.Ts * config.rate_hz, spin_s=config.spin_s, epoch_ns=epoch)
-        executor = Executor(sup, io, clock, log, telemetry=ring, sync=config.sync,
-                            input_wait_s=0.5 / config.rate_hz if config.sync else 0.0, stop=stop)
-        stats = executor.run(n_cycles)
-    finally:
-        if publisher is not None:
-            publisher.close()
-        if can_bus is not None:
-            can_bus.shutdown()
-        if link is not None:
-            link.close()
+        stats = runtime.run(clock, sync=config.sync, input_wait_s=0.5 / config.rate_hz if config.sync else 0.0,
+                            stop=stop)
+    log, sup = runtime.log, runtime.supervisor
     if config.capture_dir is not None:
         log.write_csv(config.capture_dir / "cycles.csv")
     return {
         "node": "runtime", "coefficients": origin, "coeffs_sha256": coeffs.sha256,
         "cycles": stats.cycles, "overruns": stats.overruns, "skipped_deadlines": stats.skipped_deadlines,
         "lateness_p50_s": stats.lateness_p50_s, "lateness_p99_s": stats.lateness_p99_s,
-        "lateness_max_s": stats.lateness_max_s, "counters": io.counters().__dict__,
-        "bus_errors": getattr(can_bus, "errors", 0), "bus_reconnects": getattr(can_bus, "reconnects", 0),
+        "lateness_max_s": stats.lateness_max_s, "counters": runtime.io.counters().__dict__,
+        "bus_errors": getattr(runtime.bus, "errors", 0), "bus_reconnects": getattr(runtime.bus, "reconnects", 0),
         "events": [e.as_dict() for e in sup.events],
         "t": log.view("t").tolist(), "u": log.view("u").tolist(), "mode": log.view("mode").tolist(),
         "y": log.view("y").tolist(), "setpoints": [float(v) if np.isfinite(v) else None for v in sup.setpoints],
-        "inputs": list(rio.inputs),
+        "inputs": list(runtime.io_map.inputs),
     }
+
+
+def _open_runtime_bus(bus: BusConfig, db, config: RuntimeProcessConfig, session: zenoh.Session | None) -> can.BusABC:
+    """The runtime's bus once its link is up: plant I/O as signal samples on the link's session
+    (``--bus zenoh``) or a reconnecting CAN handle, tapped into the capture files if asked."""
+    if bus.interface == "zenoh":
+        if session is None:
+            raise ValueError("--bus zenoh needs the Zenoh link (--zenoh ENDPOINT)")
+        can_bus = ZenohBus(session, db, config.bench, "Runtime")
+    else:
+        can_bus = ResilientBus(bus.open)
+    if config.capture_dir is not None:
+        config.capture_dir.mkdir(parents=True, exist_ok=True)
+        can_bus = TappedBus(can_bus, [config.capture_dir / "bus.asc", config.capture_dir / "bus.log"])
+    return can_bus
 
 
 def truth_figures(plant_report: dict, setpoints: dict[str, float]) -> list[dict]:

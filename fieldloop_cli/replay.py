@@ -10,9 +10,9 @@ arrived while the runtime was writing. Timestamps are not used: in virtual time 
 is in exact bus order, so the replay feeds the runtime the same frames in the same cycles
 as the recorded run did.
 
-The replay runs the real runtime stack (:class:`~runtime.can_io.CanIO`,
-:class:`~runtime.supervisor.Supervisor`, :class:`~runtime.executor.Executor` on a
-:class:`~runtime.clock.VirtualClock`) on :class:`ReplayBus`, a python-can bus in memory that
+The replay runs the real runtime (:class:`~runtime.runtime.Runtime`: the CAN adapter, the
+supervisor and the executor, on a :class:`~runtime.clock.VirtualClock`) on
+:class:`ReplayBus`, a python-can bus in memory that
 serves the recorded inputs cycle by cycle and keeps what the runtime sends. Per cycle, the
 actuator frames sent are compared with the recorded ones, raw bytes and decoded values, and
 the RuntimeStatus frames by their loop modes and fault bits. A deterministic controller
@@ -44,13 +44,13 @@ from cantools.database.errors import DecodeError
 from protocol.coefficients import CoefficientError, CoefficientSet, load_coefficients
 from protocol.database import E2E_SIGNALS, load_database, resolve_signal
 from protocol.errors import ProtocolError
-from runtime.can_io import HEARTBEAT_MESSAGE, STATUS_MESSAGE, CanIO
+from runtime.can_io import HEARTBEAT_MESSAGE, STATUS_MESSAGE
 from runtime.clock import VirtualClock
 from runtime.config import SupervisorConfig, load_supervisor_config
-from runtime.executor import Executor, OverrunPolicy
+from runtime.executor import OverrunPolicy
 from runtime.io_map import ACK_MESSAGE, RuntimeIo, runtime_io
 from runtime.record import CycleLog
-from runtime.supervisor import Supervisor
+from runtime.runtime import Runtime
 
 REPORT_FORMAT = "fieldloop.replay/1"
 _CYCLE_COUNTER = "CycleCounter"
@@ -226,18 +226,14 @@ def replay_capture(
 
     ``timeout_cycles`` (CAN adapter) and ``config`` (supervisor) must be the recorded run's
     (``fieldloop hil``: 3 and the defaults) for the replay to be exact."""
-    io = runtime_io(db)
-    n = len(capture.cycles)
     bus = ReplayBus([c.inputs for c in capture.cycles])
     try:
-        adapter = CanIO(bus, db, io, timeout_cycles=timeout_cycles)
-        core = Supervisor(io, {str(coeffs.metadata["method"]): coeffs}, config)
-        labels = [io.loop_label(j) for j in range(len(io.outputs))]
-        log = CycleLog(n, [name.split(".", 1)[1] for name in io.inputs], labels)
-        Executor(core, adapter, VirtualClock(lambda t: bus.next_cycle()), log, OverrunPolicy.SKIP).run(n)
+        runtime = Runtime(bus, db, {str(coeffs.metadata["method"]): coeffs}, len(capture.cycles), config,
+                          timeout_cycles=timeout_cycles)
+        runtime.run(VirtualClock(lambda t: bus.next_cycle()), policy=OverrunPolicy.SKIP)
     finally:
         bus.shutdown()
-    return _compare(capture, bus.sent, coeffs, db, io), log
+    return _compare(capture, bus.sent, coeffs, db, runtime.io_map), runtime.log
 
 
 def _compare(capture: Capture, sent: list[list[can.Message]], coeffs: CoefficientSet, db, io: RuntimeIo) -> ReplayReport:

@@ -45,16 +45,14 @@ from typing import Any
 import numpy as np
 
 from protocol.coefficients import CoefficientError, load_coefficients
-from protocol.errors import ProtocolError
+from protocol.errors import ConfigurationError, ProtocolError
 from runtime.clock import VirtualClock
 from runtime.commands import CommandError, from_json
 from runtime.config import SupervisorConfig, parse_supervisor_config
-from runtime.can_io import CanIO
-from runtime.executor import Executor
-from runtime.io_map import runtime_io
 from runtime.kernels import make_kernel
 from runtime.modes import LoopMode
 from runtime.record import CycleLog
+from runtime.runtime import Runtime
 from runtime.supervisor import Deployment, Supervisor
 from simplant.faults import FaultSchedule, FaultWindow
 from simplant.described import described_node
@@ -67,12 +65,8 @@ from fieldloop.shipped import find_file
 from design.plant_model import PlantModelError
 
 
-class DrillError(ValueError):
-    """A drill file that cannot be run; ``field`` names the culprit."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
+class DrillError(ConfigurationError):
+    """A drill file that cannot be run; ``field`` names the culprit, ``reason`` says why."""
 
 
 @dataclass(frozen=True)
@@ -239,9 +233,7 @@ def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = T
         controllers = {name: load_coefficients(p, db=db) for name, p in drill.controllers.items()}
     except (CoefficientError, OSError) as exc:
         raise DrillError("controllers", str(exc)) from exc
-    rio = runtime_io(db)
-    sup = Supervisor(rio, controllers, drill.supervisor, active=list(drill.active), tracking=tracking)
-    n_cycles = int(round(drill.minutes * 60.0 / sup.Ts)) + 1
+    n_cycles = int(round(drill.minutes * 60.0 / next(iter(controllers.values())).Ts)) + 1
     plant_bus = bus.open()
     runtime_bus = bus.open()
     try:
@@ -250,18 +242,17 @@ def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = T
         else:
             plant = described_node(plant_bus, db, drill.plant.desc, drill.plant.contract,
                                    scenario=PlantScenario(input_steps=drill.input_steps), faults=drill.faults)
-        io = CanIO(runtime_bus, db, rio, timeout_cycles=drill.supervisor.detection.timeout_cycles)
-        log = CycleLog(n_cycles, [n.split(".", 1)[1] for n in rio.inputs],
-                       [rio.loop_label(j) for j in range(len(rio.outputs))])
-        run = DrillRun(drill, sup, log, plant)
+        runtime = Runtime(runtime_bus, db, controllers, n_cycles, drill.supervisor, active=drill.active,
+                          tracking=tracking)
+        run = DrillRun(drill, runtime.supervisor, runtime.log, plant)
         pending = list(drill.actions)
 
         def advance(t: float) -> None:
             plant.advance_to(t)
             while pending and pending[0].at_s <= t + 1e-9:
-                _submit(run, pending.pop(0), db, int(round(t / sup.Ts)))
+                _submit(run, pending.pop(0), db, int(round(t / runtime.supervisor.Ts)))
 
-        Executor(sup, io, VirtualClock(advance), log).run(n_cycles)
+        runtime.run(VirtualClock(advance))
     finally:
         plant_bus.shutdown()
         runtime_bus.shutdown()

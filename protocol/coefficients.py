@@ -103,7 +103,7 @@ import numpy as np
 import rfc8785
 
 from protocol.database import E2E_SIGNALS, e2e_data_id
-from protocol.errors import ProtocolError
+from protocol.errors import ConfigurationError
 from protocol.strict_json import StrictJsonError, read_strict_json
 
 FORMAT_V1 = "fieldloop.coeffs/1"
@@ -141,13 +141,13 @@ class MarginalControllerWarning(UserWarning):
     """A controller declared "marginal, accepted as is" was loaded by explicit override."""
 
 
-class CoefficientError(ProtocolError, ValueError):
-    """A coefficient file was rejected; ``path`` is the JSON path of the offending field."""
+class CoefficientError(ConfigurationError):
+    """A coefficient file was rejected; ``field`` (also ``path``) is the JSON path of the offending field."""
 
-    def __init__(self, path: str, reason: str):
-        super().__init__(f"{path}: {reason}")
-        self.path = path
-        self.reason = reason
+    @property
+    def path(self) -> str:
+        """The JSON path, ``field`` under its historical name."""
+        return self.field
 
 
 @dataclass(frozen=True)

@@ -112,7 +112,7 @@ class PlantFileError(ConfigurationError):
         self.source = source
 
     def __str__(self) -> str:
-        text = f"{self.field}: {self.reason}"
+        text = super().__str__()
         return f"{self.source}: {text}" if self.source else text
 
 

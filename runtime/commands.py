@@ -14,6 +14,7 @@ import json
 from dataclasses import dataclass
 from typing import Any, Union
 
+from protocol.errors import ConfigurationError
 from runtime.modes import LoopMode
 
 
@@ -92,12 +93,8 @@ class Result:
                 "refusal": self.refusal.name, "detail": list(self.detail)}
 
 
-class CommandError(ValueError):
+class CommandError(ConfigurationError):
     """A command payload that cannot be understood; ``field`` names the culprit."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
 
 
 def from_can(values: dict[str, float]) -> Command:

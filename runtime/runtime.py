@@ -7,8 +7,9 @@ Everything that runs the runtime builds it here, in one process or as its own pr
         stats = rt.run(VirtualClock(plant.advance_to))
 
 The bus is any python-can bus (``virtual``, ``socketcan``, a python-can-remote client, or
-:class:`runtime.zenoh_bus.ZenohBus`); the DBC says what the runtime reads and drives
-(:func:`runtime.io_map.runtime_io`); the controllers are loaded coefficient files.
+:class:`runtime.zenoh_bus.ZenohBus`), or a function that opens one on the link's Zenoh
+session; the DBC says what the runtime reads and drives (:func:`runtime.io_map.runtime_io`);
+the controllers are loaded coefficient files.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import can
+import zenoh
 
 from protocol.coefficients import CoefficientSet
 from runtime.can_io import CanIO
@@ -28,6 +30,10 @@ from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
 from runtime.zenoh_link import ZenohLink
+
+
+BusOpener = Callable[[zenoh.Session | None], can.BusABC]
+"""Opens the runtime's bus given the link's Zenoh session (None without a link)."""
 
 
 class LinkOpenError(RuntimeError):
@@ -48,25 +54,38 @@ class LinkOptions:
 
 
 class Runtime:
-    """One runtime on one bus; a context manager that closes the link (not the bus, which
-    belongs to the caller)."""
+    """One runtime on one bus; a context manager that closes the link, and the bus if it
+    opened it (a bus it was given belongs to the caller)."""
 
-    def __init__(self, bus: can.BusABC, db, controllers: dict[str, CoefficientSet], cycles: int,
+    def __init__(self, bus: can.BusABC | BusOpener, db, controllers: dict[str, CoefficientSet], cycles: int,
                  supervision: SupervisorConfig = SupervisorConfig(), active: Sequence[str] | None = None,
-                 tracking: bool = True, link: LinkOptions | None = None):
-        """``cycles``: the cycle log's capacity (the run's length)."""
+                 tracking: bool = True, link: LinkOptions | None = None, timeout_cycles: int | None = None):
+        """``bus``: a python-can bus, or a :data:`BusOpener` (anything callable) called once the
+        link is open (plant I/O on the link's own session, :class:`runtime.zenoh_bus.ZenohBus`);
+        a bus opened so is the runtime's, shut down by :meth:`close` before the link.
+        ``cycles``: the cycle log's capacity (the run's length). ``timeout_cycles``: the CAN
+        adapter's input timeout, cycles (default: the supervision's detection timeout; a
+        replay sets the recorded adapter's)."""
         self.db = db
         self.io_map: RuntimeIo = runtime_io(db)
-        self.io = CanIO(bus, db, self.io_map, timeout_cycles=supervision.detection.timeout_cycles)
         self.supervisor = Supervisor(self.io_map, controllers, supervision,
                                      active=list(active) if active is not None else None, tracking=tracking)
         rio = self.io_map
-        self.log = CycleLog(cycles, [n.split(".", 1)[1] for n in rio.inputs],
-                            [rio.loop_label(j) for j in range(len(rio.outputs))])
+        self.log = CycleLog(cycles, _columns(rio.inputs), _columns(rio.outputs))
         self.link = self._ring = self._publisher = None
         self.executor: Executor | None = None
-        if link is not None and (link.listen or link.connect):
-            self._open_link(link)
+        self._opened_bus: can.BusABC | None = None
+        try:
+            if link is not None and (link.listen or link.connect):
+                self._open_link(link)
+            if callable(bus):
+                bus = self._opened_bus = bus(self.link.session if self.link is not None else None)
+            self.bus = bus
+            timeout = supervision.detection.timeout_cycles if timeout_cycles is None else timeout_cycles
+            self.io = CanIO(bus, db, rio, timeout_cycles=timeout)
+        except BaseException:
+            self.close()  # what is open so far: the link, the bus it opened
+            raise
 
     def _open_link(self, options: LinkOptions) -> None:
         try:
@@ -81,17 +100,21 @@ class Runtime:
             self._publisher = TelemetryPublisher(self.link.session, options.bench, self.io_map, self._ring)
 
     def run(self, clock: Clock, cycles: int | None = None, policy: OverrunPolicy = OverrunPolicy.SKIP,
-            sync: bool = False, input_wait_s: float = 0.0, stop=None) -> RunStats:
+            sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True) -> RunStats:
         """Run ``cycles`` cycles (default: the log's capacity) on ``clock``; see
-        :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s`` and ``stop``."""
-        self.executor = Executor(self.supervisor, self.io, clock, self.log, policy, telemetry=self._ring,
-                                 sync=sync, input_wait_s=input_wait_s, stop=stop)
+        :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s``, ``stop`` and
+        ``disable_gc`` (the garbage collector off inside a wall-time loop)."""
+        self.executor = Executor(self.supervisor, self.io, clock, self.log, policy, disable_gc=disable_gc,
+                                 telemetry=self._ring, sync=sync, input_wait_s=input_wait_s, stop=stop)
         return self.executor.run(self.log.capacity if cycles is None else cycles)
 
     def close(self) -> None:
         if self._publisher is not None:
             self._publisher.close()
             self._publisher = None
+        if self._opened_bus is not None:  # before the link: a ZenohBus lives on its session
+            self._opened_bus.shutdown()
+            self._opened_bus = None
         if self.link is not None:
             self.link.close()
             self.link = None
@@ -101,3 +124,10 @@ class Runtime:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _columns(names: Sequence[str]) -> list[str]:
+    """The cycle log's column names for qualified signal names: the bare signal names, or the
+    qualified ones when two messages share a signal name (the multi-boiler's five DrumLevel)."""
+    bare = [n.split(".", 1)[1] for n in names]
+    return bare if len(set(bare)) == len(bare) else list(names)

@@ -20,18 +20,21 @@ model (its state, :meth:`~PlantBusNode._integrate_to` with the inputs held, and
   them (``frame_frozen``) or flip a payload bit (``corrupt``). Then the feedback frames (the
   positions ``u`` actually applied) and the heartbeat, when the wiring has one.
 
-Two ways to meet the runtime: free-running (:meth:`advance_to` on the plant's own clock,
-sending sensors at every exchange) or SYNC (CANopen style: :meth:`serve_sync` waits for the
-runtime's SYNC frame, integrates one runtime period and answers with its sensor frames, so
-plant time advances with the runtime's cycles even across processes).
+Two ways to meet the runtime: free-running (:meth:`run_wall`: :meth:`advance_to` on the
+plant's own clock, typically half a period before each runtime deadline, sending sensors at
+every exchange) or SYNC (CANopen style: :meth:`serve_sync` waits for the runtime's SYNC frame,
+integrates one runtime period and answers with its sensor frames, so plant time advances with
+the runtime's cycles even across processes).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Protocol
 
 import can
 import numpy as np
@@ -44,6 +47,16 @@ from simplant.faults import FaultSchedule
 from simplant.node_wiring import NodeWiring, message_plan
 
 NODE_OPERATIONAL = 5  # CANopen NMT state in the heartbeat
+
+
+class WallTime(Protocol):
+    """The clock :meth:`PlantBusNode.run_wall` runs on (the runtime's wall clock has this)."""
+
+    def now(self) -> float:
+        """Loop time now, s."""
+
+    def wall_remaining(self, t: float) -> float:
+        """Wall seconds until loop time ``t`` (negative when past)."""
 
 
 @dataclass(frozen=True)
@@ -157,14 +170,28 @@ class PlantBusNode(ABC):
         self.advance_to(self.t + period_s)
         return True
 
-    def run_wall(self, clock, period_s: float, until_s: float, stop: threading.Event) -> None:
-        """Free-running: every ``period_s`` of loop time on ``clock`` (anything with ``start()``
-        and ``wait_until(t)``, e.g. the runtime's clocks), advance and send."""
-        clock.start()
-        k = 0
-        while not stop.is_set() and k * period_s <= until_s:
-            clock.wait_until(k * period_s)
-            self.advance_to(k * period_s)
+    def run_wall(self, clock: WallTime, period_s: float, offset_s: float, until_s: float,
+                 stop: threading.Event, catch_up: bool = False) -> None:
+        """Free-running on ``clock`` (loop time, s): exchange at ``k * period_s - offset_s``
+        from the first such time after ``self.t`` up to ``until_s``, until ``stop`` is set
+        (a wait on it, so a shutdown never hangs).
+
+        ``offset_s``: how long before the runtime's deadlines ``k * period_s`` the node
+        samples (half a period: a fresh sensor frame waits for every cycle although the two
+        loops run free). ``catch_up``: after a pause or starvation of more than a whole
+        period, integrate the gap in one step and answer once (a process that was away; the
+        plant itself was not), instead of serving every missed exchange at once."""
+        k = math.floor(self.t / period_s + offset_s / period_s) + 1
+        while k * period_s - offset_s <= until_s:
+            t = k * period_s - offset_s
+            if stop.wait(max(clock.wall_remaining(t), 0.0)):
+                return
+            if catch_up:
+                behind = math.floor((clock.now() - t) / period_s)
+                if behind > 0:
+                    k += behind
+                    t = k * period_s - offset_s
+            self.advance_to(t)
             k += 1
 
     def counters(self) -> PlantCounters:

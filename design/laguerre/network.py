@@ -20,16 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.errors import ConfigurationError
+
 N_MAX = 64  # terms per input; the digest's practice is 3..10, the thesis's N = 50 adds nothing
 
 
-class LaguerreError(ValueError):
+class LaguerreError(ConfigurationError):
     """A Laguerre parameter was rejected; ``field`` names it (``a``, ``N``, ``steps``)."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 @dataclass(frozen=True)

@@ -23,16 +23,12 @@ import numpy as np
 from design.discretize import discretize
 from design.linearize import linearize
 from design.plant_model import LinearPlant
+from protocol.errors import ConfigurationError
 from simplant.boiler_header import BoilerHeader
 
 
-class MpcPlantError(ValueError):
+class MpcPlantError(ConfigurationError):
     """A plant or channel choice was rejected; ``field`` names the option (``mv``, ``cv``, ``Ts``)."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: arrays have no single truth value

@@ -24,6 +24,7 @@ from design.laguerre.estimator import EstimatorError, NoiseModel, kalman_gain
 from design.laguerre.network import LaguerreError, LaguerreNetwork
 from design.laguerre.plant import MpcPlant
 from design.laguerre.prediction import AugmentedModel, augment, prediction_matrices, unconstrained_gain
+from protocol.errors import ConfigurationError
 
 NP_MAX = 10_000
 COND_MAX = 1e12
@@ -31,13 +32,8 @@ ORTHONORMALITY_TOL = 1e-12
 DC_GAIN_TOL = 1e-6
 
 
-class MpcDesignError(ValueError):
+class MpcDesignError(ConfigurationError):
     """A tuning value was rejected; ``field`` names the option (``a``, ``N``, ``Np``, ``R``, ...)."""
-
-    def __init__(self, field: str, reason: str):
-        super().__init__(f"{field}: {reason}")
-        self.field = field
-        self.reason = reason
 
 
 class MpcCheckError(ValueError):

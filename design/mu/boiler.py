@@ -22,9 +22,9 @@ from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.discretize import discretize
 from design.linearize import linearize
 from design.lti_emit import lti_document
-from design.mu.certificate import certify, loops_from_controller
 from design.mu.centralized import centralized_lqg
-from design.mu.independent import IndependentDesign, design_independent
+from design.mu.emit import independent_document
+from design.mu.independent import IndependentDesign
 from design.mu.interaction import paired_system
 from design.plant_model import boiler_header_plant
 from simplant.boiler_header import BoilerHeader
@@ -37,20 +37,7 @@ U_SCALE = (10.0, 0.05, 0.5)  # kg/s, 1, kg/s: moves worth one unit of cost
 def mu_document(Ts: float = TS, points: int = 200, margin: float = 0.05) -> tuple[dict, IndependentDesign]:
     """The (unsealed) coefficient document of the independent design, and the design."""
     G = paired_system(boiler_header_plant())
-    design = design_independent(G, Ts, LOOPS, margin=margin, points=points)
-    document = lti_document(
-        design.controller, Ts, "tustin", boiler_fields(BoilerHeader(), Ts), plant="boiler_header",
-        design_method="mu-independent", design={"independent": design.report(LOOPS)},
-        loop_blocks=list(design.loop_states),
-    )
-    c = document["controller"]
-    loops = loops_from_controller(c["A"], c["B"], c["C"], c["D"], list(design.loop_states), Ts)
-    certificate = certify(G, design.approximation.elements, loops, LOOPS, Ts, points)
-    if not certificate.holds:
-        raise ValueError(f"the certificate recomputed from the emitted matrices does not hold: {certificate.report()}")
-    document["metadata"]["design"]["certificate"] = certificate.report()
-    document["metadata"]["design"]["loop_states"] = [list(r) for r in design.loop_states]
-    return document, design
+    return independent_document(G, LOOPS, boiler_fields(BoilerHeader(), Ts), "boiler_header", Ts, points, margin)
 
 
 def centralized_document(Ts: float = TS, rho: float = 1.0, w_I: float = 0.005) -> dict:

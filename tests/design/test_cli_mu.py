@@ -23,12 +23,12 @@ def test_design_mu_on_a_plant_file_certifies_and_writes_the_report(tmp_path):
     assert data["approximation"]["unstable_poles_plant"] == data["approximation"]["unstable_poles_approximation"] == 1
 
 
-def test_design_mu_refuses_a_coefficient_file_for_a_plant_without_bindings(tmp_path):
+def test_design_mu_refuses_a_coefficient_file_for_a_format_1_plant_file(tmp_path):
     report = tmp_path / "r.json"
     result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(PLANTS / "stable_3x3.json"),
                                       "-o", str(tmp_path / "c.json"), "--report", str(report)])
     assert result.exit_code != 0
-    assert "no signal bindings" in result.output
+    assert "fieldloop.plant/1" in result.output and "fieldloop.plant/2" in result.output
     assert json.loads(report.read_text())["status"] == "error"
 
 

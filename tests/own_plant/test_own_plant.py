@@ -87,6 +87,24 @@ def test_an_lmi_dof_design_with_integral_action_runs_and_settles(linear_file, tm
     assert_every_step_settled(hil_json(linear_file, tmp_path / "dof.json", tmp_path / "out"))
 
 
+def test_a_laguerre_mpc_for_the_plant_file_runs_and_settles(linear_file, tmp_path):
+    invoke("design", "mpc", "--plant-file", linear_file, "-o", tmp_path / "mpc.json", "--report", tmp_path / "r.json")
+    assert_every_step_settled(hil_json(linear_file, tmp_path / "mpc.json", tmp_path / "out"))
+
+
+def test_an_independent_mu_design_for_the_plant_file_is_certified_and_runs(linear_file, tmp_path):
+    # The mu design is certified for robustness to the interaction, not tuned for speed: it
+    # runs clean over the bus and moves each output towards its step.
+    invoke("design", "mu", "--plant-file", linear_file, "-o", tmp_path / "mu.json", "--report", tmp_path / "r.json",
+           "--points", "60")
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["certificate_from_emitted"]["loop_failure"] and report["emit"]["status"] == "written"
+    run = hil_json(linear_file, tmp_path / "mu.json", tmp_path / "out")
+    assert run["integrity_errors"] == 0 and run["fallback_cycles"] == 0
+    for step in run["steps"]:
+        assert abs(step["settle_error"]) < 0.2 * abs(step["delta"]), step
+
+
 def test_the_same_plant_as_a_nonlinear_callable_designs_and_runs(callable_file, tmp_path):
     invoke("design", "pid", "--plant-file", callable_file, "-o", tmp_path / "pi.json")
     assert_every_step_settled(hil_json(callable_file, tmp_path / "pi.json", tmp_path / "out"))
