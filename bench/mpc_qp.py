@@ -42,8 +42,9 @@ import scipy.sparse as sp
 from scipy.signal import cont2discrete
 
 from bench.machine import command_line, header_lines, warm_up
-from design.laguerre import MpcTuning, boiler_header_plant, design_laguerre_mpc
-from design.laguerre.boiler import CVS, MVS, boiler_mpc_fields
+from design.laguerre import MpcTuning, design_laguerre_mpc
+from design.plants.boiler_mpc import boiler_mpc_plant
+from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_fields
 from design.laguerre.emit import mpc_document
 from design.linearize import linearize
 from protocol.coefficients import parse_coefficients, seal
@@ -127,7 +128,7 @@ def coefficient_set(inputs: int, N: int):
     """The MPC of the case, through the coefficient file path the runtime uses."""
     case, model = CASES[inputs], BoilerHeader()
     tuning = MpcTuning(a=(0.7,), N=(N,), Np=100, R=case["R"], q_weights=case["q"])
-    design = design_laguerre_mpc(boiler_header_plant(case["mvs"], case["cvs"], TS, model), tuning)
+    design = design_laguerre_mpc(boiler_mpc_plant(case["mvs"], case["cvs"], TS, model), tuning)
     fields = boiler_mpc_fields(model, case["mvs"], case["cvs"], TS, case["u_min"], case["u_max"], case["du_max"])
     return parse_coefficients(seal(mpc_document(design, TS, fields)))
 

@@ -65,7 +65,7 @@ def lti_document(
     """The (unsealed) coefficient document for a continuous controller.
 
     ``controller``: ``K`` (static, ``du = K dy``) or ``Ak, Bk, Ck, Dk``. ``fields``: the
-    plant's operating point, limits and bindings (e.g. ``design.boiler_io.boiler_fields``).
+    plant's operating point, limits and bindings (e.g. ``design.plants.boiler_io.boiler_fields``).
     ``loop_blocks``: half-open state ranges per loop, for the float32 check's per-loop report.
     Raises :class:`EmitError` when the float32 realization is not safe.
     """

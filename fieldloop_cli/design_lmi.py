@@ -58,7 +58,7 @@ def _region(ctx, param, value):
               help="Observer pole region (method observer).")
 @click.option("--max-iterations", type=click.IntRange(min=1), default=None,
               help="Iteration limit: method overlapping (default 50), structured-hinf (default 200; "
-                   "the boiler recipe's: design.boiler_hinf.MAX_ITERATIONS).")
+                   "the boiler recipe's: design.plants.boiler_hinf.MAX_ITERATIONS).")
 @click.option("--gain-bound", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Bound on every |K_ij| (method structured-hinf; without one the bound can buy "
                    "arbitrarily large gains).")
@@ -82,7 +82,7 @@ def _region(ctx, param, value):
                    "(examples/boiler_hinf_overlapping.json) instead of exploring five starts.")
 @click.option("--recipe", type=click.Choice(RECIPES), default="plain", show_default=True,
               help="boiler: the boiler_header designs with integral action (docs/lmi.md): --method dof "
-                   "(design/boiler_lmi.py, one region per loop) or structured-hinf (design/boiler_hinf.py).")
+                   "(design/plants/boiler_lmi.py, one region per loop) or structured-hinf (design/plants/boiler_hinf.py).")
 def design_lmi(plant, plant_file, method, region, observer_region, max_iterations, gain_bound, Ts,
                discretization, output, report_path, structure, overlap_start, integral, recipe) -> None:
     """Robust decentralized / overlapping LMI synthesis (cvxpy), checked independently."""
@@ -165,14 +165,14 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
 
 
 def _boiler_recipe(plant, method, region, observer_region, structure, Ts, discretization, output, report_path):
-    """``--recipe boiler``: design/boiler_lmi.py's dof design, its checks, and the file."""
-    from design.boiler_lmi import BoilerLmiRecipe, boiler_lmi_document, synthesize_boiler
+    """``--recipe boiler``: design/plants/boiler_lmi.py's dof design, its checks, and the file."""
+    from design.plants.boiler_lmi import BoilerLmiRecipe, boiler_lmi_document, synthesize_boiler
 
     if plant != "boiler_header" or method != "dof":
         raise click.UsageError("--recipe boiler designs the boiler_header plant with --method dof "
                                "(the partial overlap is --structure 100;011;001)")
     if region is not None or observer_region is not None:
-        raise click.UsageError("--recipe boiler sets one region per loop (design.boiler_lmi.LOOP_REGIONS); "
+        raise click.UsageError("--recipe boiler sets one region per loop (design.plants.boiler_lmi.LOOP_REGIONS); "
                                "--region applies to the plain recipe")
     recipe = BoilerLmiRecipe() if structure is None else BoilerLmiRecipe(structure=structure)
     report = {"plant": plant, "method": method, "recipe": recipe.as_dict()}
@@ -209,9 +209,9 @@ def _boiler_recipe(plant, method, region, observer_region, structure, Ts, discre
 
 def _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, output, report_path,
                  max_iterations=None, overlap_start=None):
-    """``--recipe boiler --method structured-hinf``: design/boiler_hinf.py, its checks, the file."""
-    from design import boiler_hinf
-    from design.boiler_lmi import DECENTRALIZED
+    """``--recipe boiler --method structured-hinf``: design/plants/boiler_hinf.py, its checks, the file."""
+    from design.plants import boiler_hinf
+    from design.plants.boiler_lmi import DECENTRALIZED
 
     if plant != "boiler_header":
         raise click.UsageError("--recipe boiler designs --plant boiler_header")
@@ -266,7 +266,7 @@ def _load_plant(plant, plant_file, Ts):
     if plant_file is not None:
         lin, desc = load_plant(plant_file)
         return lin, (None if desc is None else wire(desc)[1]), desc
-    from design.boiler_io import boiler_fields
+    from design.plants.boiler_io import boiler_fields
     from simplant.boiler_header import BoilerHeader
 
     return boiler_header_plant(), boiler_fields(BoilerHeader(), Ts), None

@@ -119,15 +119,15 @@ def _load_plant(plant, plant_file, mvs, cvs, Ts):
     plant fields (None for a format-1 plant file), ``db`` the DBC it is checked against."""
     if plant_file is not None:
         return _plant_file(plant_file, mvs, cvs, Ts)
-    from design.laguerre.boiler import CVS, MVS, boiler_mpc_fields
-    from design.laguerre.plant import boiler_header_plant
+    from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_fields
+    from design.plants.boiler_mpc import boiler_mpc_plant
     from protocol.database import load_database
     from simplant.boiler_header import BoilerHeader
 
     Ts = 6.0 if Ts is None else Ts
     model = BoilerHeader()
     mvs, cvs = mvs or MVS, cvs or CVS
-    mpc_plant = boiler_header_plant(mvs, cvs, Ts, model)
+    mpc_plant = boiler_mpc_plant(mvs, cvs, Ts, model)
 
     def fields_for(u_min, u_max, du_max):
         _check_lengths(len(mvs), u_min, u_max, du_max)

@@ -47,7 +47,7 @@ def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centra
     report = {"plant": plant or str(plant_file), "Ts": Ts, "margin": margin}
     try:
         if centralized:
-            from design.mu.boiler import centralized_document
+            from design.plants.boiler_mu import centralized_document
             from protocol.coefficients import dump_coefficients
 
             document = centralized_document(Ts)
@@ -60,7 +60,7 @@ def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centra
                        + (f"; wrote {output}" if output else ""))
             return
         if plant == "boiler_header":
-            from design.mu.boiler import mu_document
+            from design.plants.boiler_mu import mu_document
             from protocol.coefficients import dump_coefficients
 
             document, design = mu_document(Ts, points, margin)

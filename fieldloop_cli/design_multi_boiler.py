@@ -1,6 +1,6 @@
 """``fieldloop design multi-boiler-pi`` and ``multi-boiler-mpc``: the multi-boiler header's PI
-baseline (:mod:`design.multi_boiler_pi`) and the fuel-economy MPC designed against a PI set
-(:mod:`design.multi_boiler_mpc`), as coefficient files bound to multi_boiler.dbc."""
+baseline (:mod:`design.plants.multi_boiler_pi`) and the fuel-economy MPC designed against a PI set
+(:mod:`design.plants.multi_boiler_mpc`), as coefficient files bound to multi_boiler.dbc."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from design.multi_boiler_mpc import emit
-from design.multi_boiler_pi import TS, build_multi_boiler_pi_document
+from design.plants.multi_boiler_mpc import emit
+from design.plants.multi_boiler_pi import TS, build_multi_boiler_pi_document
 from protocol.coefficients import dump_coefficients
 from protocol.errors import ProtocolError
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from design.boiler_pi import BASELINE, build_boiler_pid_document
+from design.plants.boiler_pi import BASELINE, build_boiler_pid_document
 from design.pid import PidTuning
 from design.plant_model import PlantModelError
 from design.simc import SimcError

@@ -9,7 +9,7 @@ header-load step (100 kpph at minute 2 by default):
   each on their steam-flow loops, so the utility boilers' gas takes the whole step;
 - **mpc**: the PI set without the CO steam-flow loops (``examples/multi_boiler_pi_ub.json``)
   and the Laguerre MPC firing-rate master of the CO boilers (``examples/multi_boiler_mpc.json``,
-  :mod:`design.multi_boiler_mpc`) in one supervisor, each owning its loops.
+  :mod:`design.plants.multi_boiler_mpc`) in one supervisor, each owning its loops.
 
 Figures, from the plant's truth (not what the runtime saw), at the plant's 6 s exchanges:
 natural gas of the three utility boilers integrated from the step to the end of the run

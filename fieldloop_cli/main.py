@@ -332,8 +332,8 @@ def design() -> None:
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
 def design_thesis(controller, declare, Ts, discretization, output) -> None:
     """A controller printed in the thesis, discretized into a coefficient file (for comparison runs)."""
-    from design.boiler_io import boiler_fields
-    from design.boiler_thesis import CH4_TS, ch3_partial_overlapping, ch4_z_domain
+    from design.plants.boiler_io import boiler_fields
+    from design.plants.boiler_thesis import CH4_TS, ch3_partial_overlapping, ch4_z_domain
     from design.lti_emit import EmitError, anti_windup_gain, discrete_document, lti_document
     from protocol.coefficients import MARGINAL, dump_coefficients
     from simplant.boiler_header import BoilerHeader

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from design.laguerre.plant import boiler_header_plant
+from design.plants.boiler_mpc import boiler_mpc_plant
 from design.laguerre.scaled import design_scaled_mpc, scaled_plant
 from design.laguerre.synthesis import MpcDesignError, MpcTuning, design_laguerre_mpc
 from design.closed_loop import SCHUR_MARGIN
-from design.multi_boiler_mpc import TS, build_multi_boiler_mpc_document, pi_closed_loop, single_cv_alternative
-from design.multi_boiler_pi import build_multi_boiler_pi_document
+from design.plants.multi_boiler_mpc import TS, build_multi_boiler_mpc_document, pi_closed_loop, single_cv_alternative
+from design.plants.multi_boiler_pi import build_multi_boiler_pi_document
 from fieldloop_cli.fuel_economy import (
     THESIS_SAVING_PERCENT, format_table, load_cases, run_case, run_fuel_economy, saving_percent,
 )
@@ -112,7 +112,7 @@ SMALL_TUNING = MpcTuning(a=(0.7,), N=(6,), Np=100, R=(1e-3, 0.3), q_weights=(1.0
 
 @pytest.fixture(scope="module")
 def small_plant():
-    return boiler_header_plant(("feedwater_flow", "firing_rate"), ("drum_level", "header_pressure"), TS)
+    return boiler_mpc_plant(("feedwater_flow", "firing_rate"), ("drum_level", "header_pressure"), TS)
 
 
 def test_scaled_design_with_unit_scale_is_the_plain_design(small_plant):

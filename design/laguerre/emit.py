@@ -13,7 +13,7 @@ from protocol.coefficients import FORMAT_V2
 
 def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict | None = None) -> dict:
     """The (unsealed) document. ``fields``: operating point, limits and bindings for the
-    design's MVs (outputs) and CVs (inputs), e.g. :func:`design.laguerre.boiler.boiler_mpc_fields`."""
+    design's MVs (outputs) and CVs (inputs), e.g. :func:`design.plants.boiler_mpc.boiler_mpc_fields`."""
     t = design.tuning
     record = {
         "mvs": list(design.plant.mv_names), "cvs": list(design.plant.cv_names),

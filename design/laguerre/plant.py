@@ -21,10 +21,8 @@ from typing import Sequence
 import numpy as np
 
 from design.discretize import discretize
-from design.linearize import linearize
 from design.plant_model import LinearPlant
 from protocol.errors import ConfigurationError
-from simplant.boiler_header import BoilerHeader
 
 
 class MpcPlantError(ConfigurationError):
@@ -132,13 +130,3 @@ def from_linear_plant(plant: LinearPlant, mvs: Sequence[str] | None, cvs: Sequen
         mvs or plant.input_names, cvs or plant.output_names, Ts, time=plant.time,
     )
 
-
-def boiler_header_plant(mvs: Sequence[str], cvs: Sequence[str], Ts: float, model: BoilerHeader | None = None) -> MpcPlant:
-    """The boiler-header plant linearized at its operating point, MVs and CVs by name."""
-    model = model or BoilerHeader()
-    lin = linearize(model)
-    return select_plant(
-        model.name, lin.A, lin.B, lin.C, lin.D,
-        [s.name for s in model.states], [s.name for s in model.inputs], [s.name for s in model.outputs],
-        mvs, cvs, Ts,
-    )

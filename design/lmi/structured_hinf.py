@@ -33,7 +33,7 @@ or the analysis solve failed. The best certified iterate is returned. It stops w
 ``max_iterations``; or when a solve fails with no certificate in hand. A local method, and
 its fixed points are not local optima: the start ``K0`` (stabilizing, meeting the decay,
 respecting the mask) matters, so a caller may start it from several gains (the boiler's
-overlapping design does: :mod:`design.boiler_hinf`).
+overlapping design does: :mod:`design.plants.boiler_hinf`).
 
 Independent checks of the returned ``K``: ``||T_zw||_inf`` by the Hamiltonian test (below the
 bound), the closed-loop eigenvalues (decay), the two LMIs rebuilt in numpy from ``K`` and its

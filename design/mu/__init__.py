@@ -12,5 +12,6 @@ Modules, in dependency order:
 - ``certificate``: the discrete certificate recomputed from a diagonal controller.
 - ``centralized``: a full MIMO LQG controller with integral action (for comparisons).
 - ``failure``: the linear loop-failure simulation (a loop's output frozen).
-- ``boiler``: the boiler-header design and its coefficient files.
+- ``emit``: an independent design as a coefficient file, its certificate rebuilt from the file
+  (the boiler-header recipe is design/plants/boiler_mu.py).
 """

@@ -15,8 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from design.laguerre import MpcCheckError, MpcTuning, boiler_header_plant, design_laguerre_mpc
-from design.laguerre.boiler import boiler_mpc_fields
+from design.laguerre import MpcCheckError, MpcTuning, design_laguerre_mpc
+from design.plants.boiler_mpc import boiler_mpc_plant
+from design.plants.boiler_mpc import boiler_mpc_fields
 from design.laguerre.emit import mpc_document
 from design.laguerre.plant import select_plant
 from protocol.coefficients import (
@@ -35,7 +36,7 @@ EXAMPLE = "examples/boiler_mpc.json"
 def firing_document() -> dict:
     model = BoilerHeader()
     mvs, cvs = ["firing_rate"], ["header_pressure"]
-    d = design_laguerre_mpc(boiler_header_plant(mvs, cvs, TS, model), MpcTuning(a=(0.7,), N=(4,), Np=60, R=(0.3,), instants=(0, 1, 2)))
+    d = design_laguerre_mpc(boiler_mpc_plant(mvs, cvs, TS, model), MpcTuning(a=(0.7,), N=(4,), Np=60, R=(0.3,), instants=(0, 1, 2)))
     return mpc_document(d, TS, boiler_mpc_fields(model, mvs, cvs, TS, [0.25], [1.0], [0.016]))
 
 

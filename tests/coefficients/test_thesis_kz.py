@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from design.boiler_io import boiler_fields
-from design.boiler_thesis import CH4_TS, ch4_z_domain
+from design.plants.boiler_io import boiler_fields
+from design.plants.boiler_thesis import CH4_TS, ch4_z_domain
 from design.lti_emit import anti_windup_gain, discrete_document
 from fieldloop_cli.main import cli
 from protocol.coefficients import MARGINAL, CoefficientError, MarginalControllerWarning, load_coefficients, seal

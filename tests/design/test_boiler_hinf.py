@@ -1,4 +1,4 @@
-"""The boiler's structured PI designs for load rejection (design/boiler_hinf.py) and the files.
+"""The boiler's structured PI designs for load rejection (design/plants/boiler_hinf.py) and the files.
 
 What is asserted is what the designs guarantee, on any machine. The shipped files load, are
 stable with the ZOH plant, have one integrator per loop and their information structure, and
@@ -17,10 +17,10 @@ import json
 import numpy as np
 import pytest
 
-from design.boiler_hinf import (
+from design.plants.boiler_hinf import (
     A_MIN, GAIN_BOUND, baseline_gain, load_channel, loop_blocks, real_controller, stored_start, synthesize,
 )
-from design.boiler_lmi import DECENTRALIZED, PARTIAL_OVERLAP, BoilerLmiRecipe, checked_boiler_document, design_model
+from design.plants.boiler_lmi import DECENTRALIZED, PARTIAL_OVERLAP, BoilerLmiRecipe, checked_boiler_document, design_model
 from design.lmi.structured_hinf import structured_hinf
 from design.linearize import linearize
 from design.mu.approximation import hinf_norm

@@ -1,4 +1,4 @@
-"""The boiler-header LMI designs (design/boiler_lmi.py) and the shipped files built from them.
+"""The boiler-header LMI designs (design/plants/boiler_lmi.py) and the shipped files built from them.
 
 The shipped files are checked from scratch here (loader, discrete closed loop with the ZOH
 plant, integral action, information structure, a short HIL run next to the PI baseline); the
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from design.boiler_lmi import (
+from design.plants.boiler_lmi import (
     PARTIAL_OVERLAP, BoilerLmiRecipe, boiler_lmi_document, design_controller, design_model, real_controller,
     synthesize_boiler,
 )

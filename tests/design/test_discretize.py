@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from design.boiler_pi import BASELINE, LOOPS
+from design.plants.boiler_pi import BASELINE, LOOPS
 from design.discretize import DiscreteSystem, DiscretizeError, discretize, float32_check
 from design.pid import decentralized_pid
 

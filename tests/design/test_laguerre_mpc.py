@@ -10,9 +10,9 @@ from click.testing import CliRunner
 from scipy.signal import cont2discrete
 
 from design.laguerre import (
-    LaguerreNetwork, MpcCheckError, MpcDesignError, MpcPlantError, MpcTuning, boiler_header_plant, design_laguerre_mpc,
+    LaguerreNetwork, MpcCheckError, MpcDesignError, MpcPlantError, MpcTuning, design_laguerre_mpc,
 )
-from design.laguerre.boiler import CVS, MVS
+from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_plant
 from design.laguerre.checks import plant_loop
 from design.laguerre.constraints import constraint_matrices
 from design.laguerre.estimator import EstimatorError, NoiseModel, kalman_gain
@@ -155,14 +155,14 @@ def test_structural_reduction_keeps_the_transfer_function_from_mvs_to_cvs(mvs, c
     iu = [MVS.index(n) for n in mvs]
     iy = [CVS.index(n) for n in cvs]
     Ad, Bd, Cd, _, _ = cont2discrete((lin.A, lin.B[:, iu], lin.C[iy], lin.D[np.ix_(iy, iu)]), TS, method="zoh")
-    plant = boiler_header_plant(mvs, cvs, TS, model)
+    plant = boiler_mpc_plant(mvs, cvs, TS, model)
     assert set(plant.dropped_states) == dropped
     full, reduced = _markov(Ad, Bd, Cd), _markov(plant.A, plant.B, plant.C)
     assert np.allclose(reduced, full, rtol=1e-8, atol=1e-10 * np.max(np.abs(full)))
 
 
 def test_the_boiler_design_passes_and_records_its_checks():
-    d = design_laguerre_mpc(boiler_header_plant(["firing_rate"], ["header_pressure"], TS),
+    d = design_laguerre_mpc(boiler_mpc_plant(["firing_rate"], ["header_pressure"], TS),
                             MpcTuning(a=(0.7,), N=(6,), Np=100, R=(0.3,)))
     c = d.checks
     assert c["laguerre"][0]["orthonormality_residual"] < 1e-12
@@ -174,7 +174,7 @@ def test_the_boiler_design_passes_and_records_its_checks():
 
 
 def test_the_plant_loop_check_sees_an_unstabilizing_gain():
-    d = design_laguerre_mpc(boiler_header_plant(["firing_rate"], ["header_pressure"], TS),
+    d = design_laguerre_mpc(boiler_mpc_plant(["firing_rate"], ["header_pressure"], TS),
                             MpcTuning(a=(0.7,), N=(6,), Np=100, R=(0.3,)))
     Acl, _, _ = plant_loop(d.plant, -d.K, d.Kf, d.model.C, d.model.A, d.model.B)  # the sign flipped
     assert np.max(np.abs(np.linalg.eigvals(Acl))) > 1
@@ -225,16 +225,16 @@ def test_a_prediction_that_overflows_names_np():
 def test_bad_tuning_is_rejected_naming_the_option(change, field):
     base = dict(a=(0.7,), N=(6,), Np=100, R=(0.3,))
     with pytest.raises(MpcDesignError) as info:
-        design_laguerre_mpc(boiler_header_plant(["firing_rate"], ["header_pressure"], TS), MpcTuning(**{**base, **change}))
+        design_laguerre_mpc(boiler_mpc_plant(["firing_rate"], ["header_pressure"], TS), MpcTuning(**{**base, **change}))
     assert info.value.field == field
 
 
 def test_an_unknown_or_repeated_channel_is_rejected():
     with pytest.raises(MpcPlantError) as info:
-        boiler_header_plant(["firing"], ["header_pressure"], TS)
+        boiler_mpc_plant(["firing"], ["header_pressure"], TS)
     assert info.value.field == "mv" and "firing_rate" in str(info.value)
     with pytest.raises(MpcPlantError, match="twice"):
-        boiler_header_plant(["firing_rate"], ["header_pressure", "header_pressure"], TS)
+        boiler_mpc_plant(["firing_rate"], ["header_pressure", "header_pressure"], TS)
 
 
 @settings(max_examples=15, deadline=None)

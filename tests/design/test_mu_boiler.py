@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from design.boiler_io import LOOPS
+from design.plants.boiler_io import LOOPS
 from design.closed_loop import closed_loop_matrix, from_error_form
-from design.mu.boiler import discrete_plant
+from design.plants.boiler_mu import discrete_plant
 from design.mu.certificate import certify, loops_from_controller
 from design.mu.failure import frozen_loop_run
 from design.mu.interaction import paired_system

@@ -8,7 +8,7 @@ from scipy.signal import cont2discrete
 
 from design.closed_loop import closed_loop_matrix, from_error_form
 from design.linearize import linearize
-from design.multi_boiler_pi import BASELINE, TS, assemble, build_multi_boiler_pi_document, loops
+from design.plants.multi_boiler_pi import BASELINE, TS, assemble, build_multi_boiler_pi_document, loops
 from design.pid import PidTuning
 from protocol.coefficients import load_coefficients
 from simplant.boiler_header import KPPH_TO_KG_S

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from design.boiler_pi import BASELINE, build_boiler_pid_document
+from design.plants.boiler_pi import BASELINE, build_boiler_pid_document
 from design.pid import PidTuning, decentralized_pid, pid_section
 from protocol.coefficients import dump_coefficients, load_coefficients
 

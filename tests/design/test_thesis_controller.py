@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from design.boiler_thesis import CH3_PARTIAL_OVERLAPPING, ch3_partial_overlapping
+from design.plants.boiler_thesis import CH3_PARTIAL_OVERLAPPING, ch3_partial_overlapping
 from design.linearize import linearize
 from design.lmi.common import closed_loop_matrix
 from fieldloop.boiler import HilConfig, run_hil

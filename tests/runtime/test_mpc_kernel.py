@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from design.laguerre import MpcTuning, boiler_header_plant, design_laguerre_mpc
-from design.laguerre.boiler import CVS, MVS, boiler_mpc_fields
+from design.laguerre import MpcTuning, design_laguerre_mpc
+from design.plants.boiler_mpc import boiler_mpc_plant
+from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_fields
 from design.laguerre.checks import plant_loop
 from design.laguerre.emit import mpc_document
 from design.linearize import linearize
@@ -31,7 +32,7 @@ FIRING_TUNING = MpcTuning(a=(0.7,), N=(6,), Np=100, R=(0.3,), q_weights=(1e4,))
 
 
 def _coeffs(mvs, cvs, tuning, **limits):
-    design = design_laguerre_mpc(boiler_header_plant(mvs, cvs, TS, MODEL), tuning)
+    design = design_laguerre_mpc(boiler_mpc_plant(mvs, cvs, TS, MODEL), tuning)
     doc = mpc_document(design, TS, boiler_mpc_fields(MODEL, mvs, cvs, TS, **limits))
     return parse_coefficients(seal(doc)), design
 

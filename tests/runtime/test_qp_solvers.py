@@ -15,7 +15,8 @@ import osqp
 import pytest
 import scipy.sparse as sp
 
-from design.laguerre import MpcTuning, boiler_header_plant, design_laguerre_mpc
+from design.laguerre import MpcTuning, design_laguerre_mpc
+from design.plants.boiler_mpc import boiler_mpc_plant
 from runtime.qp import DaqpSolver, HildrethSolver, QpConfig, QpSetupError, QpSolver, QpStatus, make_solver
 
 TS = 6.0
@@ -33,7 +34,7 @@ CASES = {
 def _qps(name: str, seed: int = 0):
     """The QP data and a list of (f, lo, hi) for random feasible states."""
     mvs, cvs, tuning, u_min, u_max, du_max, scale, count = CASES[name]
-    d = design_laguerre_mpc(boiler_header_plant(mvs, cvs, TS), tuning)
+    d = design_laguerre_mpc(boiler_mpc_plant(mvs, cvs, TS), tuning)
     u_min, u_max, du_max = (np.array(v, float) for v in (u_min, u_max, du_max))
     s, m = len(tuning.instants), len(mvs)
     rng = np.random.default_rng(seed)
@@ -174,7 +175,7 @@ def test_hildreth_solves_a_small_active_qp_exactly_given_sweeps():
 
 def test_hildreth_at_its_sweep_cap_reports_iteration_limit():
     _, A, qps = _qps("feed+firing 2x2", seed=3)
-    d = design_laguerre_mpc(boiler_header_plant(["feedwater_flow", "firing_rate"], ["drum_level", "header_pressure"], TS),
+    d = design_laguerre_mpc(boiler_mpc_plant(["feedwater_flow", "firing_rate"], ["drum_level", "header_pressure"], TS),
                             CASES["feed+firing 2x2"][2])
     h = HildrethSolver(d.Omega, A, max_sweeps=1)
     statuses = {h.solve(*qp) for qp in qps[:50]}

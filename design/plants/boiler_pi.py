@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import cont2discrete
 
-from design.boiler_io import LOOPS, boiler_fields
+from design.plants.boiler_io import LOOPS, boiler_fields
 from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import linearize
 from design.lti_emit import discrete_document

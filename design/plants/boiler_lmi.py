@@ -51,7 +51,7 @@ import numpy as np
 import scipy.linalg
 from scipy.signal import cont2discrete
 
-from design.boiler_io import LOOPS, boiler_fields
+from design.plants.boiler_io import LOOPS, boiler_fields
 from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.linearize import LinearModel, linearize
 from design.lmi.common import NominalPlant, Partition, SynthesisCheckError, SynthesisResult

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.boiler_io import LOOPS, boiler_fields
+from design.plants.boiler_io import LOOPS, boiler_fields
 from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.discretize import discretize
 from design.linearize import linearize

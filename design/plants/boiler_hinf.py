@@ -2,27 +2,27 @@
 and partially overlapping (the firing rate also sees the steam temperature, as in the thesis's
 chapter 3), by :mod:`design.lmi.structured_hinf`.
 
-Why a second boiler design path: the alpha objective of :mod:`design.boiler_lmi` (Theorem 2.3)
+Why a second boiler design path: the alpha objective of :mod:`design.plants.boiler_lmi` (Theorem 2.3)
 leaves a permitted cross channel unused (docs/lmi.md), because its certificate treats the
 coupling between subsystems as an uncertainty. Here the model keeps the coupling, the
 certificate is a full Lyapunov matrix, and the objective is the load rejection, so the
 overlap is used when it helps and the comparison with the decentralized design is fair.
 
-Model: :func:`design.boiler_lmi.design_model` (one integrator per loop, the recipe's units of
+Model: :func:`design.plants.boiler_lmi.design_model` (one integrator per loop, the recipe's units of
 time, inputs and outputs, per-subsystem coordinates), its *full* coupled ``A, B, C`` (the
 plant's small feedthrough ``D`` is neglected by the synthesis and included in the checks).
 Controller: ``du = Ky dy + Kz z`` with ``z' = dy`` per loop, i.e. one PI per loop plus the
 cross terms the structure permits (a loop that sees ``y_j`` also sees ``z_j``). Disturbance:
 the header steam load in units of :data:`LOAD_UNIT_KPPH`. Errors: level, pressure and
 temperature in the recipe's output units, weighted by :data:`ERROR_WEIGHTS`. Decay
-:data:`A_MIN` 1/s. Start: the PI baseline (:data:`design.boiler_pi.BASELINE`); the overlapping
+:data:`A_MIN` 1/s. Start: the PI baseline (:data:`design.plants.boiler_pi.BASELINE`); the overlapping
 design is then started from five gains of the decentralized run (:func:`overlap_starts`) and
 keeps the best certified result.
 
 Checks on the real controller: the continuous closed loop with the unscaled linearized plant
 (feedthrough included) decays at least 95 % as fast as ``A_MIN`` (the synthesis neglects the
 feedthrough); after discretization the spectral
-radius with the ZOH plant and the float32 check (:func:`design.boiler_lmi.checked_boiler_document`).
+radius with the ZOH plant and the float32 check (:func:`design.plants.boiler_lmi.checked_boiler_document`).
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.boiler_io import LOOPS
-from design.boiler_lmi import DECENTRALIZED, BoilerLmiRecipe, checked_boiler_document, design_model
-from design.boiler_pi import BASELINE
+from design.plants.boiler_io import LOOPS
+from design.plants.boiler_lmi import DECENTRALIZED, BoilerLmiRecipe, checked_boiler_document, design_model
+from design.plants.boiler_pi import BASELINE
 from design.closed_loop import closed_loop_matrix
 from design.linearize import LinearModel, linearize
 from design.lmi.common import SynthesisCheckError, SynthesisError

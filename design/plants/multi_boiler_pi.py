@@ -3,7 +3,7 @@
 Thirteen loops, Ts = 6 s, on the plant of :mod:`simplant.multi_boiler`:
 
 - every boiler (three utility, two CO): feedwater -> drum level, spray -> steam temperature,
-  tuned as the single boiler's (``design.boiler_pi``);
+  tuned as the single boiler's (``design.plants.boiler_pi``);
 - the utility boilers: one header-pressure master PI whose output moves the three firing
   rates by the same amount (equal participation, so equal load shares on identical boilers);
 - the CO boilers: firing rate -> own steam flow (kpph), holding 375 kpph each, within the
@@ -11,7 +11,7 @@ Thirteen loops, Ts = 6 s, on the plant of :mod:`simplant.multi_boiler`:
 
 Without the CO steam-flow loops (``co_steam_flow=False``, ``examples/multi_boiler_pi_ub.json``)
 the set is eleven loops and leaves the ``COFiring`` frame to another controller (the
-fuel-economy scenario's MPC firing-rate master, :mod:`design.multi_boiler_mpc`); its checks
+fuel-economy scenario's MPC firing-rate master, :mod:`design.plants.multi_boiler_mpc`); its checks
 hold the CO firing at the operating point, i.e. what the plant sees while that controller is
 out of service.
 
@@ -62,7 +62,7 @@ LOAD_STEP_KPPH = 100.0
 _RESPONSE_SAMPLES = 400  # 40 min of the linear load-step response
 
 # Per boiler input: DBC message of the command, actuator limits and rate per minute. Utility
-# boilers as the single boiler (design.boiler_io); CO firing as the issue gives it.
+# boilers as the single boiler (design.plants.boiler_io); CO firing as the issue gives it.
 _FEEDWATER = (0.0, 120.0, 50.0)
 _SPRAY = (0.0, 6.0, 2.0)
 _UB_FIRING = (0.05, 1.0, 0.2)

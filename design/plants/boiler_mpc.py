@@ -1,6 +1,6 @@
 """The boiler-header plant's side of an MPC coefficient file, for any choice of MVs and CVs.
 
-Bindings, limits and operating point come from :mod:`design.boiler_io` (the same actuator
+Bindings, limits and operating point come from :mod:`design.plants.boiler_io` (the same actuator
 limits as the PI baseline), restricted to the chosen channels; the limits can be overridden
 per MV. An MPC on a subset of the actuators (e.g. firing rate alone) binds only those; the
 runtime's supervisor drives the frame's other commands from their own controllers.
@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from design.boiler_io import DU_MAX_PER_MINUTE, INPUT_SIGNALS, LOOPS, OUTPUTS, U_MAX, U_MIN
+from design.plants.boiler_io import DU_MAX_PER_MINUTE, INPUT_SIGNALS, LOOPS, OUTPUTS, U_MAX, U_MIN
+from design.laguerre.plant import MpcPlant, select_plant
+from design.linearize import linearize
 from simplant.boiler_header import BoilerHeader
 
 MVS = tuple(name for name, _ in OUTPUTS)  # feedwater_flow, firing_rate, spray_flow
@@ -45,3 +47,14 @@ def boiler_mpc_fields(
             "outputs": [{"name": OUTPUTS[i][0], "signal": OUTPUTS[i][1]} for i in iu],
         },
     }
+
+
+def boiler_mpc_plant(mvs: Sequence[str], cvs: Sequence[str], Ts: float, model: BoilerHeader | None = None) -> MpcPlant:
+    """The boiler-header plant linearized at its operating point, MVs and CVs by name."""
+    model = model or BoilerHeader()
+    lin = linearize(model)
+    return select_plant(
+        model.name, lin.A, lin.B, lin.C, lin.D,
+        [s.name for s in model.states], [s.name for s in model.inputs], [s.name for s in model.outputs],
+        mvs, cvs, Ts,
+    )
