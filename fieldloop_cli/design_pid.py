@@ -14,6 +14,7 @@ from design.simc import SimcError
 from design.lti_emit import EmitError
 from fieldloop.designs import design_pi, save_coefficients
 from fieldloop.plant import load_plant
+from fieldloop_cli.plant_options import plant_file_options
 from protocol.coefficients import CoefficientError, dump_coefficients
 from protocol.errors import ProtocolError
 
@@ -42,23 +43,19 @@ def _pairs(specs) -> dict[str, str]:
 @click.command("pid")
 @click.option("--plant", type=click.Choice(["boiler_header"]), default=None,
               help="The boiler (default when no --plant-file is given).")
-@click.option("--plant-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="A fieldloop.plant/2 file: one PI per paired loop, SIMC-tuned unless --loop names it.")
+@plant_file_options
 @click.option("--pair", "pairs", multiple=True, metavar="OUTPUT:INPUT",
               help="--plant-file: pair a plant output with an input (repeat); default: the file's "
                    "subsystems, else the steady-state RGA.")
 @click.option("--loop", "loops", multiple=True, metavar="NAME:KP,TI[,TD[,N]]",
               help="Tuning of one loop by name (Ti, Td in s; Ti=inf for no integral); repeat per loop. "
                    "Boiler: default the shipped baseline; plant file: the loop is the plant output's name.")
-@click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="--plant-file: your own DBC (with --bindings) instead of the generated one.")
-@click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="--plant-file: the binding map of --dbc (plant signal -> Message.Signal).")
 @click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Sample period, s (boiler: default 6; a plant file's own Ts is used).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True)
-def design_pid(plant, plant_file, pairs, loops, dbc, bindings, Ts, output) -> None:
-    """Discrete PI/PID loops as one state-space coefficient file."""
+def design_pid(plant, plant_file, dbc, bindings, pairs, loops, Ts, output) -> None:
+    """Discrete PI/PID loops as one state-space coefficient file: the boiler's, or one PI per
+    paired loop of --plant-file, SIMC-tuned unless --loop names it."""
     if plant is not None and plant_file is not None:
         raise click.UsageError("give --plant or --plant-file, not both")
     tunings = _tunings(loops)

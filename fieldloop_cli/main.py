@@ -14,6 +14,7 @@ from protocol.coefficients import CoefficientError, MarginalControllerWarning, l
 from protocol.database import load_database, resolve_signal
 from protocol.errors import ProtocolError
 from runtime.slot import CoefficientSlot
+from fieldloop_cli.plant_options import plant_file_options
 
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 
@@ -101,12 +102,7 @@ def cli() -> None:
               help="Run the CAN server, the plant and the runtime as separate processes in wall time.")
 @click.option("--bench-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
               help="With --processes: a bench TOML (examples/benches/one_host.toml).")
-@click.option("--plant-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="Your own plant (fieldloop.plant/2) instead of the boiler; needs --coeffs.")
-@click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="--plant-file: your own DBC (with --bindings) instead of the generated contract.")
-@click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-              help="--plant-file: the binding map of --dbc.")
+@plant_file_options
 @click.option("--step", "steps", multiple=True, metavar="OUTPUT:DELTA@MIN",
               help="--plant-file: a setpoint step (output's unit) at a plant minute; repeat. Default: 10 %% "
                    "of range on each output in turn.")
@@ -209,6 +205,7 @@ def _freeze(spec: str | None) -> dict:
 def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json) -> None:
     """``--processes --plant-file``: CAN server, your plant and the runtime as processes; the
     scenario is the --disturbance load steps (setpoints stay at the operating point)."""
+    from fieldloop.shipped import find_file
     from fieldloop_cli.orchestrate import BenchSpec
 
     if coeffs_path is None:
@@ -218,7 +215,8 @@ def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturban
     except CoefficientError as exc:
         raise click.ClickException(f"{coeffs_path}: {exc}") from exc
     spec = BenchSpec(coeffs=coeffs_path, minutes=minutes or 10.0, rate_hz=rate_hz or 20.0, Ts=Ts, bench=bench,
-                     load_steps=(), safe=(), plant_file=plant_file.resolve(), disturbances=tuple(disturbances))
+                     load_steps=(), safe=(), plant_file=find_file(plant_file).resolve(),
+                     disturbances=tuple(disturbances))
     _run_bench(spec, out_dir, as_json)
 
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from fieldloop_cli.plant_options import plant_file_options
+
 _bus_options = [
     click.option("--bus", "interface", default="virtual", show_default=True,
                  help="python-can interface: virtual, remote (python-can-remote), socketcan; or zenoh "
@@ -32,23 +34,6 @@ def _with_bus_options(fn):
     return fn
 
 
-_plant_file_options = [
-    click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
-                 help="Your own plant (fieldloop.plant/2) and its generated wire contract."),
-    click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-                 help="The bus's DBC: your own (with --plant-file, also --bindings); default the boiler's, "
-                      "or the one generated from --plant-file."),
-    click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
-                 help="With --plant-file and --dbc: where each plant signal travels on that DBC."),
-]
-
-
-def _with_plant_file_options(fn):
-    for option in reversed(_plant_file_options):
-        fn = option(fn)
-    return fn
-
-
 def _bus_database(plant_file, dbc, bindings):
     """``(db, plant)``: the DBC the node runs on, and the described plant (None: the boiler)."""
     from design.plant_model import PlantModelError
@@ -70,7 +55,7 @@ def _bus_database(plant_file, dbc, bindings):
 @click.command()
 @click.argument("model", type=click.Choice(["boiler_header"]), required=False)
 @_with_bus_options
-@_with_plant_file_options
+@plant_file_options
 @click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
               help="The runtime's period, s (one plant exchange per period).")
 @click.option("--load-step", "load_steps", multiple=True, metavar="MIN:KPPH",
@@ -139,7 +124,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
 @click.command()
 @click.argument("coeff_file", type=click.Path(dir_okay=False, exists=True, path_type=Path))
 @_with_bus_options
-@_with_plant_file_options
+@plant_file_options
 @click.option("--zenoh", "zenoh_listen", default="tcp/127.0.0.1:7447", show_default=True,
               help="Zenoh endpoint to listen on for deploy/status/commands/telemetry; 'off' for none.")
 @click.option("--bench", default="default", show_default=True)

@@ -21,10 +21,8 @@ from cantools.database.can import Database
 
 from protocol.bus_contract import BusContract
 from protocol.plant_file import CallableDynamics, PlantDescription, PlantFileError
-from simplant.described_node import DescribedNode
-from simplant.faults import FaultSchedule
+from simplant.described_node import DescribedNode, NodeOptions
 from simplant.model import ContinuousModel, OperatingPoint, Signal
-from simplant.plant_scenario import PlantScenario
 
 DEFAULT_STEPS_PER_TS = 20
 
@@ -128,10 +126,7 @@ class CallableNode(DescribedNode):
         db: Database,
         desc: PlantDescription,
         contract: BusContract,
-        scenario: PlantScenario = PlantScenario(),
-        faults: FaultSchedule | None = None,
-        watchdog_s: float | None = None,
-        safe_u: dict[str, float] | None = None,
+        options: NodeOptions = NodeOptions(),
         step_s: float | None = None,
     ):
         """``step_s``: the RK4 step, s (default ``Ts / 20``)."""
@@ -140,7 +135,7 @@ class CallableNode(DescribedNode):
             raise ValueError(f"integration step must be > 0 s, got {self.step_s}")
         self.callables = PlantCallables.resolve(desc)
         self.x = np.array(desc.x0, dtype=float)
-        super().__init__(bus, db, desc, contract, scenario, faults, watchdog_s, safe_u)
+        super().__init__(bus, db, desc, contract, options)
 
     def _integrate_piece(self, t: float) -> None:
         u = self.plant_inputs(self.t)

@@ -22,7 +22,7 @@ from cantools.database.can import Database
 from protocol.bus_contract import BusContract
 from protocol.plant_file import CallableDynamics, LinearDynamics, PlantDescription
 from simplant.callable_plant import CallableModel, CallableNode
-from simplant.described_node import DescribedNode
+from simplant.described_node import DescribedNode, NodeOptions
 from simplant.faults import FaultSchedule
 from simplant.linear_plant import LinearContinuousModel, LinearContinuousNode, LinearDiscreteNode
 from simplant.model import ContinuousModel
@@ -45,18 +45,18 @@ def described_node(
     ``safe_u``: input name -> value on watchdog trip. ``step_s``: the RK4 step of a callable
     plant (default ``Ts / 20``); a linear plant is integrated exactly and takes none.
     """
-    options = dict(scenario=scenario, faults=faults, watchdog_s=watchdog_s, safe_u=safe_u)
+    options = NodeOptions(scenario, faults, watchdog_s, safe_u)
     dyn = desc.dynamics
     if isinstance(dyn, CallableDynamics):
-        return CallableNode(bus, db, desc, contract, step_s=step_s, **options)
+        return CallableNode(bus, db, desc, contract, options, step_s=step_s)
     if not isinstance(dyn, LinearDynamics):
         raise TypeError(f"plant {desc.name!r}: unknown dynamics {type(dyn).__name__}")
     if step_s is not None:
         raise ValueError(f"plant {desc.name!r} is linear and integrated exactly: it takes no step_s")
     if dyn.time == "continuous":
-        return LinearContinuousNode(bus, db, desc, contract, **options)
+        return LinearContinuousNode(bus, db, desc, contract, options)
     if dyn.time == "discrete":
-        return LinearDiscreteNode(bus, db, desc, contract, **options)
+        return LinearDiscreteNode(bus, db, desc, contract, options)
     raise ValueError(f"plant {desc.name!r}: time must be 'continuous' or 'discrete', got {dyn.time!r}")
 
 

@@ -10,6 +10,8 @@ lies below the declared range (its headroom) where the runtime sees it as implau
 from __future__ import annotations
 
 from abc import abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import can
 import numpy as np
@@ -21,6 +23,18 @@ from simplant.faults import FaultSchedule
 from simplant.node_wiring import ActuatorWire, NodeWiring, SensorWire
 from simplant.plant_node import PlantBusNode
 from simplant.plant_scenario import PlantScenario
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """What a run does to a described plant node: the scripted disturbances, the faults, and
+    the actuator watchdog (plant seconds without good command frames before the inputs named
+    in ``safe_u`` take their safe values; absent inputs hold)."""
+
+    scenario: PlantScenario = PlantScenario()
+    faults: FaultSchedule | None = None
+    watchdog_s: float | None = None
+    safe_u: Mapping[str, float] | None = None
 
 
 def described_wiring(desc: PlantDescription, contract: BusContract) -> NodeWiring:
@@ -56,18 +70,15 @@ class DescribedNode(PlantBusNode):
         db: Database,
         desc: PlantDescription,
         contract: BusContract,
-        scenario: PlantScenario = PlantScenario(),
-        faults: FaultSchedule | None = None,
-        watchdog_s: float | None = None,
-        safe_u: dict[str, float] | None = None,
+        options: NodeOptions = NodeOptions(),
     ):
-        """``safe_u``: input name -> value on watchdog trip (absent: hold last)."""
         self.description = desc
-        self.scenario = scenario
-        self._offsets = scenario.resolve(desc)
+        self.scenario = options.scenario
+        self._offsets = options.scenario.resolve(desc)
         self._u0 = desc.u0
         self._y0 = desc.y0
-        super().__init__(bus, db, described_wiring(desc, contract), desc.u0, faults, watchdog_s, safe_u)
+        super().__init__(bus, db, described_wiring(desc, contract), desc.u0, options.faults, options.watchdog_s,
+                         None if options.safe_u is None else dict(options.safe_u))
 
     def plant_inputs(self, t: float) -> np.ndarray:
         """What acts on the plant at ``t``: the applied inputs plus the scripted input steps."""

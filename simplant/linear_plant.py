@@ -36,10 +36,8 @@ from cantools.database.can import Database
 from protocol.bus_contract import BusContract
 from protocol.plant_file import LinearDynamics, PlantDescription
 from simplant.delay_line import DelayLines
-from simplant.described_node import DescribedNode
-from simplant.faults import FaultSchedule
+from simplant.described_node import DescribedNode, NodeOptions
 from simplant.model import ContinuousModel, OperatingPoint, Signal
-from simplant.plant_scenario import PlantScenario
 
 _ZOH_ENTRIES = 32  # distinct interval lengths kept; a run uses a handful
 
@@ -86,15 +84,12 @@ class LinearContinuousNode(DescribedNode):
         db: Database,
         desc: PlantDescription,
         contract: BusContract,
-        scenario: PlantScenario = PlantScenario(),
-        faults: FaultSchedule | None = None,
-        watchdog_s: float | None = None,
-        safe_u: dict[str, float] | None = None,
+        options: NodeOptions = NodeOptions(),
     ):
         self._lin = _linear(desc, "continuous")
         self._zoh = ZohCache(np.asarray(self._lin.A, float), np.asarray(self._lin.B, float))
         self.dx = np.zeros(len(desc.state_names))  # state deviation from x0
-        super().__init__(bus, db, desc, contract, scenario, faults, watchdog_s, safe_u)
+        super().__init__(bus, db, desc, contract, options)
 
     @property
     def x(self) -> np.ndarray:
@@ -122,10 +117,7 @@ class LinearDiscreteNode(DescribedNode):
         db: Database,
         desc: PlantDescription,
         contract: BusContract,
-        scenario: PlantScenario = PlantScenario(),
-        faults: FaultSchedule | None = None,
-        watchdog_s: float | None = None,
-        safe_u: dict[str, float] | None = None,
+        options: NodeOptions = NodeOptions(),
     ):
         self._lin = _linear(desc, "discrete")
         self.Ts = float(desc.Ts)
@@ -135,7 +127,7 @@ class LinearDiscreteNode(DescribedNode):
         self._latched: np.ndarray | None = None  # u(k) - u0 once the sample's input is known
         self._input_delays = DelayLines([s.delay for s in desc.inputs])
         self._output_delays = DelayLines([s.delay for s in desc.outputs])
-        super().__init__(bus, db, desc, contract, scenario, faults, watchdog_s, safe_u)
+        super().__init__(bus, db, desc, contract, options)
 
     @property
     def x(self) -> np.ndarray:
