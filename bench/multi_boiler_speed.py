@@ -2,7 +2,7 @@
 
 Run ``python -m bench.multi_boiler_speed [--quick] [--repeat R] [--top K]``.
 
-The job is the fuel-economy scenario's (``fieldloop_cli.fuel_economy.run_case``): the
+The job is the fuel-economy scenario's (``fieldloop.fuel_economy.run_case``): the
 multi-boiler plant node (61 states, RK4 at 0.5 s, six sensor, five feedback frames and a
 heartbeat per 6 s exchange), the python-can ``virtual`` bus (a fresh channel per run), the
 runtime's CanIO, one Supervisor and the executor in virtual time, a 100 kpph header load step
@@ -43,7 +43,7 @@ import numpy as np
 from bench.machine import command_line, header_lines, warm_up
 from bench.profile_split import BUS_AND_RUNTIME, categorizer
 from bench.profile_split import attribute as _attribute
-from fieldloop_cli.fuel_economy import CaseRun, load_cases, run_case
+from fieldloop.fuel_economy import CaseRun, load_cases, run_case
 from runtime.kernels import make_kernel
 from simplant.multi_boiler_node import load_multi_boiler_database
 from simplant.node import LoadStep

@@ -51,7 +51,7 @@ from typing import Callable
 
 import numpy as np
 
-from fieldloop_cli.drill import cpu_times, machine_info, machine_load
+from fieldloop.timing_drill import cpu_times, machine_info, machine_load
 from runtime.realtime import pm_qos
 
 REPO = Path(__file__).resolve().parents[1]

@@ -18,6 +18,7 @@ from design.integral import with_integrators
 from design.plant_lmi import plant_lmi_document
 from design.plant_model import PlantModelError
 from fieldloop.plant import wire
+from fieldloop_cli.plant_options import contract_options
 from protocol.coefficients import dump_coefficients
 from protocol.errors import ProtocolError
 from protocol.strict_json import StrictJsonError, read_strict_json
@@ -49,6 +50,7 @@ def _region(ctx, param, value):
 @click.option("--plant", type=click.Choice(PLANTS), default=None, help="A simplant model, linearized at its operating point.")
 @click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A fieldloop.plant/1 JSON file.")
+@contract_options
 @click.option("--method", type=click.Choice(METHODS), required=True,
               help="structured-hinf: load rejection by a structured gain; needs the plant file's "
                    "disturbance channel, or --recipe boiler.")
@@ -83,11 +85,13 @@ def _region(ctx, param, value):
 @click.option("--recipe", type=click.Choice(RECIPES), default="plain", show_default=True,
               help="boiler: the boiler_header designs with integral action (docs/lmi.md): --method dof "
                    "(design/plants/boiler_lmi.py, one region per loop) or structured-hinf (design/plants/boiler_hinf.py).")
-def design_lmi(plant, plant_file, method, region, observer_region, max_iterations, gain_bound, Ts,
+def design_lmi(plant, plant_file, dbc, bindings, method, region, observer_region, max_iterations, gain_bound, Ts,
                discretization, output, report_path, structure, overlap_start, integral, recipe) -> None:
     """Robust decentralized / overlapping LMI synthesis (cvxpy), checked independently."""
     if (plant is None) == (plant_file is None):
         raise click.UsageError("give exactly one of --plant or --plant-file")
+    if (dbc or bindings) and plant_file is None:
+        raise click.UsageError("--dbc and --bindings bind a --plant-file to your own DBC")
     if gain_bound is not None and (method != "structured-hinf" or recipe == "boiler"):
         raise click.UsageError("--gain-bound applies to --method structured-hinf without a recipe "
                                "(the boiler recipe sets its own)")
@@ -105,10 +109,10 @@ def design_lmi(plant, plant_file, method, region, observer_region, max_iteration
         _boiler_recipe(plant, method, region, observer_region, structure, Ts, discretization, output, report_path)
         return
     try:
-        lin, fields, desc = _load_plant(plant, plant_file, Ts)
+        lin, fields, desc = _load_plant(plant, plant_file, Ts, dbc, bindings)
         if structure is not None:
             lin = replace(lin, structure=structure)
-    except (PlantModelError, ProtocolError) as exc:
+    except (PlantModelError, ProtocolError, ValueError) as exc:
         raise click.ClickException(f"{plant_file or plant}: {exc}") from exc
     if desc is not None and Ts is not None and Ts != desc.Ts:
         raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
@@ -258,14 +262,14 @@ def _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, 
                + (f"; wrote {output}" if output else ""))
 
 
-def _load_plant(plant, plant_file, Ts):
+def _load_plant(plant, plant_file, Ts, dbc=None, bindings=None):
     """``(plant, fields, description)``: for a format-2 plant file ``fields`` is its generated
     bus contract (the plant's signals), for format 1 None (report only)."""
     from design.plant_model import boiler_header_plant, load_plant
 
     if plant_file is not None:
         lin, desc = load_plant(plant_file)
-        return lin, (None if desc is None else wire(desc)[1]), desc
+        return lin, (None if desc is None else wire(desc, dbc, bindings)[1]), desc
     from design.plants.boiler_io import boiler_fields
     from simplant.boiler_header import BoilerHeader
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from fieldloop_cli.plant_options import contract_options
 from fieldloop_cli.report_json import write_report
 
 from design.laguerre import (
@@ -49,6 +50,7 @@ def _names(values):
 @click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A plant file; format 2 can be written as a coefficient file (-o), bound to its generated "
                    "contract (format 1: --report only).")
+@contract_options
 @click.option("--mv", "mvs", multiple=True, help="Manipulated variable (plant input name); repeat or comma-separate. Default: all.")
 @click.option("--cv", "cvs", multiple=True, help="Controlled output (plant output name); repeat or comma-separate. Default: all.")
 @click.option("--a", "a", callback=_floats, default="0.7", show_default=True, help="Laguerre pole per MV (one value: all).")
@@ -71,15 +73,17 @@ def _names(values):
               help="Coefficient file to write (kind laguerre_mpc), checked against the plant's DBC first.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Report JSON (written on failure too).")
-def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_min, u_max, du_max,
+def design_mpc(plant, plant_file, dbc, bindings, mvs, cvs, a, N, Np, R, q_weights, instants, u_min, u_max, du_max,
                kf_wx, kf_wy, kf_v, Ts, output, report_path) -> None:
     """Laguerre-function MPC (augmented model, Kalman estimator), checked before it is written."""
     if (plant is None) == (plant_file is None):
         raise click.UsageError("give exactly one of --plant or --plant-file")
+    if (dbc or bindings) and plant_file is None:
+        raise click.UsageError("--dbc and --bindings bind a --plant-file to your own DBC")
     mvs, cvs = _names(mvs), _names(cvs)
     report: dict = {"plant": plant or str(plant_file), "status": "error"}
     try:
-        mpc_plant, fields_for, db, Ts = _load_plant(plant, plant_file, mvs, cvs, Ts)
+        mpc_plant, fields_for, db, Ts = _load_plant(plant, plant_file, mvs, cvs, Ts, dbc, bindings)
         tuning = MpcTuning(
             a=a, N=N, Np=Np, R=R, q_weights=q_weights,
             instants=instants if instants is not None else tuple(range(min(10, Np))),
@@ -87,7 +91,7 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
         )
         report.update(mvs=list(mpc_plant.mv_names), cvs=list(mpc_plant.cv_names))
         result = design_laguerre_mpc(mpc_plant, tuning)
-    except (MpcPlantError, MpcDesignError, EstimatorError, PlantModelError, ProtocolError) as exc:
+    except (MpcPlantError, MpcDesignError, EstimatorError, PlantModelError, ProtocolError, ValueError) as exc:
         write_report(report_path, {**report, "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
     except MpcCheckError as exc:
@@ -114,11 +118,11 @@ def design_mpc(plant, plant_file, mvs, cvs, a, N, Np, R, q_weights, instants, u_
                f"report {report_path}" + (f"; wrote {output} (sha256 {sha[:16]}...)" if output else ""))
 
 
-def _load_plant(plant, plant_file, mvs, cvs, Ts):
+def _load_plant(plant, plant_file, mvs, cvs, Ts, dbc=None, bindings=None):
     """``(MpcPlant, fields_for, db, Ts)``; ``fields_for(u_min, u_max, du_max)`` gives the file's
     plant fields (None for a format-1 plant file), ``db`` the DBC it is checked against."""
     if plant_file is not None:
-        return _plant_file(plant_file, mvs, cvs, Ts)
+        return _plant_file(plant_file, mvs, cvs, Ts, dbc, bindings)
     from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_fields
     from design.plants.boiler_mpc import boiler_mpc_plant
     from protocol.database import load_database
@@ -136,7 +140,7 @@ def _load_plant(plant, plant_file, mvs, cvs, Ts):
     return mpc_plant, fields_for, load_database(), Ts
 
 
-def _plant_file(plant_file, mvs, cvs, Ts):
+def _plant_file(plant_file, mvs, cvs, Ts, dbc, bindings):
     from design.laguerre.plant import from_linear_plant
     from design.plant_fields import plant_fields
     from design.plant_model import load_plant
@@ -148,7 +152,7 @@ def _plant_file(plant_file, mvs, cvs, Ts):
     if Ts is not None and Ts != desc.Ts:
         raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
     mpc_plant = from_linear_plant(lin, mvs, cvs, desc.Ts)
-    db, contract = wire(desc)
+    db, contract = wire(desc, dbc, bindings)
     rows = [lin.output_names.index(n) for n in mpc_plant.cv_names]
     cols = [lin.input_names.index(n) for n in mpc_plant.mv_names]
 

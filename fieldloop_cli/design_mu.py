@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from fieldloop_cli.plant_options import contract_options
 from fieldloop_cli.report_json import write_report
 
 from design.lti_emit import EmitError
@@ -25,6 +26,7 @@ _ERRORS = (PlantModelError, ApproximationError, InteractionError, LoopDesignErro
 @click.option("--plant-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
               help="A plant file (continuous, square; loops paired by its subsystems); format 2 can be "
                    "written as a coefficient file (-o), bound to its generated contract.")
+@contract_options
 @click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Sample period of the discrete controller, s [default: 6 for the boiler, the plant file's Ts].")
 @click.option("--margin", type=click.FloatRange(min=0, max=1, max_open=True), default=0.05, show_default=True,
@@ -36,10 +38,12 @@ _ERRORS = (PlantModelError, ApproximationError, InteractionError, LoopDesignErro
               help="Report JSON (written on failure too).")
 @click.option("--centralized", is_flag=True,
               help="Instead: the centralized full-MIMO LQG comparison controller for the same plant (boiler_header).")
-def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centralized) -> None:
+def design_mu(plant, plant_file, dbc, bindings, Ts, margin, points, output, report_path, centralized) -> None:
     """Independent SISO loops on Gtilde's diagonal, certified by mu(E) in the z-domain."""
     if (plant is None) == (plant_file is None):
         raise click.UsageError("give exactly one of --plant or --plant-file")
+    if (dbc or bindings) and plant_file is None:
+        raise click.UsageError("--dbc and --bindings bind a --plant-file to your own DBC")
     if centralized and plant != "boiler_header":
         raise click.UsageError("--centralized is available for --plant boiler_header")
     if plant_file is None and Ts is None:
@@ -94,7 +98,7 @@ def design_mu(plant, plant_file, Ts, margin, points, output, report_path, centra
                 report.update(status="certified", **design.report(lin.output_names))
             else:
                 pairing = Pairing.from_plant(lin)
-                fields = plant_fields(desc, wire(desc)[1], range(len(desc.outputs)), pairing.inputs)
+                fields = plant_fields(desc, wire(desc, dbc, bindings)[1], range(len(desc.outputs)), pairing.inputs)
                 document, design = independent_document(G, lin.output_names, fields, desc.name, Ts, points, margin)
                 report.update(status="certified", **design.report(lin.output_names),
                               certificate_from_emitted=document["metadata"]["design"]["certificate"])

@@ -16,7 +16,7 @@ import click
 @click.option("--no-plot", is_flag=True)
 def drill_scenario(scenario_file, out_dir, no_plot) -> None:
     """Run a drill (drills/*.toml) in virtual time; exit 1 if any expectation fails."""
-    from fieldloop_cli.scenario import DrillError, load_drill, plot, report, run_drill
+    from fieldloop.drills import DrillError, load_drill, plot, report, run_drill
     from protocol.database import load_database
 
     try:

@@ -136,9 +136,11 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     minutes = 60.0 if minutes is None else minutes
 
     if scenario == "fuel-economy":
-        from fieldloop_cli.fuel_economy import cli_fuel_economy
+        from fieldloop.fuel_economy import format_table, run_fuel_economy
 
-        cli_fuel_economy(out_dir, as_json, minutes=minutes)
+        fuel = run_fuel_economy(out_dir=out_dir, minutes=minutes)
+        click.echo(json.dumps(fuel.as_dict(), indent=2) if as_json else
+                   f"{format_table(fuel)}\n\nwrote {', '.join(fuel.files.values())}")
         return
 
     if processes or bench_file:
@@ -206,7 +208,7 @@ def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturban
     """``--processes --plant-file``: CAN server, your plant and the runtime as processes; the
     scenario is the --disturbance load steps (setpoints stay at the operating point)."""
     from fieldloop.shipped import find_file
-    from fieldloop_cli.orchestrate import BenchSpec
+    from fieldloop.process_bench import BenchSpec
 
     if coeffs_path is None:
         raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
@@ -222,7 +224,7 @@ def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturban
 
 def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_hz, bench, bench_file, out_dir,
                    as_json) -> None:
-    from fieldloop_cli.orchestrate import BenchSpec, load_bench_file
+    from fieldloop.process_bench import BenchSpec, load_bench_file
 
     if bench_file:
         try:
@@ -236,7 +238,7 @@ def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_
 
 
 def _run_bench(spec, out_dir, as_json) -> None:
-    from fieldloop_cli.orchestrate import run_process_bench
+    from fieldloop.process_bench import run_process_bench
 
     try:
         report = run_process_bench(spec, out_dir)

@@ -75,7 +75,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
     boiler (MODEL boiler_header, the default) or your own (--plant-file)."""
     from fieldloop.hil import BusConfig, BusOpenError
     from fieldloop_cli.hil_plant import parse_timed
-    from fieldloop_cli.nodes import PlantProcessConfig, StopFlag, rendezvous, run_plant, write_report
+    from fieldloop.nodes import PlantProcessConfig, StopFlag, rendezvous, run_plant, write_report
     from simplant.node import LoadStep
     from simplant.plant_scenario import InputStep
 
@@ -139,7 +139,7 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
     """Run the runtime against a plant over the bus in wall time (one of the bench's programs),
     on the boiler's DBC, the one generated from --plant-file, or --dbc."""
     from fieldloop.hil import BusConfig, BusOpenError
-    from fieldloop_cli.nodes import RuntimeProcessConfig, StopFlag, rendezvous, run_runtime, write_report
+    from fieldloop.nodes import RuntimeProcessConfig, StopFlag, rendezvous, run_runtime, write_report
     from protocol.coefficients import CoefficientError
     from protocol.errors import ProtocolError
     from runtime.config import SupervisorConfig, load_supervisor_config

@@ -20,7 +20,7 @@ _timeout = click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, m
 
 
 def _client(bench, endpoints, timeout_s):
-    from fieldloop_cli.remote import RuntimeClient
+    from fieldloop.remote import RuntimeClient
 
     return RuntimeClient(bench, connect=list(endpoints), timeout_s=timeout_s)
 
@@ -44,7 +44,7 @@ def deploy(coeff_file, name, no_activate, expect_sha256, bench, endpoints, timeo
 
     The runtime validates it with the same loader as a file on disk and switches bumplessly at
     a cycle boundary; the answer names that cycle, or the loader's reason."""
-    from fieldloop_cli.remote import RemoteError
+    from fieldloop.remote import RemoteError
 
     try:
         with _client(bench, endpoints, timeout_s) as client:
@@ -60,7 +60,7 @@ def deploy(coeff_file, name, no_activate, expect_sha256, bench, endpoints, timeo
 @_timeout
 def status(bench, endpoints, timeout_s) -> None:
     """The running configuration: controllers and hashes, loop modes and faults, setpoints."""
-    from fieldloop_cli.remote import RemoteError
+    from fieldloop.remote import RemoteError
 
     try:
         with _client(bench, endpoints, timeout_s) as client:
@@ -77,7 +77,7 @@ def status(bench, endpoints, timeout_s) -> None:
 def command(command_json, bench, endpoints, timeout_s) -> None:
     """Send one operator command, e.g. '{"op": "set_mode", "loop": "FiringRate", "mode": "MANUAL"}'
     or '{"op": "rollback"}'; exit 1 if refused."""
-    from fieldloop_cli.remote import RemoteError
+    from fieldloop.remote import RemoteError
 
     try:
         parsed = from_json(command_json)

@@ -23,3 +23,10 @@ def plant_file_options(fn):
     for option in reversed(PLANT_FILE_OPTIONS):
         fn = option(fn)
     return fn
+
+
+def contract_options(fn):
+    """Only ``--dbc`` and ``--bindings``, for commands with a ``--plant-file`` of their own."""
+    for option in reversed(PLANT_FILE_OPTIONS[1:]):
+        fn = option(fn)
+    return fn

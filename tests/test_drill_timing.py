@@ -11,7 +11,8 @@ import shutil
 import pytest
 from click.testing import CliRunner
 
-from fieldloop_cli.drill import PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS, drill
+from fieldloop.timing_drill import PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS
+from fieldloop_cli.drill import drill
 from runtime import realtime as rt
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

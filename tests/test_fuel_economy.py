@@ -15,7 +15,7 @@ from design.laguerre.synthesis import MpcDesignError, MpcTuning, design_laguerre
 from design.closed_loop import SCHUR_MARGIN
 from design.plants.multi_boiler_mpc import TS, build_multi_boiler_mpc_document, pi_closed_loop, single_cv_alternative
 from design.plants.multi_boiler_pi import build_multi_boiler_pi_document
-from fieldloop_cli.fuel_economy import (
+from fieldloop.fuel_economy import (
     THESIS_SAVING_PERCENT, format_table, load_cases, run_case, run_fuel_economy, saving_percent,
 )
 from runtime.modes import Fault, LoopMode

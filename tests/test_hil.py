@@ -120,7 +120,7 @@ def test_hil_figures_come_from_the_plant_not_from_what_the_runtime_saw(standard_
 
 
 def test_hil_serves_status_over_zenoh_while_it_runs_in_wall_time(db, baseline_coeffs):
-    from fieldloop_cli.remote import RuntimeClient
+    from fieldloop.remote import RuntimeClient
 
     port = _free_port()
     config = HilConfig(minutes=20.0, clock="wall", rate_hz=50.0, zenoh_listen=(f"tcp/127.0.0.1:{port}",),

@@ -14,6 +14,11 @@ from fieldloop_cli.main import cli
 from tests.own_plant import mixing
 
 SETTLED = 0.02  # of the step
+# Where each plant signal travels on the generated DBC, written as a user's binding map.
+BINDING_MAP = {"sensors": {"Level1": "PlantSensors1.Level1", "Level2": "PlantSensors1.Level2"},
+               "actuators": {"Pump1": "PlantActuators1.Pump1", "Pump2": "PlantActuators1.Pump2"},
+               "feedback": {"Pump1": "PlantActuatorFeedback1.Pump1Fb", "Pump2": "PlantActuatorFeedback1.Pump2Fb"},
+               "heartbeat": "Heartbeat_Plant", "sync": "Sync"}
 
 
 def linear_plant_document() -> dict:
@@ -127,11 +132,7 @@ def test_a_user_dbc_with_its_binding_map_runs_the_same_job(linear_file, tmp_path
     # The user's own DBC (here: the generated one, renamed) with a binding map naming every
     # plant signal: the same run as on the generated contract.
     invoke("dbc", "--plant-file", linear_file, "-o", tmp_path / "mine.dbc")
-    bindings = {"sensors": {"Level1": "PlantSensors1.Level1", "Level2": "PlantSensors1.Level2"},
-                "actuators": {"Pump1": "PlantActuators1.Pump1", "Pump2": "PlantActuators1.Pump2"},
-                "feedback": {"Pump1": "PlantActuatorFeedback1.Pump1Fb", "Pump2": "PlantActuatorFeedback1.Pump2Fb"},
-                "heartbeat": "Heartbeat_Plant", "sync": "Sync"}
-    (tmp_path / "map.json").write_text(json.dumps(bindings))
+    (tmp_path / "map.json").write_text(json.dumps(BINDING_MAP))
     invoke("design", "pid", "--plant-file", linear_file, "--dbc", tmp_path / "mine.dbc", "--bindings",
            tmp_path / "map.json", "-o", tmp_path / "pi.json")
     report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--dbc", tmp_path / "mine.dbc",
@@ -216,3 +217,13 @@ delta = 0.5
 """)
     result = CliRunner().invoke(cli, ["drill", str(tmp_path / "drill.toml"), "--no-plot", "--out", str(tmp_path / "o")])
     assert result.exit_code != 0 and "events[0].disturbance" in result.output and "Pump1, Pump2" in result.output
+
+
+@pytest.mark.parametrize("method", [["lmi", "--method", "dof", "--region", "0.02,0.5,0.3"], ["mpc"], ["mu", "--points", "40"]])
+def test_every_design_command_binds_to_a_user_dbc_through_its_map(linear_file, tmp_path, method):
+    invoke("dbc", "--plant-file", linear_file, "-o", tmp_path / "mine.dbc")
+    (tmp_path / "map.json").write_text(json.dumps(BINDING_MAP))
+    invoke("design", *method, "--plant-file", linear_file, "--dbc", tmp_path / "mine.dbc", "--bindings",
+           tmp_path / "map.json", "-o", tmp_path / "c.json", "--report", tmp_path / "r.json")
+    signals = {b["signal"] for b in json.loads((tmp_path / "c.json").read_text())["bindings"]["inputs"]}
+    assert signals == {"PlantSensors1.Level1", "PlantSensors1.Level2"}

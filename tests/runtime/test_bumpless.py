@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fieldloop_cli.scenario import parse_drill, run_drill
+from fieldloop.drills import parse_drill, run_drill
 from protocol.coefficients import dump_coefficients, seal
 
 REPO = Path(__file__).resolve().parents[2]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fieldloop_cli.remote import RuntimeClient
+from fieldloop.remote import RuntimeClient
 from protocol.coefficients import seal
 from runtime.can_io import CanIO
 from runtime.clock import VirtualClock

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fieldloop_cli.scenario import parse_drill, report, run_drill
+from fieldloop.drills import parse_drill, report, run_drill
 
 PI = str(Path(__file__).resolve().parents[2] / "examples" / "boiler_pi.json")
 FAULT_AT = 12.0  # min; two minutes into the response to a 30 kpph load step

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from fieldloop_cli.scenario import load_drill, report, run_drill
+from fieldloop.drills import load_drill, report, run_drill
 
 DRILLS = sorted((Path(__file__).resolve().parents[2] / "drills").glob("*.toml"))
 SENSORS = {"DrumLevel": "FeedwaterFlow", "HeaderPressure": "FiringRate", "SteamTemp": "SprayFlow"}

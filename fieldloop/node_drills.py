@@ -1,6 +1,6 @@
 """Node-loss drills on a process bench, in wall time: kill, pause, restart, lose the bus.
 
-Each drill runs a :class:`~fieldloop_cli.orchestrate.ProcessBench`, does its damage at a given
+Each drill runs a :class:`~fieldloop.process_bench.ProcessBench`, does its damage at a given
 plant time, and reads the runtime's report: the cycle the runtime noticed (its first fault
 event after the damage), how many cycles loops spent in FALLBACK, how far the outputs moved
 while they were held, and whether every loop was back in AUTO at the end. The plant's report
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fieldloop_cli.orchestrate import BenchSpec, ProcessBench
+from fieldloop.process_bench import BenchSpec, ProcessBench
 
 _FALLBACK, _AUTO = 3, 2
 
@@ -129,7 +129,7 @@ def stop_bus_server(spec: BenchSpec, out_dir: Path, at_min: float, seconds: floa
 def kill_runtime(spec: BenchSpec, out_dir: Path, at_min: float, deploy: Path) -> NodeDrillReport:
     """Deploy ``deploy`` over Zenoh, SIGKILL the runtime at ``at_min``, start it again: it
     must come back on the deployed file (kept atomically in the state directory)."""
-    from fieldloop_cli.remote import RuntimeClient
+    from fieldloop.remote import RuntimeClient
 
     def prepare(bench):
         with RuntimeClient(spec.bench, connect=[f"tcp/127.0.0.1:{bench.zenoh_port}"], timeout_s=10.0) as client:

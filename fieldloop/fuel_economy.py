@@ -285,10 +285,6 @@ def format_table(report: FuelEconomyReport) -> str:
     return head + "\n".join(lines)
 
 
-def print_table(report: FuelEconomyReport) -> None:
-    print(format_table(report))
-
-
 def plot(baseline: CaseRun, mpc: CaseRun, path: str | Path, report: FuelEconomyReport | None = None) -> None:
     """Fuel flow, firing rates, header pressure and CO steam of both runs against plant time, PNG."""
     import matplotlib
@@ -322,14 +318,3 @@ def plot(baseline: CaseRun, mpc: CaseRun, path: str | Path, report: FuelEconomyR
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def cli_fuel_economy(out_dir: str | Path = "hil-out", as_json: bool = False, minutes: float = 60.0) -> FuelEconomyReport:
-    """What ``fieldloop hil --scenario fuel-economy`` does: run, write, print the table (or JSON)."""
-    report = run_fuel_economy(out_dir=out_dir, minutes=minutes)
-    if as_json:
-        print(json.dumps(report.as_dict(), indent=2))
-    else:
-        print_table(report)
-        print(f"\nwrote {', '.join(report.files.values())}")
-    return report

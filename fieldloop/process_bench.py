@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fieldloop_cli.nodes import wait_for_port
+from fieldloop.nodes import wait_for_port
 from fieldloop.shipped import find_file
 
 LOOPBACK = "127.0.0.1"
@@ -214,7 +214,7 @@ class ProcessBench:
 
 def run_process_bench(spec: BenchSpec, out_dir: Path) -> dict:
     """Start the bench, let the runtime run its minutes, stop everything, one report."""
-    from fieldloop_cli.nodes import truth_figures
+    from fieldloop.nodes import truth_figures
 
     bench = ProcessBench(spec, out_dir)
     try:

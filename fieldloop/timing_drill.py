@@ -1,0 +1,394 @@
+"""The timing drill (``fieldloop drill timing``): how close the real runtime runs to its deadlines
+in wall time.
+
+The drill runs the same code as ``fieldloop hil --clock wall``: :class:`runtime.runtime.Runtime`
+(the executor on a :class:`runtime.clock.WallClock`: absolute deadlines on ``time.monotonic_ns``,
+optional final spin; the supervisor and the CAN adapter) on a python-can ``virtual`` bus,
+against the boiler plant node (:mod:`simplant.node`) on its own thread and clock
+(:meth:`~simplant.plant_node.PlantBusNode.run_wall`), both clocks on one epoch, the plant
+sampling half a period before each runtime deadline.
+Plant time is scaled so that one controller period (Ts = 6 s for ``examples/boiler_pi.json``)
+takes ``1 / rate`` wall seconds. The scenario is the main job's: a 30 kpph header load step at
+plant minute 10.
+
+The real-time settings (:mod:`runtime.realtime`) apply to the runtime's thread only: the plant
+thread is created before them and stays SCHED_OTHER, unpinned, with the default timer slack.
+PM QoS is system-wide, the garbage collector per process.
+
+The JSON report (``--json`` prints it; always written to ``OUT/drill.json``) has the keys of
+:data:`REPORT_KEYS`; times in microseconds:
+
+- ``format`` ("fieldloop.drill.timing/1"), ``rate_hz``, ``period_us``, ``time_scale``,
+  ``cycles_planned``, ``cycles`` (executed), ``spin_us``, ``gc_in_loop``, ``wall_time_s``,
+  ``plant_time_s``, ``coeffs_sha256``
+- ``lateness_us``: ``p50``, ``p99``, ``p99_9``, ``max``, ``mean``, ``min`` (wake-up after the
+  deadline, per executed cycle)
+- ``compute_us``, ``io_us``, ``cycle_us`` (compute + I/O): ``p50``, ``p99``, ``max``
+- ``overrun_policy``: ``policy``, ``overruns``, ``ran_late`` (overruns followed by an immediate
+  late cycle), ``skipped_after`` (overruns after which deadlines were dropped),
+  ``skipped_deadlines``
+- ``realtime``: per setting (``pm_qos``, ``scheduler``, ``affinity``, ``timer_slack``, ``gc``)
+  ``requested``, ``granted``, ``value`` (read back), ``detail``; ``refusals`` lists what was
+  asked for and not granted
+- ``load``: ``enabled``, ``cpu``, ``pinned``, ``detail``
+- ``runtime``: ``fallback_cycles``, ``integrity_errors``, ``frames_tx``, ``frames_rx``,
+  ``plant_errors``, ``gc_collections`` (per generation, during the loop)
+- ``machine``: ``cpu_model``, ``cpus``, ``kernel``, ``python``; and, as % of all CPUs during
+  the loop, ``busy_pct`` (everything), ``own_pct`` (this process: runtime and plant threads),
+  ``load_pct`` (the ``--load`` child), ``other_pct`` (the rest: other processes, the "idle
+  machine" check), ``steal_pct`` (the hypervisor ran something else)
+- ``files``: ``report_json``, ``histogram_png``, ``cycles_csv``
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import platform
+import resource
+import select
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+from runtime.clock import WallClock
+from runtime.executor import OverrunPolicy
+from runtime.modes import LoopMode
+from runtime.realtime import RealtimeSettings, realtime
+from runtime.runtime import Runtime
+from simplant.node import LoadStep, PlantNode, Scenario
+
+REPORT_FORMAT = "fieldloop.drill.timing/1"
+REPORT_KEYS = (
+    "format", "rate_hz", "period_us", "time_scale", "cycles_planned", "cycles", "spin_us",
+    "gc_in_loop", "wall_time_s", "plant_time_s", "coeffs_sha256", "lateness_us", "compute_us",
+    "io_us", "cycle_us", "overrun_policy", "realtime", "load", "runtime", "machine", "files",
+)
+PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
+QUICK_CYCLES = 300
+DEFAULT_COEFFS = "examples/boiler_pi.json"
+LOAD_GRACE_S = 2.0
+
+
+@dataclass(frozen=True)
+class DrillConfig:
+    rate_hz: float = 100.0
+    cycles: int = 3000
+    spin_s: float = 0.0
+    overrun_policy: str = "skip"
+    gc_in_loop: bool = False  # True: leave the cyclic GC enabled inside the loop
+    load: bool = False
+    load_cpu: int | None = None  # None: a CPU outside the runtime's affinity (the last one)
+    load_step_kpph: float = 30.0
+    load_step_minute: float = 10.0
+    plant_step_s: float = 0.5
+    timeout_cycles: int = 3
+    channel: str = "fieldloop-drill"
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)  # gc_disable: see gc_in_loop
+
+
+def machine_info() -> dict:
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu_model": model, "cpus": os.cpu_count(), "kernel": platform.release(),
+            "python": platform.python_version()}
+
+
+def cpu_times() -> tuple[int, int, int] | None:
+    """(busy, steal, total) jiffies summed over all CPUs, from /proc/stat (None where unavailable).
+    Steal is time the hypervisor ran something else while this guest wanted the CPU."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = [int(v) for v in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    fields += [0] * (8 - len(fields))
+    idle = fields[3] + fields[4]  # idle + iowait
+    steal = fields[7]
+    total = sum(fields[:8])  # guest time is already inside user
+    return total - idle - steal, steal, total
+
+
+def _pct(jiffies: float, before, after) -> float | None:
+    if before is None or after is None or after[2] == before[2]:
+        return None
+    return round(100.0 * jiffies / (after[2] - before[2]), 1)
+
+
+def busy_pct(before, after) -> float | None:
+    """Share of all CPUs busy between two :func:`cpu_times` samples, %."""
+    return None if before is None or after is None else _pct(after[0] - before[0], before, after)
+
+
+def cpu_share_pct(cpu_seconds: float, before, after) -> float | None:
+    """``cpu_seconds`` as a share of all CPUs' time between two :func:`cpu_times` samples, %."""
+    return _pct(cpu_seconds * os.sysconf("SC_CLK_TCK"), before, after)
+
+
+def machine_load(busy0, busy1, own_s: float, load_s: float = 0.0) -> dict:
+    """As % of all CPUs between two :func:`cpu_times` samples: everything busy, this process,
+    the --load child, the rest (other processes on the machine: the "idle machine" check), and
+    the hypervisor's steal."""
+    busy, own = busy_pct(busy0, busy1), cpu_share_pct(own_s, busy0, busy1)
+    load = cpu_share_pct(load_s, busy0, busy1) if load_s else 0.0
+    other = None if busy is None or own is None else round(max(busy - own - (load or 0.0), 0.0), 1)
+    steal = None if busy0 is None or busy1 is None else _pct(busy1[1] - busy0[1], busy0, busy1)
+    return {"busy_pct": busy, "own_pct": own, "load_pct": load, "other_pct": other, "steal_pct": steal}
+
+
+def _self_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
+
+
+def distribution_us(values_s: np.ndarray, keys=PERCENTILE_KEYS) -> dict:
+    """Percentiles of a column of seconds, in us (numpy's linear interpolation)."""
+    v = np.asarray(values_s, dtype=float) * 1e6
+    if v.size == 0:
+        return {k: None for k in keys}
+    table = {"p50": lambda: np.percentile(v, 50), "p99": lambda: np.percentile(v, 99),
+             "p99_9": lambda: np.percentile(v, 99.9), "max": v.max, "mean": v.mean, "min": v.min}
+    return {k: round(float(table[k]()), 3) for k in keys}
+
+
+# --- CPU load on the other core --------------------------------------------------------------
+
+_LOAD_CODE = r"""
+import os, sys, time
+cpu, seconds = int(sys.argv[1]), float(sys.argv[2])
+try:
+    os.sched_setaffinity(0, {cpu})
+    pinned = ",".join(map(str, sorted(os.sched_getaffinity(0))))
+except OSError as exc:
+    pinned = "refused:" + str(exc).replace(" ", "_")
+print("ready", pinned, flush=True)
+end = time.monotonic() + seconds
+x = 0
+while time.monotonic() < end:
+    for _ in range(20000):
+        x += 1
+"""
+
+
+class CpuLoad:
+    """A busy-loop subprocess pinned to one CPU; exits by itself after ``seconds``, killed on exit."""
+
+    def __init__(self, cpu: int, seconds: float):
+        self.cpu, self.seconds = cpu, seconds
+        self.proc: subprocess.Popen | None = None
+        self.pinned: list[int] | None = None
+        self.detail = ""
+
+    def __enter__(self) -> "CpuLoad":
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _LOAD_CODE, str(self.cpu), f"{self.seconds:.3f}"],
+            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+        )
+        ready, _, _ = select.select([self.proc.stdout], [], [], 10.0)
+        line = self.proc.stdout.readline().split() if ready else []
+        if len(line) == 2 and line[0] == "ready" and not line[1].startswith("refused"):
+            self.pinned = [int(c) for c in line[1].split(",")]
+            self.detail = (f"busy loop pid {self.proc.pid} on CPU {line[1]}, "
+                           f"exits by itself after {self.seconds:.1f} s")
+        else:
+            self.detail = f"busy loop pid {self.proc.pid}, pinning not confirmed: {' '.join(line) or 'no answer'}"
+        return self
+
+    def cpu_seconds(self) -> float:
+        """CPU time the load process has used so far (0 if it is gone)."""
+        try:
+            with open(f"/proc/{self.proc.pid}/stat", encoding="ascii") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, ValueError, IndexError, AttributeError):
+            return 0.0
+
+    def __exit__(self, *exc) -> None:
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.proc.wait(timeout=10)
+            self.proc.stdout.close()
+
+
+def _load_cpu(config: DrillConfig, affinity) -> int:
+    allowed = sorted(os.sched_getaffinity(0))
+    if config.load_cpu is not None:
+        return config.load_cpu
+    others = [c for c in allowed if affinity is None or c not in affinity]
+    return (others or allowed)[-1]
+
+
+# --- the drill ----------------------------------------------------------------------------------
+
+
+@dataclass
+class DrillResult:
+    report: dict
+    log: object  # runtime.record.CycleLog
+
+
+def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
+    """Run the wall-time drill; return the report (without ``files``) and the cycle log."""
+    settings = config.realtime
+    settings = RealtimeSettings(  # the drill's gc choice is the runtime's own loop setting
+        settings.pm_qos_us, settings.fifo_priority, settings.affinity, settings.timer_slack_ns,
+        gc_disable=not config.gc_in_loop,
+    )
+    policy = OverrunPolicy(config.overrun_policy)
+    n = int(config.cycles)
+    if n < 1:
+        raise ValueError(f"cycles must be >= 1, got {n}")
+    Ts = coeffs.Ts
+    scale = Ts * config.rate_hz  # loop seconds per wall second
+    wall_s = n / config.rate_hz
+    scenario = Scenario((LoadStep(config.load_step_minute * 60.0, config.load_step_kpph),))
+
+    plant_bus = can.Bus(interface="virtual", channel=config.channel)
+    runtime_bus = can.Bus(interface="virtual", channel=config.channel)
+    load = None
+    try:
+        plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
+        runtime = Runtime(runtime_bus, db, {"main": coeffs}, n, timeout_cycles=config.timeout_cycles)
+        load_info = {"enabled": False, "cpu": None, "pinned": None, "detail": "no load"}
+        if config.load:
+            cpu = _load_cpu(config, settings.affinity)
+            load = CpuLoad(cpu, wall_s + LOAD_GRACE_S).__enter__()
+            load_info = {"enabled": True, "cpu": cpu, "pinned": load.pinned, "detail": load.detail}
+
+        # The plant thread exists before the real-time settings, so it keeps the defaults.
+        start, stop = threading.Event(), threading.Event()
+        shared: dict = {}
+        plant_errors: list[str] = []
+        thread = threading.Thread(
+            target=_plant_loop, args=(plant, shared, Ts, 0.5 * Ts, n * Ts, start, stop, plant_errors),
+            name="plant", daemon=True,
+        )
+        thread.start()
+        try:
+            with realtime(settings) as granted:
+                epoch = time.monotonic_ns() + 100_000_000  # both threads ready before t = 0
+                shared["clock"] = WallClock(time_scale=scale, epoch_ns=epoch)
+                plant.advance_to(0.0)
+                start.set()
+                clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
+                busy0, self0, load0 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
+                gc0 = [g["collections"] for g in gc.get_stats()]
+                stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop)
+                gc1 = [g["collections"] for g in gc.get_stats()]
+                busy1, self1, load1 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
+        finally:
+            stop.set()
+            start.set()
+            thread.join(timeout=30)
+    finally:
+        if load is not None:
+            load.__exit__(None, None, None)
+        plant_bus.shutdown()
+        runtime_bus.shutdown()
+
+    log = runtime.log
+    rt, pl = runtime.io.counters(), plant.counters()
+    report = {
+        "format": REPORT_FORMAT,
+        "rate_hz": config.rate_hz,
+        "period_us": round(1e6 / config.rate_hz, 3),
+        "time_scale": scale,
+        "cycles_planned": n,
+        "cycles": stats.cycles,
+        "spin_us": round(config.spin_s * 1e6, 3),
+        "gc_in_loop": config.gc_in_loop,
+        "wall_time_s": round(stats.wall_time_s, 6),
+        "plant_time_s": float(log.view("t")[-1]) if log.rows else 0.0,
+        "coeffs_sha256": coeffs.sha256,
+        "lateness_us": distribution_us(log.view("lateness")),
+        "compute_us": distribution_us(log.view("compute"), ("p50", "p99", "max")),
+        "io_us": distribution_us(log.view("io"), ("p50", "p99", "max")),
+        "cycle_us": distribution_us(log.view("compute") + log.view("io"), ("p50", "p99", "max")),
+        "overrun_policy": _policy_actions(log, stats, policy.value),
+        "realtime": dict(granted.as_dict(), refusals=granted.refusals),
+        "load": load_info,
+        "runtime": {
+            "fallback_cycles": int(np.any(log.view("mode") == LoopMode.FALLBACK, axis=1).sum()),
+            "integrity_errors": rt.integrity_errors + pl.integrity_errors,
+            "frames_tx": rt.frames_tx,
+            "frames_rx": rt.frames_rx,
+            "plant_errors": plant_errors,
+            # Collections per generation during the loop (the executor's own collect before
+            # the loop included when the gc is disabled in the loop).
+            "gc_collections": [b - a for a, b in zip(gc0, gc1)],
+        },
+        "machine": dict(machine_info(), **machine_load(busy0, busy1, self1 - self0, load1 - load0)),
+    }
+    return DrillResult(report, log)
+
+
+def _plant_loop(plant, shared, period, offset, horizon, start, stop, errors) -> None:
+    """The plant's own free-running loop on the shared epoch; waits on ``stop`` so it never hangs."""
+    start.wait()
+    clock = shared.get("clock")
+    if clock is None:
+        return
+    try:
+        plant.run_wall(clock, period, offset, horizon, stop)
+    except Exception as exc:  # reported, never swallowed: the runtime then sees a silent plant
+        errors.append(f"{type(exc).__name__}: {exc}")
+
+
+def _policy_actions(log, stats, policy: str) -> dict:
+    """What the overrun policy did, from the log: after each overrun, did the next executed
+    cycle run at once (``late``) or were deadlines dropped (``skip``)."""
+    k = log.view("k")
+    ran_late = skipped_after = 0
+    for r in np.flatnonzero(log.view("overrun")):
+        if r + 1 < log.rows:
+            if k[r + 1] == k[r] + 1:
+                ran_late += 1
+            else:
+                skipped_after += 1
+    return {"policy": policy, "overruns": stats.overruns, "ran_late": ran_late,
+            "skipped_after": skipped_after, "skipped_deadlines": stats.skipped_deadlines}
+
+
+def plot_lateness(log, path: str | Path, title: str) -> None:
+    """Histogram of lateness (log-spaced bins, log x, log counts) with p50/p99/p99.9 marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    late = np.maximum(log.view("lateness") * 1e6, 0.01)  # us; a spin can land on 0
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    if late.size:
+        lo, hi = max(late.min(), 0.01), max(late.max(), late.min() * 1.01, 0.02)
+        bins = np.geomspace(lo, hi * 1.01, 80)
+        ax.hist(late, bins=bins, color="#3060a0")
+        for q, style in ((50, "-"), (99, "--"), (99.9, ":")):
+            v = float(np.percentile(late, q))
+            ax.axvline(v, color="#c03020", linestyle=style, label=f"p{q:g} {v:.1f} us")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_xlabel("lateness of the wake-up after the deadline, us (log)")
+    ax.set_ylabel("cycles (log)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.25)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# --- command line -------------------------------------------------------------------------------
