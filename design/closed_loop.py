@@ -28,6 +28,22 @@ def schur_refusal(what: str, rho: float) -> str:
             "not asymptotically stable")
 
 
+def sampled_feedthrough(A, B, C, D):
+    """A sampled plant whose measurement at ``t_k`` sees the input held since ``t_(k-1)``
+    (``y(k) = C x(k) + D u(k-1)``), as a plant without feedthrough: the held input is a state.
+    This is how a plant on the bus answers (it samples before the new command arrives), and
+    what the closed-loop checks must use; without feedthrough the plant is returned as is."""
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
+    if not np.any(D):
+        return A, B, C, D
+    n, m = B.shape
+    # x(k+1) = A x(k) + B u(k); the held state h(k+1) = u(k), so y(k) = C x(k) + D h(k).
+    Ah = np.block([[A, np.zeros((n, m))], [np.zeros((m, n)), np.zeros((m, m))]])
+    Bh = np.vstack([B, np.eye(m)])
+    Ch = np.hstack([C, D])
+    return Ah, Bh, Ch, np.zeros_like(D)
+
+
 def closed_loop_matrix(A, B, C, ctrl: dict, D=None) -> np.ndarray:
     """The closed-loop state matrix; ``ctrl`` holds ``Ak, Bk, Ck, Dk``."""
     m, p = B.shape[1], C.shape[0]

@@ -18,13 +18,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from design.lmi.common import SynthesisError
 from design.plant_model import LinearPlant, Subsystem, make_plant
 
 
 def with_integrators(plant: LinearPlant) -> LinearPlant:
-    """``plant`` (continuous) with one measured integrator per output (module docstring)."""
+    """``plant`` (continuous) with one measured integrator per output (module docstring).
+    Raises SynthesisError for a discrete plant (the LMI methods are continuous-time) and when
+    integrators cannot all be driven to zero: fewer inputs than outputs, or a transmission
+    zero at s = 0 (``[[A, B], [C, D]]`` short of rank n + p)."""
+    if plant.time != "continuous":
+        raise SynthesisError("time: integral action by augmentation is for continuous plants (the LMI methods "
+                             "are continuous-time); design a discrete plant with design pid or mpc")
     A, B, C, D = plant.A_nominal, plant.B, plant.C, plant.D
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if np.linalg.matrix_rank(np.block([[A, B], [C, D]])) < n + p:
+        raise SynthesisError(f"integral action: the {p} outputs cannot all be held at their setpoints by the {m} "
+                             "inputs (fewer inputs, or a zero at s = 0: [[A, B], [C, D]] has rank below n + p)")
     Aa = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
     Ba = np.vstack([B, D])
     Ca = np.block([[C, np.zeros((p, p))], [np.zeros((p, n)), np.eye(p)]])

@@ -34,8 +34,8 @@ class PidTuning:
             value = getattr(self, name)
             if math.isnan(value):
                 raise ValueError(f"{name} is NaN")
-        if self.Kp == 0:
-            raise ValueError("Kp must be non-zero (its sign sets the loop's action)")
+        if self.Kp == 0 or not math.isfinite(self.Kp):
+            raise ValueError(f"Kp must be finite and non-zero (its sign sets the loop's action), got {self.Kp}")
         if not self.Ti > 0:
             raise ValueError(f"Ti must be > 0 s (inf for no integral), got {self.Ti}")
         if self.Td < 0 or not math.isfinite(self.Td):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import cont2discrete
 
-from design.closed_loop import closed_loop_matrix, from_error_form, schur_refusal, schur_stable
+from design.closed_loop import closed_loop_matrix, from_error_form, sampled_feedthrough, schur_refusal, schur_stable
 from design.lmi.common import SynthesisCheckError, SynthesisResult
 from design.lti_emit import EmitError, lti_document
 from design.plant_fields import plant_fields
@@ -48,13 +48,15 @@ def plant_lmi_document(desc: PlantDescription, contract: BusContract, plant: Lin
 
 
 def discrete_closed_loop_radius(document: dict, plant: LinearPlant) -> float:
-    """Spectral radius of the file's controller (error form) with the plant: ZOH at the file's
-    ``Ts`` for a continuous plant, the plant itself for a discrete one."""
+    """Spectral radius of the file's controller (error form) with the plant as the bus runs it:
+    ZOH at the file's ``Ts`` for a continuous plant, the plant itself for a discrete one, the
+    feedthrough through the held input (:func:`design.closed_loop.sampled_feedthrough`)."""
     c = document["controller"]
     k = from_error_form(*(np.atleast_2d(np.asarray(c[key], float)) for key in ("A", "B", "C", "D")))
     A, B, C, D = plant.A_nominal, plant.B, plant.C, plant.D
     if plant.time == "continuous":
         A, B, C, D, _ = cont2discrete((A, B, C, D), document["Ts"], method="zoh")
+    A, B, C, D = sampled_feedthrough(A, B, C, D)
     if k["Ak"].size == 0:
         k = {"Ak": np.zeros((0, 0)), "Bk": np.zeros((0, C.shape[0])), "Ck": np.zeros((B.shape[1], 0)), "Dk": k["Dk"]}
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(A, B, C, k, D)))))

@@ -11,19 +11,17 @@ loops both closed and open).
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from design.closed_loop import schur_refusal, schur_stable
 from design.lti_emit import discrete_document
 from design.pid import PidTuning, decentralized_pid
 from design.plant_fields import plant_fields
 from design.plant_model import LinearPlant
-from design.simc import SimcError, closed_loop_radius, discrete_plant, tune
+from design.simc import SimcError, steady_state_gain, tune
 from protocol.bus_contract import BusContract
 from protocol.plant_file import PlantDescription
 
@@ -33,15 +31,6 @@ MAX_RGA_SIZE = 8  # 8! = 40320 pairings: exhaustive search stays well under a se
 def rga(gain: np.ndarray) -> np.ndarray:
     """The relative gain array ``G * inv(G)'`` of a square steady-state gain matrix."""
     return gain * np.linalg.inv(gain).T
-
-
-def steady_state_gain(A, B, C, D, time: str) -> np.ndarray:
-    """``D - C A^-1 B`` (continuous) or ``D + C (I - A)^-1 B`` (discrete); plain solves."""
-    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
-    if A.size == 0:
-        return D
-    M = -A if time == "continuous" else np.eye(A.shape[0]) - A
-    return C @ np.linalg.solve(M, B) + D
 
 
 def rga_pairing(gain: np.ndarray) -> tuple[tuple[int, int], ...]:
@@ -102,18 +91,18 @@ def plant_pid_document(desc: PlantDescription, contract: BusContract, A, B, C, D
     unknown = set(tunings or {}) - set(names)
     if unknown:
         raise SimcError("loop", f"no loop {sorted(unknown)[0]!r}; loops: {', '.join(names)}")
-    simc = tune(A, B, C, D, time, Ts, pairs)
-    chosen = [dict(tunings or {}).get(name, loop.tuning) for name, loop in zip(names, simc.loops)]
-    loops = [dataclasses.replace(loop, tuning=t) for loop, t in zip(simc.loops, chosen)]
-    rho = closed_loop_radius(*discrete_plant(A, B, C, D, time, Ts), loops, Ts)
-    if not schur_stable(rho):
-        raise SimcError("loop", schur_refusal("the discrete closed loop with these tunings", rho))
+    given = dict(tunings or {})
+    simc = tune(A, B, C, D, time, Ts, pairs, fixed={k: given[n] for k, n in enumerate(names) if n in given})
+    loops = simc.loops
+    chosen = [loop.tuning for loop in loops]
+    rho = simc.closed_loop_spectral_radius
     ctrl = decentralized_pid(chosen, Ts)
     design = {
         "pairing": [{"output": desc.outputs[i].name, "input": desc.inputs[j].name} for i, j in pairs],
         "loops": {name: {"Kp": t.Kp, "Ti": t.Ti if math.isfinite(t.Ti) else "inf", "Td": t.Td, "N": t.N,
-                         "tuned_by": "user" if name in (tunings or {}) else "SIMC",
-                         "fopdt": {"k": l.model.k, "tau_s": l.model.tau, "theta_s": l.model.theta},
+                         "tuned_by": "SIMC" if l.model else "user",
+                         "fopdt": None if l.model is None else {"k": l.model.k, "tau_s": l.model.tau,
+                                                                "theta_s": l.model.theta},
                          "tau_c_s": l.tau_c}
                   for name, t, l in zip(names, chosen, loops)},
         "simc_detuning": simc.detuning,

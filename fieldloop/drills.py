@@ -61,6 +61,7 @@ from simplant.plant_node import PlantBusNode
 from simplant.plant_scenario import InputStep, PlantScenario
 from fieldloop.hil import BusConfig, loop_figures
 from fieldloop.plant import Plant, load_plant
+from protocol.bus_contract import BindingMapError
 from fieldloop.shipped import find_file
 from design.plant_model import PlantModelError
 
@@ -205,11 +206,17 @@ def _plant(section: Any, base: Path) -> Plant | None:
     extra = set(section) - _PLANT_KEYS
     if extra:
         raise DrillError(f"plant.{sorted(extra)[0]}", "unknown key")
+    for key in _PLANT_KEYS & set(section):
+        if not isinstance(section[key], str):
+            raise DrillError(f"plant.{key}", f"must be a path (a string), got {type(section[key]).__name__}")
     paths = {k: find_file(section[k], base) for k in _PLANT_KEYS if k in section}
+    if ("dbc" in paths) != ("bindings" in paths):
+        raise DrillError("plant.bindings" if "dbc" in paths else "plant.dbc", "dbc and bindings go together")
     try:
         return load_plant(paths["file"], paths.get("dbc"), paths.get("bindings"))
     except (PlantModelError, ProtocolError, ValueError, OSError) as exc:
-        raise DrillError("plant.file", str(exc)) from exc
+        field = "plant.bindings" if isinstance(exc, BindingMapError) else "plant.file"
+        raise DrillError(field, str(exc)) from exc
 
 
 @dataclass

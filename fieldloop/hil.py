@@ -97,18 +97,18 @@ class HilReport:
         return asdict(self)
 
 
-Setpoints = Callable[[np.ndarray], np.ndarray]  # plant times -> setpoint per time (one loop)
 Advance = Callable[[float], None]
 
 
 def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: CoefficientSet, bus: BusConfig,
-                  run: RunConfig = RunConfig(), setpoints: dict[str, Setpoints] | None = None,
+                  run: RunConfig = RunConfig(),
                   before_cycle: Callable[[Runtime, float], None] | None = None) -> tuple[HilReport, CycleLog]:
     """Run the plant ``make_plant(bus)`` against ``coeffs``; return the figures and the log.
 
-    ``setpoints``: per controller input name, its setpoint over plant time when it moves during
-    the run (default: the file's, constant). ``before_cycle(runtime, t)``: called before the
-    cycle at plant time ``t`` (virtual time only), e.g. to submit scheduled commands."""
+    ``before_cycle(runtime, t)``: called before the cycle at plant time ``t``, e.g. to submit
+    scheduled commands (in wall time from a thread of its own, a quarter period ahead; what
+    it submits takes effect at the cycle boundary). The figures use the setpoints the runtime
+    held (its log), so a command that moved one counts from the cycle it took effect."""
     n_cycles = int(round(run.minutes * 60.0 / coeffs.Ts)) + 1
     plant_bus = bus.open()
     try:
@@ -135,11 +135,9 @@ def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: 
                     advance = _before(advance, runtime, before_cycle)
                 stats = runtime.run(VirtualClock(advance), policy=policy)
             elif run.clock == "wall":
-                if before_cycle is not None:
-                    raise ValueError("scheduled commands run in virtual time only")
                 if recorder is not None:  # frames keep their reception time
                     notifier = can.Notifier(recorder.bus, [recorder.write])
-                stats = _run_wall(coeffs, plant, runtime, policy, n_cycles, run)
+                stats = _run_wall(coeffs, plant, runtime, policy, n_cycles, run, before_cycle)
             else:
                 raise ValueError(f"clock must be 'virtual' or 'wall', got {run.clock!r}")
     finally:
@@ -150,7 +148,7 @@ def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: 
             recorder.bus.shutdown()
         plant_bus.shutdown()
         runtime_bus.shutdown()
-    return _report(coeffs, stats, runtime, plant, run.clock, setpoints or {}), runtime.log
+    return _report(coeffs, stats, runtime, plant, run.clock), runtime.log
 
 
 def _before(advance: Advance, runtime: Runtime, hook: Callable[[Runtime, float], None]) -> Advance:
@@ -174,7 +172,7 @@ def _recording(plant: PlantBusNode, recorder: BusRecorder) -> Advance:
     return advance
 
 
-def _run_wall(coeffs, plant, runtime: Runtime, policy, n_cycles, run: RunConfig) -> RunStats:
+def _run_wall(coeffs, plant, runtime: Runtime, policy, n_cycles, run: RunConfig, before_cycle=None) -> RunStats:
     rate = run.rate_hz or 1.0 / coeffs.Ts
     scale = coeffs.Ts * rate
     # One epoch for both clocks, a little in the future so both threads are ready for it.
@@ -189,34 +187,48 @@ def _run_wall(coeffs, plant, runtime: Runtime, policy, n_cycles, run: RunConfig)
     thread = threading.Thread(
         target=plant.run_wall, args=(plant_clock, coeffs.Ts, offset, horizon, stop), name="plant", daemon=True,
     )
+    threads = [thread]
+    if before_cycle is not None:
+        threads.append(threading.Thread(target=_scheduler, args=(before_cycle, runtime, plant_clock, coeffs.Ts,
+                                                                 n_cycles, stop), name="scenario", daemon=True))
     plant.advance_to(0.0)
-    thread.start()
+    for t in threads:
+        t.start()
     try:
         return runtime.run(runtime_clock, n_cycles, policy=policy)
     finally:
         stop.set()
-        thread.join()
+        for t in threads:
+            t.join()
 
 
-def _report(coeffs, stats: RunStats, runtime: Runtime, plant: PlantBusNode, clock: str,
-            setpoints: dict[str, Setpoints]) -> HilReport:
-    """Figures from the plant's true outputs, sampled at the plant's exchanges; a controller
-    input that is not a plant output (e.g. a feedforward measurement) from what the runtime
-    saw."""
+def _scheduler(hook, runtime: Runtime, clock: WallClock, Ts: float, n_cycles: int, stop: threading.Event) -> None:
+    """Wall time: call ``hook(runtime, t)`` a quarter period before each cycle's deadline (the
+    commands it submits are drained at that cycle's boundary); waits on ``stop``."""
+    for k in range(n_cycles):
+        if stop.wait(max(clock.wall_remaining(k * Ts - 0.25 * Ts), 0.0)):
+            return
+        hook(runtime, k * Ts)
+
+
+def _report(coeffs, stats: RunStats, runtime: Runtime, plant: PlantBusNode, clock: str) -> HilReport:
+    """Figures from the plant's true outputs, sampled at the plant's exchanges, against the
+    setpoint the runtime held at each of them (its log: a setpoint command counts from the
+    cycle it took effect); a controller input that is not a plant output (e.g. a feedforward
+    measurement) from what the runtime saw."""
     t_true = np.array(plant.history_t)
     y_true = np.array(plant.history_y).reshape(len(t_true), -1)
     wires = {w.signal: w for w in plant.wiring.sensors}
     log = runtime.log
     loops = []
-    for i, binding in enumerate(coeffs.inputs):
+    for binding in coeffs.inputs:
+        column = runtime.io_map.input_index(binding.signal)
         wire = wires.get(binding.signal)
         if wire is not None:
             t, y = t_true, y_true[:, wire.output] * wire.scale
         else:
-            t, y = log.view("t"), log.view("y")[:, runtime.io_map.input_index(binding.signal)]
-        fixed = float(coeffs.setpoints[i])
-        sp = setpoints[binding.name](t) if binding.name in setpoints else fixed
-        loops.append(loop_figures(binding.name, sp, t, y))
+            t, y = log.view("t"), log.view("y")[:, column]
+        loops.append(loop_figures(binding.name, held(log.view("t"), log.view("setpoint")[:, column], t), t, y))
     rt, pl = runtime.io.counters(), plant.counters()
     return HilReport(
         cycles=stats.cycles,
@@ -235,6 +247,15 @@ def _report(coeffs, stats: RunStats, runtime: Runtime, plant: PlantBusNode, cloc
         lateness_max_s=stats.lateness_max_s,
         clock=clock,
     )
+
+
+def held(t_log: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``values`` logged at cycle times ``t_log``, as held at times ``t`` (the last cycle at or
+    before each; the first one before the run's first cycle)."""
+    if t_log.size == 0:
+        return np.full(np.shape(t), np.nan)
+    idx = np.clip(np.searchsorted(t_log, t, side="right") - 1, 0, t_log.size - 1)
+    return values[idx]
 
 
 def loop_figures(name: str, setpoint, t: np.ndarray, y: np.ndarray) -> LoopFigures:

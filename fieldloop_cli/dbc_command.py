@@ -23,7 +23,10 @@ def dbc(plant_file: Path, output: Path) -> None:
         text = plant_dbc_text(desc)
     except PlantFileError as exc:
         raise click.ClickException(str(exc)) from exc
-    output.write_text(text, encoding="ascii", newline="")  # cantools writes CRLF: keep it as is
+    try:
+        output.write_text(text, encoding="ascii", newline="")  # cantools writes CRLF: keep it as is
+    except OSError as exc:
+        raise click.ClickException(f"cannot write {output}: {exc.strerror or exc}") from exc
     contract = plant_contract(desc)
     for signal, where in zip(desc.outputs, contract.sensors):
         click.echo(f"output {signal.name:<30} -> {where}")

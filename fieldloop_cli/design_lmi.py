@@ -117,7 +117,6 @@ def design_lmi(plant, plant_file, dbc, bindings, method, region, observer_region
     if desc is not None and Ts is not None and Ts != desc.Ts:
         raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {desc.Ts:g} s")
     integral = bool(integral and desc is not None and output is not None and method in ("dof", "observer"))
-    design_plant = with_integrators(lin) if integral else lin
     options = {}
     if method == "overlapping":
         options["max_iterations"] = 50 if max_iterations is None else max_iterations
@@ -133,7 +132,7 @@ def design_lmi(plant, plant_file, dbc, bindings, method, region, observer_region
               "region": region.as_dict() if region else None,
               "observer_region": observer_region.as_dict() if observer_region else None}
     try:
-        result = synthesize(design_plant, method, region, observer_region, **options)
+        result = synthesize(with_integrators(lin) if integral else lin, method, region, observer_region, **options)
     except SynthesisCheckError as exc:
         write_report(report_path, {**report, "status": "check_failed", "message": str(exc)})
         raise click.ClickException(str(exc)) from exc

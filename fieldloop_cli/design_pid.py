@@ -79,8 +79,9 @@ def design_pid(plant, plant_file, dbc, bindings, pairs, loops, Ts, output) -> No
     for name, loop in d["loops"].items():
         ti = loop["Ti"] if isinstance(loop["Ti"], str) else f"{loop['Ti']:.5g}"
         fopdt = loop["fopdt"]
-        click.echo(f"  {name}: Kp {loop['Kp']:.5g}, Ti {ti} s ({loop['tuned_by']}; FOPDT k {fopdt['k']:.4g}, "
-                   f"tau {fopdt['tau_s']:.4g} s, theta {fopdt['theta_s']:.4g} s)")
+        model = "" if fopdt is None else (f"; FOPDT k {fopdt['k']:.4g}, tau {fopdt['tau_s']:.4g} s, "
+                                          f"theta {fopdt['theta_s']:.4g} s")
+        click.echo(f"  {name}: Kp {loop['Kp']:.5g}, Ti {ti} s ({loop['tuned_by']}{model})")
 
 
 def _boiler(tunings: dict[str, PidTuning], Ts: float, output: Path) -> None:

@@ -19,10 +19,12 @@ def drill_scenario(scenario_file, out_dir, no_plot) -> None:
     from fieldloop.drills import DrillError, load_drill, plot, report, run_drill
     from protocol.database import load_database
 
+    from simplant.callable_plant import PlantDynamicsError
+
     try:
         drill = load_drill(scenario_file)
         run = run_drill(drill, load_database())
-    except DrillError as exc:
+    except (DrillError, PlantDynamicsError) as exc:
         raise click.ClickException(str(exc)) from exc
     rep = report(run)
     out_dir.mkdir(parents=True, exist_ok=True)

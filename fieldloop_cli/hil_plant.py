@@ -16,6 +16,7 @@ from protocol.coefficients import CoefficientError
 from protocol.database import resolve_signal
 from protocol.errors import ProtocolError
 from runtime.slot import CoefficientSlot
+from simplant.callable_plant import PlantDynamicsError
 from simplant.plant_scenario import InputStep
 
 
@@ -50,7 +51,7 @@ def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, 
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
         result = run_hil(plant, coeffs, schedule, loads, minutes, bus, run)
-    except (BusOpenError, ProtocolError, ValueError) as exc:
+    except (BusOpenError, ProtocolError, ValueError, PlantDynamicsError) as exc:
         raise click.ClickException(str(exc)) from exc
     result.log.write_csv(out_dir / "cycles.csv")
     if not no_plot:
@@ -62,5 +63,8 @@ def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, 
         return
     print_table(result.report, [resolve_signal(plant.db, b.signal).unit or "1" for b in coeffs.inputs], out_dir, no_plot)
     for f in result.steps:
+        if f.refused:
+            click.echo(f"step {f.output} {f.delta:+.4g} at minute {f.minute:g}: {f.refused}")
+            continue
         click.echo(f"step {f.output} {f.delta:+.4g} at minute {f.minute:g}: error before the next event "
                    f"{f.settle_error:.3g} ({'settled' if f.settled else 'NOT settled'} within 2 % of the step)")

@@ -35,6 +35,9 @@ def plant(model: Path, output: Path, name: str | None, Ts: float | None) -> None
             raise click.ClickException(str(exc)) from exc
     for warning in caught:
         click.echo(f"warning: {warning.message}", err=True)
-    dump_plant_description(desc, output)
+    try:
+        dump_plant_description(desc, output)
+    except OSError as exc:
+        raise click.ClickException(f"cannot write {output}: {exc.strerror or exc}") from exc
     click.echo(f"wrote {output}: {desc.time}, {len(desc.state_names)} states, "
                f"{len(desc.inputs)} inputs, {len(desc.outputs)} outputs, Ts {desc.Ts:g} s")

@@ -120,6 +120,9 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
         from fieldloop_cli.hil_plant import hil_plant, parse_timed
 
         if processes:
+            if dbc or bindings or steps:
+                raise click.UsageError("--processes --plant-file runs the generated contract with --disturbance "
+                                       "load steps; --dbc, --bindings and --step are for the in-process run")
             _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json)
             return
         if bench_file or scenario != "load-step" or freeze_output:

@@ -56,8 +56,9 @@ def _bus_database(plant_file, dbc, bindings):
 @click.argument("model", type=click.Choice(["boiler_header"]), required=False)
 @_with_bus_options
 @plant_file_options
-@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=6.0, show_default=True,
-              help="The runtime's period, s (one plant exchange per period).")
+@click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="The runtime's period, s (one plant exchange per period) [default: 6 for the boiler, the plant "
+                   "file's Ts].")
 @click.option("--load-step", "load_steps", multiple=True, metavar="MIN:KPPH",
               help="Header load step of KPPH at plant minute MIN (repeatable).")
 @click.option("--disturbance", "disturbances", multiple=True, metavar="INPUT:DELTA@MIN",
@@ -84,6 +85,9 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
     if plant_file is None and disturbances:
         raise click.UsageError("--disturbance needs --plant-file (the boiler takes --load-step)")
     db, described = _bus_database(plant_file, dbc, bindings)
+    if described is not None and Ts is not None and Ts != described.desc.Ts:
+        raise click.UsageError(f"--ts: the plant file's controllers run at its Ts = {described.desc.Ts:g} s")
+    Ts = (6.0 if described is None else described.desc.Ts) if Ts is None else Ts
     if safe is None:
         safe = () if described is not None else ("FiringRate=0.3",)
     inputs = [] if described is None else [(n, 60.0 * m, d) for n, d, m in

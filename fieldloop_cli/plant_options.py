@@ -10,7 +10,7 @@ import click
 PLANT_FILE_OPTIONS = (
     click.option("--plant-file", type=click.Path(dir_okay=False, path_type=Path), default=None,
                  help="Your own plant (fieldloop.plant/2) and its generated wire contract; a relative path is "
-                      "also looked up among the shipped examples."),
+                      "also looked up in the shipped folders (examples/plants/wood_berry.json)."),
     click.option("--dbc", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
                  help="Your own DBC instead (with --plant-file, also --bindings)."),
     click.option("--bindings", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,

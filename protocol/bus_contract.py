@@ -92,7 +92,7 @@ def contract_from_binding_map(db: Database, desc: PlantDescription, mapping: Any
 
     def bind(qualified: str, path: str, signal: PlantSignal, from_runtime: bool) -> str:
         ref = _resolve(db, qualified, path, from_runtime)
-        _check_covers(ref, signal, path)
+        _check_covers(ref, signal, path, strict=not from_runtime)
         if ref.qualified_name in used:
             raise BindingMapError(path, f"{ref.qualified_name} is already bound at {used[ref.qualified_name]}")
         used[ref.qualified_name] = path
@@ -150,13 +150,21 @@ def _resolve(db: Database, qualified: str, path: str, from_runtime: bool) -> Sig
     return ref
 
 
-def _check_covers(ref: SignalRef, signal: PlantSignal, path: str) -> None:
+def _check_covers(ref: SignalRef, signal: PlantSignal, path: str, strict: bool) -> None:
+    """The DBC signal carries the declared range; a measurement (``strict``) with room beyond
+    it: the runtime reads a DBC range end as a failed or saturated transmitter (NAMUR NE 43),
+    so a reading at a declared limit must lie strictly inside the DBC's range."""
     if ref.unit and ref.unit != signal.unit:
         raise BindingMapError(path, f"{ref.qualified_name} is in {ref.unit!r}, the plant signal in {signal.unit!r}")
     if ref.minimum > signal.minimum or ref.maximum < signal.maximum:
         raise BindingMapError(
             path, f"{ref.qualified_name} carries {ref.minimum!r}..{ref.maximum!r}, less than the declared "
             f"range {signal.minimum!r}..{signal.maximum!r} {signal.unit}".rstrip())
+    if strict and not (ref.minimum < signal.minimum and ref.maximum > signal.maximum):
+        raise BindingMapError(
+            path, f"{ref.qualified_name} carries {ref.minimum!r}..{ref.maximum!r}: no room beyond the declared range "
+            f"{signal.minimum!r}..{signal.maximum!r}, so a reading at a limit would look like a failed transmitter "
+            "to the runtime; widen the DBC signal (fieldloop dbc generates 7 % headroom)")
 
 
 def _heartbeat(db: Database, name: str | None) -> str | None:

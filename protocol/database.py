@@ -67,7 +67,13 @@ def load_database(path: str | os.PathLike[str] | None = None) -> Database:
     """The packaged boiler/header database (cached), or the DBC at ``path`` (not cached)."""
     if path is None:
         return _default_database()
-    db = cantools.database.load_file(path, database_format="dbc", strict=True)
+    try:
+        db = cantools.database.load_file(path, database_format="dbc", strict=True)
+    except OSError as exc:
+        raise DatabaseError(f"cannot read {os.fspath(path)}: {exc.strerror or exc}") from None
+    except Exception as exc:  # cantools' parse and consistency errors, whose text can quote the whole file
+        first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise DatabaseError(f"{os.fspath(path)} is not a DBC cantools accepts: {first}") from None
     return _can_database(db, os.fspath(path))
 
 

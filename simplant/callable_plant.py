@@ -33,7 +33,16 @@ class PlantCallableError(PlantFileError):
 
 
 class PlantDynamicsError(RuntimeError):
-    """The plant's callables returned something unusable: a wrong shape or a non-finite value."""
+    """The plant's callables failed: they raised, or returned a wrong shape or a non-finite value."""
+
+
+def _called(fn: Callable, spec: str, *args):
+    """``fn(*args)``; whatever the user's code raises (a wrong signature included) becomes a
+    PlantDynamicsError naming the callable, never a traceback from deep inside a run."""
+    try:
+        return fn(*args)
+    except Exception as exc:
+        raise PlantDynamicsError(f"{spec} raised {type(exc).__name__}: {exc}") from exc
 
 
 def resolve_callable(spec: str, field: str) -> Callable:
@@ -47,7 +56,8 @@ def resolve_callable(spec: str, field: str) -> Callable:
         module = importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name is not None and (module_name == exc.name or module_name.startswith(exc.name + ".")):
-            raise PlantCallableError(field, f"no module {module_name!r} (from {spec!r})") from exc
+            raise PlantCallableError(field, f"no module {module_name!r} (from {spec!r}) on the Python path "
+                                            f"(sys.path: the working directory, PYTHONPATH, installed packages)") from exc
         raise PlantCallableError(field, f"importing {module_name!r} failed: {exc}") from exc
     except Exception as exc:  # the module's own code failed: say which field led there
         raise PlantCallableError(field, f"importing {module_name!r} failed: {exc!r}") from exc
@@ -89,11 +99,13 @@ class PlantCallables:
 
     def derivative(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """dx/dt at plant time ``t``, checked: shape (n,) and finite."""
-        return _checked(self.dynamics(t, x, u), self.n_states, self.dynamics_spec, "derivative", t, x, u)
+        value = _called(self.dynamics, self.dynamics_spec, t, x, u)
+        return _checked(value, self.n_states, self.dynamics_spec, "derivative", t, x, u)
 
     def outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """y = g(x, u), checked: shape (p,) and finite."""
-        return _checked(self.output(x, u), self.n_outputs, self.output_spec, "output", None, x, u)
+        return _checked(_called(self.output, self.output_spec, x, u), self.n_outputs, self.output_spec, "output",
+                        None, x, u)
 
     def rk4_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
         """One classic RK4 step of ``h`` seconds from (t, x), ``u`` held."""

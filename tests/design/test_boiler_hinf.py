@@ -37,6 +37,7 @@ OVERLAPPING_FILE = REPO / "examples" / "boiler_hinf_overlapping.json"
 FILES = [DECENTRALIZED_FILE, OVERLAPPING_FILE]
 BASELINE_FRACTION = 0.6  # each shipped bound is below this share of the PI baseline's norm
 SHORT_RUN = 40  # iterations of the slow tier's reruns (the shipped files ran to convergence)
+HINF_REL = 1e-4  # the Hamiltonian H-infinity test bisects to 1e-6 relative: ten times that, and more
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +120,7 @@ def test_the_shipped_gain_is_certified_again_from_scratch(path, channel):
 @pytest.mark.parametrize("path", FILES)
 def test_the_shipped_bound_is_well_below_the_pi_baselines(path, channel):
     baseline = baseline_hinf(channel)
-    assert meta(path)["baseline_hinf"] == pytest.approx(baseline, rel=1e-6)
+    assert meta(path)["baseline_hinf"] == pytest.approx(baseline, rel=HINF_REL)
     assert meta(path)["certified_bound"] < BASELINE_FRACTION * baseline
 
 
@@ -155,7 +156,7 @@ def test_the_overlapping_file_stores_the_start_it_won_from(channel):
     m = meta(OVERLAPPING_FILE)
     start = stored_start(json.loads(OVERLAPPING_FILE.read_text()))  # decentralized, finite, 3 x 6
     winner = min(m["overlap_starts"], key=lambda r: r["certified_bound"])
-    assert certify(channel, start, DECENTRALIZED).hinf == pytest.approx(winner["start_hinf"], rel=1e-6)
+    assert certify(channel, start, DECENTRALIZED).hinf == pytest.approx(winner["start_hinf"], rel=HINF_REL)
 
 
 @pytest.mark.slow

@@ -81,6 +81,6 @@ def test_the_document_binds_each_loop_to_its_pair_and_keeps_the_given_tuning():
 def test_a_user_tuning_that_destabilizes_the_whole_loop_is_refused():
     desc = two_by_two()
     dyn = desc.dynamics
-    with pytest.raises(SimcError, match="stability margin"):
+    with pytest.raises(SimcError, match="given tunings"):
         plant_pid_document(desc, plant_contract(desc), dyn.A, dyn.B, dyn.C, dyn.D, "continuous", ((0, 0), (1, 1)),
                            {"Y1": PidTuning(Kp=-5.0, Ti=5.0)})

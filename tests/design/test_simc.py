@@ -6,7 +6,8 @@ import pytest
 import scipy.linalg
 
 from design.closed_loop import SCHUR_MARGIN
-from design.simc import DETUNING, SimcError, element_model, step_response, tune
+from design.pid import PidTuning
+from design.simc import DETUNING, Fopdt, SimcError, simc_rule, element_model, step_response, tune
 from protocol.plant_file import realize_delays
 
 TS = 1.0
@@ -64,13 +65,37 @@ def test_a_continuous_element_gets_half_a_period_of_delay():
     assert m.theta == pytest.approx(1.0, abs=0.3)
 
 
-def test_the_simc_rules_set_the_gain_and_the_integral_time():
-    A, B, C, D = realize_delays(*first_order(3.0, 20.0), [4], [0])
-    loop = tune(A, B, C, D, "discrete", TS, [(0, 0)]).loops[0]
-    m = loop.model
-    assert loop.tau_c == pytest.approx(m.theta)  # tight setting on a single loop
-    assert loop.tuning.Kp == pytest.approx(m.tau / (m.k * 2 * m.theta))
-    assert loop.tuning.Ti == pytest.approx(min(m.tau, 8 * m.theta))
+def test_the_simc_rules_on_skogestads_first_order_example():
+    # g = e^-s / (10 s + 1) with tau_c = theta = 1 (Skogestad 2003, the tight setting):
+    # Kc = 10 / (1 (1 + 1)) = 5, Ti = min(10, 4 (1 + 1)) = 8.
+    loop = simc_rule(0, 0, Fopdt(k=1.0, tau=10.0, theta=1.0), 1.0, 0.1)
+    assert loop.tau_c == 1.0 and loop.tuning.Kp == pytest.approx(5.0) and loop.tuning.Ti == pytest.approx(8.0)
+
+
+def test_a_lag_dominant_element_takes_its_time_constant_as_integral_time():
+    loop = simc_rule(0, 0, Fopdt(k=2.0, tau=100.0, theta=1.0), 1.0, 0.1)
+    assert loop.tuning.Ti == pytest.approx(8.0) and loop.tuning.Kp == pytest.approx(100.0 / (2.0 * 2.0))
+    loop = simc_rule(0, 0, Fopdt(k=2.0, tau=3.0, theta=1.0), 1.0, 0.1)
+    assert loop.tuning.Ti == pytest.approx(3.0)  # tau < 4 (tau_c + theta)
+
+
+def test_the_closed_loop_time_constant_is_never_below_the_period():
+    assert simc_rule(0, 0, Fopdt(k=1.0, tau=10.0, theta=0.2), 1.0, 1.0).tau_c == 1.0
+
+
+def test_a_long_dead_time_is_simulated_long_enough_to_be_seen():
+    # 60 samples of input delay on a fast lag: the response must still reach its final value
+    # within the simulated horizon, and the fit must see the dead time.
+    A, B, C, D = realize_delays(*first_order(1.0, 1.0), [60], [0])
+    m = element_model(A, B, C, D, "discrete", TS, 0, 0)
+    assert m.theta == pytest.approx(60.0 + 0.5 * TS, abs=1.5)
+
+
+def test_a_user_tuned_loop_needs_no_model():
+    A = np.zeros((1, 1))  # an integrator: SIMC's first-order rules would refuse it
+    d = tune(A, np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), "continuous", 1.0, [(0, 0)],
+             fixed={0: PidTuning(Kp=0.2, Ti=50.0)})
+    assert d.loops[0].model is None and d.loops[0].tuning.Kp == 0.2
 
 
 def test_a_negative_gain_element_gets_a_negative_controller_gain():

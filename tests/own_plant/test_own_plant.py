@@ -5,6 +5,7 @@ no integrity error, no fallback, and every loop settled within 2 % of its step b
 one (and at the end)."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -128,16 +129,75 @@ def test_the_generated_contract_is_what_the_dbc_command_writes(linear_file, tmp_
     assert "Level1" in out
 
 
+def user_dbc(linear_file, tmp_path):
+    """A user's DBC: the generated one with the level transmitters renamed LT101 and LT102,
+    and its binding map."""
+    invoke("dbc", "--plant-file", linear_file, "-o", tmp_path / "generated.dbc")
+    text = (tmp_path / "generated.dbc").read_text()
+    text = re.sub(r"\bLevel1\b", "LT101", re.sub(r"\bLevel2\b", "LT102", text))
+    (tmp_path / "mine.dbc").write_text(text)
+    bindings = json.loads(json.dumps(BINDING_MAP))
+    bindings["sensors"] = {"Level1": "PlantSensors1.LT101", "Level2": "PlantSensors1.LT102"}
+    (tmp_path / "map.json").write_text(json.dumps(bindings))
+    return tmp_path / "mine.dbc", tmp_path / "map.json"
+
+
 def test_a_user_dbc_with_its_binding_map_runs_the_same_job(linear_file, tmp_path):
-    # The user's own DBC (here: the generated one, renamed) with a binding map naming every
-    # plant signal: the same run as on the generated contract.
-    invoke("dbc", "--plant-file", linear_file, "-o", tmp_path / "mine.dbc")
-    (tmp_path / "map.json").write_text(json.dumps(BINDING_MAP))
-    invoke("design", "pid", "--plant-file", linear_file, "--dbc", tmp_path / "mine.dbc", "--bindings",
-           tmp_path / "map.json", "-o", tmp_path / "pi.json")
-    report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--dbc", tmp_path / "mine.dbc",
-                      "--bindings", tmp_path / "map.json")
+    # Signals named as the user's DBC names them: the setpoint steps reach the runtime too.
+    dbc, bindings = user_dbc(linear_file, tmp_path)
+    invoke("design", "pid", "--plant-file", linear_file, "--dbc", dbc, "--bindings", bindings, "-o", tmp_path / "pi.json")
+    report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--dbc", dbc, "--bindings", bindings)
     assert_every_step_settled(report)
+    assert [s["refused"] for s in report["steps"]] == [None, None]
+
+
+def test_a_step_the_runtime_refuses_is_reported_refused_never_settled(linear_file, tmp_path):
+    invoke("design", "pid", "--plant-file", linear_file, "-o", tmp_path / "pi.json")
+    report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--step", "Level1:80@1", "--minutes", "3")
+    (step,) = report["steps"]
+    assert not step["settled"] and "refused" in step["refused"]
+    level1 = next(l for l in report["loops"] if l["name"] == "Level1")
+    assert level1["setpoint"] == pytest.approx(mixing.X0[0])  # the figures use what the runtime held
+
+
+def test_a_step_after_the_end_of_the_run_is_not_settled(linear_file, tmp_path):
+    invoke("design", "pid", "--plant-file", linear_file, "-o", tmp_path / "pi.json")
+    report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--step", "Level1:3@20", "--minutes", "2")
+    assert not report["steps"][0]["settled"] and "after the end" in report["steps"][0]["refused"]
+
+
+def test_setpoint_steps_run_in_wall_time_too(linear_file, tmp_path):
+    invoke("design", "pid", "--plant-file", linear_file, "-o", tmp_path / "pi.json")
+    report = hil_json(linear_file, tmp_path / "pi.json", tmp_path / "out", "--clock", "wall", "--rate", "200",
+                      "--step", "Level1:3@0.5", "--minutes", "3")
+    assert report["steps"][0]["refused"] is None and report["integrity_errors"] == 0
+
+
+def test_a_user_dbc_without_room_beyond_a_transmitter_range_is_refused(linear_file, tmp_path):
+    # A reading at the declared limit would sit at the DBC's range end, which the runtime
+    # reads as a failed transmitter: the binding map is refused, naming the signal.
+    dbc, bindings = user_dbc(linear_file, tmp_path)
+    text = dbc.read_text()
+    text = re.sub(r'(SG_ LT101 : \d+\|\d+@1\+ \()([^,]+),([^)]+)\) \[[^]]+\]', r'\g<1>0.001,0) [0|50]', text)
+    dbc.write_text(text)
+    result = CliRunner().invoke(cli, ["design", "pid", "--plant-file", str(linear_file), "--dbc", str(dbc),
+                                      "--bindings", str(bindings), "-o", str(tmp_path / "pi.json")])
+    assert result.exit_code != 0 and "$.sensors.Level1" in result.output and "no room" in result.output
+
+
+def test_integral_action_on_a_discrete_plant_is_refused_with_the_reason(tmp_path):
+    result = CliRunner().invoke(cli, ["design", "lmi", "--plant-file", "examples/plants/wood_berry.json", "--method",
+                                      "dof", "-o", str(tmp_path / "c.json"), "--report", str(tmp_path / "r.json")])
+    assert result.exit_code != 0 and "continuous" in result.output and "Traceback" not in result.output
+
+
+def test_a_callable_that_raises_is_an_error_naming_it_not_a_traceback(tmp_path):
+    doc = callable_plant_document()
+    doc["dynamics"] = "math:sqrt"  # callable, but not f(t, x, u)
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    result = CliRunner().invoke(cli, ["design", "pid", "--plant-file", str(tmp_path / "bad.json"), "-o",
+                                      str(tmp_path / "pi.json")])
+    assert result.exit_code != 0 and "math:sqrt" in result.output and "TypeError" in result.output
 
 
 def test_given_steps_and_a_disturbance_are_applied(linear_file, tmp_path):
