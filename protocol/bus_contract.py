@@ -90,9 +90,9 @@ def contract_from_binding_map(db: Database, desc: PlantDescription, mapping: Any
     feedback_names = set(links.values())
     used: dict[str, str] = {}
 
-    def bind(qualified: str, path: str, signal: PlantSignal, from_runtime: bool) -> str:
+    def bind(qualified: str, path: str, signal: PlantSignal, from_runtime: bool, measured: bool = False) -> str:
         ref = _resolve(db, qualified, path, from_runtime)
-        _check_covers(ref, signal, path, strict=not from_runtime)
+        _check_covers(ref, signal, path, strict=measured)
         if ref.qualified_name in used:
             raise BindingMapError(path, f"{ref.qualified_name} is already bound at {used[ref.qualified_name]}")
         used[ref.qualified_name] = path
@@ -101,7 +101,7 @@ def contract_from_binding_map(db: Database, desc: PlantDescription, mapping: Any
     sensors = []
     for signal in desc.outputs:
         path = f"$.sensors.{signal.name}"
-        name = bind(mapping["sensors"][signal.name], path, signal, from_runtime=False)
+        name = bind(mapping["sensors"][signal.name], path, signal, from_runtime=False, measured=True)
         if name in feedback_names:
             raise BindingMapError(path, f"{name} is actuator feedback (a FeedbackOf attribute), not a measurement")
         sensors.append(name)

@@ -28,7 +28,9 @@ from protocol.plant_dbc import (
     plant_dbc_text,
     signal_conversion,
 )
-from protocol.plant_file import PlantFileError, PlantSignal, load_plant_description, parse_plant_description
+from protocol.plant_file import (
+    PlantFileError, PlantSignal, load_plant_description, parse_plant_description, plant_description_document,
+)
 from runtime.io_map import runtime_io
 
 REPO = Path(__file__).resolve().parents[2]
@@ -270,15 +272,24 @@ def test_dbc_command_names_the_field_of_a_bad_plant_file(tmp_path):
 
 
 def _boiler_plant():
-    """Two of the boiler's loops, described with the transmitter and actuator ranges."""
+    """Two of the boiler's loops, described with the transmitter and actuator ranges (each
+    transmitter's strictly inside its DBC signal's: the DBC's ends are failure readings)."""
     return parse_plant_description({
         "format": "fieldloop.plant/2", "name": "boiler", "Ts": 6.0,
         "inputs": [{"name": "Feedwater", "unit": "kg/s", "min": 0, "max": 120, "u0": 55.27},
                    {"name": "Firing", "unit": "1", "min": 0, "max": 1, "u0": 0.4}],
-        "outputs": [{"name": "Level", "unit": "m", "min": 0, "max": 2, "y0": 1},
-                    {"name": "Pressure", "unit": "MPa", "min": 4, "max": 10, "y0": 6.306}],
+        "outputs": [{"name": "Level", "unit": "m", "min": 0.05, "max": 2, "y0": 1},
+                    {"name": "Pressure", "unit": "MPa", "min": 4.5, "max": 10, "y0": 6.306}],
         "time": "continuous", "A": [[-1.0]], "B": [[1.0, 1.0]], "C": [[1.0], [1.0]],
     })
+
+
+def test_a_transmitter_range_reaching_the_dbc_signals_end_is_refused():
+    mapping = _boiler_map()
+    doc = plant_description_document(_boiler_plant())
+    doc["outputs"][0]["min"] = 0.0  # BoilerSensors.DrumLevel starts at 0: no room below
+    with pytest.raises(BindingMapError, match=r"\$\.sensors\.Level: .*no room"):
+        contract_from_binding_map(load_database(), parse_plant_description(doc), mapping)
 
 
 def _boiler_map():
