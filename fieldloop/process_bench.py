@@ -60,6 +60,8 @@ class BenchSpec:
     startup_s: float = 0.3  # wall time from "everyone ready" to loop time 0
     plant_file: Path | None = None  # your own plant (its generated contract) instead of the boiler
     disturbances: tuple[str, ...] = ()  # with plant_file: INPUT:DELTA@MIN load steps on its inputs
+    dbc: Path | None = None  # with plant_file: your own DBC ...
+    bindings: Path | None = None  # ... and its binding map, for both nodes
 
 
 @dataclass
@@ -114,7 +116,7 @@ class ProcessBench:
 
     def start_plant(self, start_minute: float = 0.0) -> None:
         s = self.spec
-        model = ["--plant-file", str(s.plant_file)] if s.plant_file else ["boiler_header"]
+        model = ["--plant-file", str(s.plant_file), *self._contract_args()] if s.plant_file else ["boiler_header"]
         args = ["plant", *model, *self._bus_args(), "--ts", str(s.Ts), "--watchdog", str(s.watchdog_s),
                 "--report", str(self.out_dir / "plant.json"), "--start-minute", str(start_minute),
                 "--zenoh-connect", f"tcp/{LOOPBACK}:{self.zenoh_port}", "--bench", s.bench]
@@ -136,8 +138,13 @@ class ProcessBench:
         if s.supervisor:
             args += ["--supervisor", str(s.supervisor)]
         if s.plant_file:
-            args += ["--plant-file", str(s.plant_file)]
+            args += ["--plant-file", str(s.plant_file), *self._contract_args()]
         self._spawn("runtime", self._fieldloop(args))
+
+    def _contract_args(self) -> list[str]:
+        """A user DBC and its binding map, when the bench has them (both nodes take them)."""
+        s = self.spec
+        return ["--dbc", str(s.dbc), "--bindings", str(s.bindings)] if s.dbc and s.bindings else []
 
     def _bus_args(self) -> list[str]:
         s = self.spec

@@ -120,10 +120,13 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
         from fieldloop_cli.hil_plant import hil_plant, parse_timed
 
         if processes:
-            if dbc or bindings or steps:
-                raise click.UsageError("--processes --plant-file runs the generated contract with --disturbance "
-                                       "load steps; --dbc, --bindings and --step are for the in-process run")
-            _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json)
+            if steps:
+                raise click.UsageError("--processes --plant-file takes --disturbance load steps; --step (a setpoint "
+                                       "command) is for the in-process run (or send one: fieldloop command)")
+            if (dbc is None) != (bindings is None):
+                raise click.UsageError("--dbc and --bindings go together")
+            _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json,
+                             dbc, bindings)
             return
         if bench_file or scenario != "load-step" or freeze_output:
             raise click.UsageError("--plant-file takes no --bench-file, --scenario or --freeze-output")
@@ -207,7 +210,8 @@ def _freeze(spec: str | None) -> dict:
         raise click.BadParameter(f"{spec!r}: expected SIGNAL@MIN", param_hint="--freeze-output") from None
 
 
-def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json) -> None:
+def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json,
+                     dbc=None, bindings=None) -> None:
     """``--processes --plant-file``: CAN server, your plant and the runtime as processes; the
     scenario is the --disturbance load steps (setpoints stay at the operating point)."""
     from fieldloop.shipped import find_file
@@ -221,7 +225,8 @@ def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturban
         raise click.ClickException(f"{coeffs_path}: {exc}") from exc
     spec = BenchSpec(coeffs=coeffs_path, minutes=minutes or 10.0, rate_hz=rate_hz or 20.0, Ts=Ts, bench=bench,
                      load_steps=(), safe=(), plant_file=find_file(plant_file).resolve(),
-                     disturbances=tuple(disturbances))
+                     disturbances=tuple(disturbances), dbc=dbc and dbc.resolve(),
+                     bindings=bindings and bindings.resolve())
     _run_bench(spec, out_dir, as_json)
 
 

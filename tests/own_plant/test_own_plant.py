@@ -287,3 +287,16 @@ def test_every_design_command_binds_to_a_user_dbc_through_its_map(linear_file, t
            tmp_path / "map.json", "-o", tmp_path / "c.json", "--report", tmp_path / "r.json")
     signals = {b["signal"] for b in json.loads((tmp_path / "c.json").read_text())["bindings"]["inputs"]}
     assert signals == {"PlantSensors1.Level1", "PlantSensors1.Level2"}
+
+
+@pytest.mark.slow
+def test_the_process_bench_runs_on_a_user_dbc_too(linear_file, tmp_path):
+    dbc, bindings = user_dbc(linear_file, tmp_path)
+    invoke("design", "pid", "--plant-file", linear_file, "--dbc", dbc, "--bindings", bindings, "-o", tmp_path / "pi.json")
+    text = invoke("hil", "--processes", "--plant-file", linear_file, "--dbc", dbc, "--bindings", bindings,
+                  "--coeffs", tmp_path / "pi.json", "--minutes", "3", "--disturbance", "Pump2:0.5@1", "--json",
+                  "--out", tmp_path / "bench")
+    report = json.loads(text.strip().splitlines()[-1])
+    assert report["runtime_exit"] == 0 and report["counters"]["integrity_errors"] == 0
+    assert {l["signal"] for l in report["loops"]} == {"LT101", "LT102"}
+
