@@ -107,8 +107,9 @@ def run_hil(plant: Plant, coeffs: CoefficientSet, steps: Sequence[SetpointStep] 
             disturbances: Sequence[InputStep] = (), minutes: float | None = None,
             bus: BusConfig = BusConfig(), run: RunConfig = RunConfig()) -> PlantHilResult:
     """The main job for ``plant``: ``steps`` (default :func:`default_steps`) and input
-    ``disturbances``, for ``minutes`` of plant time (default: until the last event has
-    settled, :func:`default_minutes`), on ``bus`` (default: python-can ``virtual``)."""
+    ``disturbances``, for ``minutes`` of plant time (default: one step window,
+    :func:`window_minutes`, after the last event), on ``bus`` (default: python-can
+    ``virtual``)."""
     steps = default_steps(plant, coeffs) if steps is None else tuple(steps)
     if minutes is None:
         last = max([s.minute for s in steps] + [d.time_s / 60.0 for d in disturbances] + [0.0])
