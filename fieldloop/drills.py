@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from protocol.coefficients import CoefficientError, load_coefficients
-from protocol.errors import ConfigurationError, ProtocolError
+from protocol.errors import ProtocolError
 from runtime.clock import VirtualClock
 from runtime.commands import CommandError, from_json
 from runtime.config import SupervisorConfig, parse_supervisor_config
@@ -60,14 +60,11 @@ from simplant.node import LoadStep, PlantNode, Scenario
 from simplant.plant_node import PlantBusNode
 from simplant.plant_scenario import InputStep, PlantScenario
 from fieldloop.hil import BusConfig, loop_figures
+from fieldloop.drill_check import DrillError, check_drill, number
 from fieldloop.plant import Plant, load_plant
 from protocol.bus_contract import BindingMapError
 from fieldloop.shipped import find_file
 from design.plant_model import PlantModelError
-
-
-class DrillError(ConfigurationError):
-    """A drill file that cannot be run; ``field`` names the culprit, ``reason`` says why."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +146,9 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
         supervisor = parse_supervisor_config(doc.get("supervisor", {}))
     except ProtocolError as exc:
         raise DrillError("supervisor", str(exc)) from exc
-    minutes = float(doc.get("minutes", 30.0))
+    minutes = number(doc.get("minutes", 30.0), "minutes")
+    if not minutes > 0:
+        raise DrillError("minutes", f"must be > 0, got {minutes!r}")
     loads, windows, actions, inputs_steps = [], [], [], []
     for i, ev in enumerate(doc.get("events", [])):
         where = f"events[{i}]"
@@ -158,23 +157,24 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
             raise DrillError(f"{where}.{sorted(extra)[0]}", "unknown key")
         if "at_min" not in ev:
             raise DrillError(f"{where}.at_min", "missing")
-        at = 60.0 * float(ev["at_min"])
+        at = 60.0 * number(ev["at_min"], f"{where}.at_min")
         if "load_step_kpph" in ev:
             if plant is not None:
                 raise DrillError(f"{where}.load_step_kpph", "the boiler's header load; your plant takes disturbance")
-            loads.append(LoadStep(at, float(ev["load_step_kpph"])))
+            loads.append(LoadStep(at, number(ev["load_step_kpph"], f"{where}.load_step_kpph")))
         elif "disturbance" in ev:
             inputs = [] if plant is None else [s.name for s in plant.desc.inputs]
             if ev["disturbance"] not in inputs:
                 raise DrillError(f"{where}.disturbance", f"{ev['disturbance']!r} is not an input of the plant; "
                                  f"inputs: {', '.join(inputs) or 'none (the boiler takes load_step_kpph)'}")
-            inputs_steps.append(InputStep(at, str(ev["disturbance"]), float(ev.get("delta", 0.0))))
+            inputs_steps.append(InputStep(at, str(ev["disturbance"]), number(ev.get("delta", 0.0), f"{where}.delta")))
         elif "fault" in ev:
             until = ev.get("until_min")
             try:
                 windows.append(FaultWindow(
-                    kind=ev["fault"], start_s=at, end_s=None if until is None else 60.0 * float(until),
-                    target=ev.get("target"), rate=float(ev.get("rate", 0.0)), position=ev.get("position"),
+                    kind=ev["fault"], start_s=at, end_s=None if until is None else 60.0 * number(until, f"{where}.until_min"),
+                    target=ev.get("target"), rate=number(ev.get("rate", 0.0), f"{where}.rate"),
+                    position=None if ev.get("position") is None else number(ev["position"], f"{where}.position"),
                 ))
             except ValueError as exc:
                 raise DrillError(f"{where}.fault", str(exc)) from exc
@@ -188,11 +188,16 @@ def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> 
             actions.append(TimedAction(at, "deploy", (find_file(ev["deploy"], base), ev.get("name"), bool(ev.get("activate", True)))))
         else:
             raise DrillError(where, "needs one of load_step_kpph, disturbance, fault, command, deploy")
+    expect = doc.get("expect", {})
+    if not isinstance(expect, dict):
+        raise DrillError("expect", f"must be a table, got {type(expect).__name__}")
+    commands = [(f"events (command at minute {a.at_s / 60:g})", a.payload) for a in actions if a.kind == "command"]
+    check_drill(windows, expect, commands, plant)  # every name it uses exists: before anything runs
     return Drill(
         name=str(doc.get("name", source)), minutes=minutes, controllers=paths, active=active,
         supervisor=supervisor, load_steps=tuple(loads),
-        faults=FaultSchedule(tuple(windows), seed=int(doc.get("seed", 0))),
-        actions=tuple(sorted(actions, key=lambda a: a.at_s)), expect=dict(doc.get("expect", {})),
+        faults=FaultSchedule(tuple(windows), seed=int(number(doc.get("seed", 0), "seed"))),
+        actions=tuple(sorted(actions, key=lambda a: a.at_s)), expect=dict(expect),
         source=source, plant=plant, input_steps=tuple(inputs_steps),
     )
 

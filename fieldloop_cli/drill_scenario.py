@@ -14,15 +14,20 @@ import click
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("drill-out"),
               show_default=True, help="Directory for <name>.json, <name>.csv and <name>.png.")
 @click.option("--no-plot", is_flag=True)
-def drill_scenario(scenario_file, out_dir, no_plot) -> None:
-    """Run a drill (drills/*.toml) in virtual time; exit 1 if any expectation fails."""
+@click.option("--check", is_flag=True, help="Validate the drill (every key, type and name) and exit; nothing runs.")
+def drill_scenario(scenario_file, out_dir, no_plot, check) -> None:
+    """Run a drill (drills/*.toml) in virtual time; exit 1 if any expectation fails. Every key,
+    type and name in the file is checked before anything runs (--check: only that)."""
     from fieldloop.drills import DrillError, load_drill, plot, report, run_drill
     from protocol.database import load_database
-
     from simplant.callable_plant import PlantDynamicsError
 
     try:
         drill = load_drill(scenario_file)
+        if check:
+            click.echo(f"{scenario_file}: valid ({drill.name}: {drill.minutes:g} min, {len(drill.faults.windows)} "
+                       f"faults, {len(drill.actions)} commands and deployments)")
+            return
         run = run_drill(drill, load_database())
     except (DrillError, PlantDynamicsError) as exc:
         raise click.ClickException(str(exc)) from exc
@@ -57,12 +62,12 @@ class DrillGroup(click.Group):
     file, never a subcommand name."""
 
     def resolve_command(self, ctx: click.Context, args: list[str]):
-        if args and args[0].endswith(".toml"):
+        if args and (args[0].endswith(".toml") or (args[0].startswith("-") and any(a.endswith(".toml") for a in args))):
             return "scenario", drill_scenario, args
         return super().resolve_command(ctx, args)
 
 
-@click.group(cls=DrillGroup)
+@click.group(cls=DrillGroup, context_settings={"ignore_unknown_options": True})
 def drill() -> None:
     """Drills: failure drills from a scenario file (fieldloop drill drills/NAME.toml), and the
     timing drill of this machine (fieldloop drill timing)."""
