@@ -1,4 +1,4 @@
-"""Codec throughput against the 1 Mbit/s classic-CAN bus limit (issue 8).
+"""Codec throughput against the 1 Mbit/s classic-CAN bus limit (the codec's speed target).
 
 Run ``python -m bench.codec [--quick] [--frames N] [--repeat R]``.
 
@@ -310,7 +310,7 @@ def main(argv=None, out=None) -> tuple[list[dict], list[dict]]:
     for name in MESSAGES:
         r = next(r for r in rows if r["message"] == name and r["path"] == "encode + protect + check + decode")
         verdict = "meets" if r["x_worst"] >= TARGET_RATIO else "misses"
-        print(f"target (issue 8): {name}: the codec sustains {r['x_worst']:.1f}x the worst-case bus limit; "
+        print(f"target: {name}: the codec sustains {r['x_worst']:.1f}x the worst-case bus limit; "
               f"{verdict} the {TARGET_RATIO:g}x target", file=out)
     print(NOISE_NOTE, file=out)
     return limits, rows

@@ -1,4 +1,4 @@
-"""Controller step cost against the obvious numpy and scipy versions (issue 8).
+"""Controller step cost against the obvious numpy and scipy versions.
 
 Run ``python -m bench.controller_step [--quick] [--steps N] [--repeat R]``.
 
@@ -737,7 +737,7 @@ def main(argv=None, out=None) -> tuple[list[dict], list[dict], list[dict]]:
     for name in dict.fromkeys(r["controller"] for r in rows):
         step = next(r for r in rows if r["controller"] == name and r["implementation"] == "LtiKernel.step + commit")
         verdict = "meets" if step["ratio_numpy"] >= TARGET_RATIO else "misses"
-        print(f"target (issue 8): {name}: LtiKernel.step + commit runs at {step['ratio_numpy']:.2f}x the speed of "
+        print(f"target: {name}: LtiKernel.step + commit runs at {step['ratio_numpy']:.2f}x the speed of "
               f"the obvious numpy version; {verdict} the {TARGET_RATIO:g}x target", file=out)
     print(file=out)
     print("The whole update: Supervisor.update against its job (command queue, input and actuator fault "

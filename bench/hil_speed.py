@@ -1,4 +1,4 @@
-"""Virtual-time speed of the boiler HIL in one process, and what it spends its time on (issue 8).
+"""Virtual-time speed of the boiler HIL in one process, and what it spends its time on.
 
 Run ``python -m bench.hil_speed [--quick] [--repeat R]``.
 
@@ -321,7 +321,7 @@ def main(argv=None, out=None) -> dict:
     print(f"plant figures of the 60-min run (exact, identical every run): {loops}", file=out)
     for r in speed:
         verdict = "meets" if r["x_median"] >= TARGET else "misses"
-        print(f"target (issue 8): {r['run']}: {r['x_median']:,.0f}x real time (median); {verdict} the "
+        print(f"target: {r['run']}: {r['x_median']:,.0f}x real time (median); {verdict} the "
               f"{TARGET:,.0f}x target", file=out)
     print("Only the single boiler + header HIL is measured here (the multi-boiler plant: bench.multi_boiler_speed).",
           file=out)

@@ -1,4 +1,4 @@
-"""How LMI synthesis time grows with the number of subsystems (issue 3).
+"""How LMI synthesis time grows with the number of subsystems.
 
 Run ``python -m bench.lmi_scaling [--quick] [--sizes 2,4,8,16] [--repeat R]``.
 

@@ -1,4 +1,4 @@
-"""Per-cycle Laguerre MPC time with DAQP, Hildreth, OSQP (warm) and quadprog on the same QPs (issue 5).
+"""Per-cycle Laguerre MPC time with DAQP, Hildreth, OSQP (warm) and quadprog on the same QPs.
 
 Run ``python -m bench.mpc_qp [--quick] [--cycles N] [--repeat R]``.
 

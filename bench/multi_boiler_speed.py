@@ -1,4 +1,4 @@
-"""Virtual-time speed of the multi-boiler HIL, and what it spends its time on (issue 8).
+"""Virtual-time speed of the multi-boiler HIL, and what it spends its time on.
 
 Run ``python -m bench.multi_boiler_speed [--quick] [--repeat R] [--top K]``.
 

@@ -1,4 +1,4 @@
-"""Timer floor vs the fieldloop runtime at the same interval (issue 8, "Timing drill").
+"""Timer floor vs the fieldloop runtime at the same interval (the timing drill's target).
 
 Run ``python -m bench.timer_floor [--rate 100] [--seconds 30] [--rounds 3] [--quick]
 [--floor auto|cyclictest|c] [--rows NAME,...] [--json FILE]``.

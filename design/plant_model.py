@@ -23,7 +23,7 @@ Only ``A`` is split. ``B``, ``C`` and ``D`` keep their entries outside the subsy
 (the boiler's feedwater and spray reach every subsystem's states); a strictly decentralized
 design takes :meth:`LinearPlant.block`, a design on the whole plant the full matrices.
 
-**Which A to use.** Synthesis with the interconnection bound (digest 2a-2c, 2e) uses
+**Which A to use.** Synthesis with the interconnection bound (state feedback, dof, observer and Algorithm OC) uses
 ``plant.A`` together with ``G``, ``H`` and ``alpha``. Everything about the real plant
 (simulation, discretization, closed-loop eigenvalues, frequency responses and the mu
 interaction measure of 2f) uses ``plant.A_nominal``.

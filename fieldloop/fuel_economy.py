@@ -1,4 +1,4 @@
-"""Scenario ``fuel-economy`` (issue 5): natural gas saved when the CO boilers take part.
+"""Scenario ``fuel-economy``: natural gas saved when the CO boilers take part.
 
 Two runs of the multi-boiler plant (:mod:`simplant.multi_boiler_node`) against the runtime
 (:class:`~runtime.runtime.Runtime`: python-can ``virtual`` bus, the CAN adapter, one
@@ -17,7 +17,7 @@ natural gas of the three utility boilers integrated from the step to the end of 
 saving in percent of the baseline's, and the same for the gas burned above the pre-step rate;
 header-pressure IAE (MPa s) and peak deviation (MPa, signed) against 6.306 MPa; the CO steam
 and firing; MPC safe moves, fallback cycles and integrity errors. The thesis reports an
-11.5 % saving on its own plant and CO model (digest 2g); docs/fuel_economy.md compares.
+11.5 % saving on its own plant and CO model (thesis chapter 5); docs/fuel_economy.md compares.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from simplant.multi_boiler_node import MultiBoilerNode, load_multi_boiler_databa
 from simplant.node import LoadStep, Scenario
 from fieldloop.shipped import shipped
 
-THESIS_SAVING_PERCENT = 11.5  # digest 2g: UB natural gas during a 100 kpph header load increase
+THESIS_SAVING_PERCENT = 11.5  # the thesis's figure: UB natural gas during a 100 kpph header load increase
 HEADER_SETPOINT_MPA = 6.306
 _EXAMPLES = shipped("examples")
 

@@ -331,7 +331,7 @@ def design() -> None:
 @click.option("--controller", type=click.Choice(["ch3-overlapping", "ch4-z-domain"]), default="ch3-overlapping",
               show_default=True,
               help="ch3-overlapping: the continuous partial-overlapping controller; ch4-z-domain: the printed "
-                   "K(z) (Ts = 6 s; unstable as printed, see --declare) (digest 3c).")
+                   "K(z) (Ts = 6 s; unstable as printed, see --declare).")
 @click.option("--declare", type=click.Choice(["as-computed", "stable", "marginal"]), default="as-computed",
               show_default=True, help="ch4-z-domain: how the file declares its stability ('marginal': "
                                       "\"marginal, accepted as is\", which loads only with --accept-marginal).")
@@ -355,7 +355,7 @@ def design_thesis(controller, declare, Ts, discretization, output) -> None:
         document = discrete_document(k["A"], k["B"], k["C"], k["D"], Kaw, aw, CH4_TS,
                                      boiler_fields(BoilerHeader(), CH4_TS), plant="boiler_header",
                                      design_method="thesis-ch4-z-domain",
-                                     design={"source": "seed digest 3c, thesis chapter 4, as printed",
+                                     design={"source": "thesis chapter 4, the z-domain controller as printed",
                                              "convention": "u = K(z) (setpoint - y)"})
         if declare != "as-computed":
             document["controller"]["declared_stable"] = True if declare == "stable" else MARGINAL
@@ -371,7 +371,7 @@ def design_thesis(controller, declare, Ts, discretization, output) -> None:
         document = lti_document(
             ch3_partial_overlapping(), Ts, discretization, boiler_fields(BoilerHeader(), Ts),
             plant="boiler_header", design_method="thesis-ch3-partial-overlapping",
-            design={"source": "seed digest 3c, thesis chapter 3", "convention": "u = K(s) (y - y0)"},
+            design={"source": "thesis chapter 3, the partial-overlapping controller", "convention": "u = K(s) (y - y0)"},
         )
     except (EmitError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc

@@ -55,7 +55,7 @@ acknowledgement, SYNC or heartbeat frames). A controller may own only some of a 
 commands: the runtime's supervisor drives every loop from exactly one source and fills the
 frame from all of them (docs/supervisor.md), and refuses to run a loop that has no source.
 
-Kind ``laguerre_mpc`` (a Laguerre-function MPC, seed digest 2g; docs/mpc.md). With ``m``
+Kind ``laguerre_mpc`` (a Laguerre-function MPC; docs/mpc.md). With ``m``
 outputs (manipulated variables), ``q`` inputs (controlled measurements), ``n`` plant states
 in the augmented model (``na = n + q``) and ``n_eta = sum N_j``::
 

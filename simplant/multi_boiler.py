@@ -1,4 +1,4 @@
-"""Three utility boilers and two CO boilers on one 900# steam header (issue 5).
+"""Three utility boilers and two CO boilers on one 900# steam header (the fuel-economy plant).
 
 Every boiler is the chapter-3 utility-boiler model of :mod:`simplant.boiler_header`, used
 through its public ``f`` and ``h`` with its load channel held at its neutral value; this
@@ -46,7 +46,7 @@ CO_BOILERS = ("co1", "co2")
 BOILERS = UTILITY_BOILERS + CO_BOILERS
 BOILER_STATES = 12  # printed x1..x11 and the drum storage pressure x12
 BOILER_INPUTS = ("feedwater_flow", "firing_rate", "spray_flow")
-# The printed fuel model's steady gain x5 / u2 (seed digest 3a: "about 6.95 u2").
+# The printed fuel model's steady gain x5 / u2 (the thesis prints it as "about 6.95 u2").
 FUEL_GAIN = (0.1731 * 0.1758 - 0.0177) / 0.001833
 LINE_COEFFICIENT = 30.0  # printed: x2 = 30 sqrt(p_drum^2 - p_header^2), kg/s per MPa
 _FUEL_ROWS = slice(4, 6)  # x5, x6 in a boiler's printed state vector
@@ -72,7 +72,7 @@ class FiringLimits:
         return min(max(moved, self.minimum), self.maximum)
 
 
-# Issue 5: CO boilers fire 0.25..1 and move at most 0.16 per minute.
+# The CO boilers' burners fire 0.25..1 and move at most 0.16 per minute.
 CO_FIRING_LIMITS = FiringLimits(minimum=0.25, maximum=1.0, rate_per_s=0.16 / 60.0)
 
 

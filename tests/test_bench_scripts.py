@@ -86,7 +86,7 @@ def test_controller_step_quick_prints_its_table_for_both_controllers():
         if r["max_abs_diff"] is not None:
             assert r["max_abs_diff"] < 1e-9, r
     assert all(r["ratio_numpy"] == 1.0 for r in rows if r["implementation"] == "obvious numpy")
-    assert text.count("target (issue 8):") == 2
+    assert text.count("target:") == 2
     assert [r["controller"] for r in whole] == ["boiler PI", "MIMO 11x3x3"]
     for r in whole:  # the obvious whole update does the supervisor's job: same outputs and modes
         assert r["max_abs_diff"] == 0.0 and r["same_modes_and_faults"] and r["ratio"] > 0
@@ -152,7 +152,7 @@ def test_codec_quick_prints_the_bus_limit_and_throughput_tables():
     }
     for r in rows:
         assert r["fps"] > 0 and r["x_worst"] > 0 and r["x_exact"] > 0
-    assert text.count("target (issue 8):") == 2
+    assert text.count("target:") == 2
 
 
 # --- HIL speed ------------------------------------------------------------------------------

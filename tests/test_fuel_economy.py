@@ -1,4 +1,4 @@
-"""Scenario fuel-economy (issue 5): the coefficient files, the constrained MPC in HIL on the
+"""Scenario fuel-economy: the coefficient files, the constrained MPC in HIL on the
 multi-boiler plant (virtual time, python-can virtual bus, the runtime's CanIO, Supervisor and
 executor), the saving and its report. The full 60-minute figures are in docs/fuel_economy.md;
 these runs are shorter."""

@@ -1,4 +1,4 @@
-"""Laguerre-function MPC designed offline (seed digest 2g; docs/mpc.md).
+"""Laguerre-function MPC designed offline (Wang's formulation as the thesis uses it; docs/mpc.md).
 
 ``plant`` (the discrete plant, MVs and CVs, structural reduction), ``network`` (Laguerre
 networks), ``prediction`` (augmented model, Omega, Psi, the unconstrained gain),

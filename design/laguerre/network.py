@@ -1,4 +1,4 @@
-"""Discrete Laguerre networks (seed digest 2g, after L. Wang 2004): the basis of the input moves.
+"""Discrete Laguerre networks (after L. Wang 2004): the basis of the input moves.
 
 With pole ``a`` (``0 <= a < 1``), ``beta = 1 - a^2`` and ``N`` terms, the network's vector
 ``L(k) = [l_1(k), ..., l_N(k)]'`` obeys ``L(k+1) = Al L(k)`` from

@@ -1,6 +1,6 @@
 """The augmented model, the Laguerre prediction and the cost matrices Omega and Psi.
 
-Augmented model (integral action, seed digest 2g): state ``xa = [dx(k); y(k)]`` with
+Augmented model (integral action, Wang's augmented form): state ``xa = [dx(k); y(k)]`` with
 ``dx(k) = x(k) - x(k-1)``, input ``du(k) = u(k) - u(k-1)``::
 
     xa(k+1) = A xa(k) + B du(k),   y(k) = C xa(k),

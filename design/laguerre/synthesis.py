@@ -1,7 +1,7 @@
 """Design a Laguerre MPC on an :class:`~design.laguerre.plant.MpcPlant`, checked before it is returned.
 
 Weights: ``Q = C' diag(w) C`` on the augmented state (``w`` per controlled output; default
-all 1, i.e. ``Q = C'C`` as the thesis intends, digest 2g), ``RL = blockdiag(R_j I_{N_j})``.
+all 1, i.e. ``Q = C'C`` as the thesis intends), ``RL = blockdiag(R_j I_{N_j})``.
 Checks (every one must pass, else :class:`MpcCheckError`): each network's orthonormality
 identity to 1e-12, ``Omega`` positive definite with ``cond(Omega) <= 1e12``, the
 unconstrained closed loop ``A - B K`` and the estimator ``A (I - Kf C)`` inside the unit

@@ -1,4 +1,4 @@
-"""Decentralized (and overlapping) dynamic output feedback (thesis Theorems 2.2 and 2.3, digest 2b).
+"""Decentralized (and overlapping) dynamic output feedback (thesis Theorems 2.2 and 2.3).
 
 Controller ``xk' = Ak xk + Bk y``, ``u = Ck xk + Dk y`` of the plant's order, per subsystem.
 With ``X1, Y1`` symmetric and ``Ahat, Bhat, Chat, Dhat`` free, all block diagonal by subsystem

@@ -1,4 +1,4 @@
-"""Overlapping static output feedback by Algorithm OC (thesis Theorem 3.1, digest 2e).
+"""Overlapping static output feedback by Algorithm OC (thesis Theorem 3.1).
 
 Plant ``dx/dt = A x + B u + G h(x)``, ``y = C x``, interconnection bounded by
 ``h' h <= alpha^2 x' H' H x`` (``G = I`` unless given; ``H = None``: no interconnection,
@@ -45,7 +45,7 @@ Acl'X_P + X_P Acl + r (X_P G G' X_P + H'H/gamma) < 0``); ``r < 1`` would not, an
 SDP, no iteration; with ``H`` and ``gamma=None`` it minimizes gamma jointly with ``K``. By the
 reciprocal projection lemma it implies ``Acl + Acl' < 0`` (identity Lyapunov matrix).
 
-**Pole regions** (digest 2d with 2e). A region ``D(a_min, zeta, w_nmax)`` is a list of
+**Pole regions** (Chilali-Gahinet LMI regions, with Algorithm OC). A region ``D(a_min, zeta, w_nmax)`` is a list of
 characteristic pairs ``(L, R)`` (:func:`design.lmi.regions.characteristic_matrices`), and
 ``eig(Acl)`` lies in it if, with the same ``X_P``, for every pair
 

@@ -1,4 +1,4 @@
-"""Static state feedback maximizing the degree of robustness alpha (digest 2a).
+"""Static state feedback maximizing the degree of robustness alpha (the classic decentralized LMI baseline).
 
 Plant ``dx/dt = A x + B u + G h(x)`` with ``h_i' h_i <= alpha_i^2 x' H_i' H_i x``. With
 ``Y > 0``, ``L`` and ``gamma_i = 1/alpha_i^2``, minimize ``sum gamma_i`` subject to

@@ -1,4 +1,4 @@
-"""Independent loop design by the mu interaction measure (seed digest 2f, thesis chapter 4).
+"""Independent loop design by the mu interaction measure (thesis chapter 4).
 
 Modules, in dependency order:
 

@@ -1,4 +1,4 @@
-"""The diagonal approximation Gtilde of a square plant that keeps G's unstable poles (digest 2f).
+"""The diagonal approximation Gtilde of a square plant that keeps G's unstable poles (thesis chapter 4).
 
 The mu interaction theorem needs ``G`` and ``Gtilde`` to have the same number of unstable
 poles (closed right half plane, integrators included: the Nyquist contour is indented to

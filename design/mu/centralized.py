@@ -1,6 +1,6 @@
 """A centralized (full MIMO) LQG controller with integral action, for comparison runs.
 
-The standard textbook design the thesis compares its independent loops with (digest 2f):
+The standard textbook design the thesis compares its independent loops with:
 LQR on the plant states and one integral of the error per output, ``xi' = e = -y``, plus a
 Kalman filter on all outputs. Signals are normalized first (``y / y_scale``,
 ``u / u_scale``), so the weights are dimensionless:

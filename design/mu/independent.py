@@ -1,4 +1,4 @@
-"""The independent design of digest 2f on any square continuous plant, with its certificate.
+"""The thesis's independent design (chapter 4) on any square continuous plant, with its certificate.
 
 ``design_independent``: Gtilde (:mod:`design.mu.approximation`), the discrete ``c_H`` on the
 unit-circle grid, one SISO design per loop (:mod:`design.mu.loop_design`), and the

@@ -1,4 +1,4 @@
-"""Interaction measures of a square plant under a given pairing (digest 2f).
+"""Interaction measures of a square plant under a given pairing (thesis chapter 4).
 
 Loop ``i`` closes output ``i`` with input ``pairing.inputs[i]``; the paired plant ``G`` has
 its inputs reordered so that loop i's pair sits on the diagonal. With ``Gtilde`` its
@@ -288,7 +288,7 @@ def rhp_zero_crossing_bound(G: np.ndarray, first: tuple[int, ...], structure: St
     """``1 / mu(G12 G22^-1 G21 G11^-1)`` per frequency for the split ``first`` | the rest.
 
     Closing the loops in ``first`` does not move the other block's zeros across the
-    imaginary axis if ``sigma_max(Htilde_1) < `` this bound at every frequency (digest 2f).
+    imaginary axis if ``sigma_max(Htilde_1) < `` this bound at every frequency (the thesis's loop-failure condition).
     ``structure``: that of ``Htilde_1`` (default: its loops as independent scalars).
     """
     p = G.shape[1]

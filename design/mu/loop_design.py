@@ -1,6 +1,6 @@
 """Independent SISO loop design on Gtilde's diagonal, iterated until the mu condition holds.
 
-Each loop ``i`` is designed on ``gtilde_i`` alone (digest 2f): a continuous LQG controller
+Each loop ``i`` is designed on ``gtilde_i`` alone: a continuous LQG controller
 with integral action (method choice, the thesis leaves it open; LQG handles stable,
 integrating and unstable elements and non-minimum-phase zeros alike):
 

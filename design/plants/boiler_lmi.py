@@ -1,5 +1,5 @@
 """Robust LMI designs for the boiler-header plant: decentralized and partial-overlapping dynamic
-output feedback (thesis Theorem 2.3, digest 2b) with integral action, ready for Ts = 6 s.
+output feedback (thesis Theorem 2.3) with integral action, ready for Ts = 6 s.
 
 The raw linearized plant mixes scales (a density state near 770 kg/m^3 moved at 1/155 per
 kg/s, a temperature chain in companion form whose modes span 0.007-0.8 rad/s), and the LMIs

@@ -47,7 +47,7 @@ def centralized_document(Ts: float = TS, rho: float = 1.0, w_I: float = 0.005) -
     document = lti_document(
         controller, Ts, "tustin", boiler_fields(BoilerHeader(), Ts), plant="boiler_header",
         design_method="lqg-centralized",
-        design={"centralized": {"method": "LQG with integral action on all outputs, full MIMO (digest 2f comparison)",
+        design={"centralized": {"method": "LQG with integral action on all outputs, full MIMO (the thesis's comparison for its independent loops)",
                                 "y_scale": list(Y_SCALE), "u_scale": list(U_SCALE), "rho": rho, "w_I": w_I}},
     )
     c = document["controller"]

@@ -1,4 +1,4 @@
-"""The thesis's own controllers for the boiler-header plant (digest 3c), as state space.
+"""The thesis's own controllers for the boiler-header plant (its chapters 3 and 4), as state space.
 
 Chapter 3, partial overlapping (continuous, s-domain, ``u = K(s) dy`` in deviation variables,
 loop order u1 feedwater, u2 firing rate, u3 spray against level, header pressure, steam
@@ -41,7 +41,7 @@ def ch3_partial_overlapping() -> dict:
     return first_order_sections(CH3_PARTIAL_OVERLAPPING)
 
 
-# Chapter 4, the z-domain decentralized controller (Ts = 6 s), as printed (digest 3c), taken as
+# Chapter 4, the z-domain decentralized controller (Ts = 6 s), as printed, taken as
 # u_i = K_ii(z) e_i with e = setpoint - y: numerator and denominator in descending powers of z.
 CH4_TS = 6.0
 CH4_Z_DOMAIN = (

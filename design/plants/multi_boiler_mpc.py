@@ -65,7 +65,7 @@ CV_SIGNALS = ("UB1Sensors.GasFlow", "CO2Sensors.SteamFlow")
 # over the three UBs) counts like 100 kpph of CO2 steam: CO2 is base-loaded but may swing in
 # a transient. Weights and noise variances below are per scaled unit.
 OUTPUT_SCALE = (100.0, 0.01)
-# The thesis's a = 0.7 and Np = 100 (digest 2g), N = 6 (its N = 50 adds nothing at a = 0.7),
+# The thesis's a = 0.7 and Np = 100, N = 6 (its N = 50 adds nothing at a = 0.7),
 # Q = C'C on the scaled CVs; R = 1e4 per MV (docs/fuel_economy.md: smaller R trims a
 # one-quantum gas error hard enough to trip the STALE detector); an estimator that trusts the
 # model (w_x 1e-4) and takes the unmeasured load as output steps (w_y 1).

@@ -54,7 +54,7 @@ def _block_diagonal(*systems):
     )
 
 
-# Seed digest 3c: the chapter-4 controllers for the boiler-header plant, Ts = 6 s.
+# The thesis's chapter-4 controllers for the boiler-header plant, Ts = 6 s.
 K11 = ([60.64, -41.41, -91.75, 72.96], [1, -1.875, 0.8786, 0])
 K22 = ([0.0003238, -0.0009514, 0.0009314, -0.0003039], [1, -2.97, 2.941, -0.9708])
 K33 = ([-0.02555, -0.006817, -0.01441, 2.1e-4], [1, -0.008143, 0.001135, 0])

@@ -1,4 +1,4 @@
-"""design.laguerre.network: the Laguerre network identities (seed digest 2g)."""
+"""design.laguerre.network: the Laguerre network identities (Wang 2004)."""
 
 import numpy as np
 import pytest

@@ -19,7 +19,7 @@ from design.lmi.overlapping import (
     overlapping_static,
 )
 
-# Example 3.1 (digest 3c): overlapping K = [[k11, k12, 0], [0, k22, k23]], state measured.
+# The thesis's Example 3.1: overlapping K = [[k11, k12, 0], [0, k22, k23]], state measured.
 A31 = np.array([[1.0, 4.0, 0.0], [1.0, 2.0, 2.0], [0.0, -2.0, 3.0]])
 B31 = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
 C31 = np.eye(3)

@@ -1,6 +1,6 @@
 """Bumpless transfer on the boiler in virtual time, against a naive switch that must bump.
 
-Requirement (issue 6): at steady state a switch changes each output by less than 1e-6 of its
+Requirement: at steady state a switch changes each output by less than 1e-6 of its
 range in the switching cycle; during a transient no output step at the switch exceeds the
 larger of du_max and the step the outgoing source made in the previous cycle. The rate
 limiter would turn any bump into a ramp of du_max per cycle and hide it, so the transient
