@@ -2,8 +2,8 @@
 
 Everything stays in state space: ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k) + D u(k)``
 with sample period ``Ts`` in s. No transfer-function polynomial is ever formed, because the
-roots of a polynomial with clustered roots move far under coefficient rounding (seed digest
-3c, K22) while a state-space realization's eigenvalues move by about the rounding itself.
+roots of a polynomial with clustered roots move far under coefficient rounding (the
+thesis's chapter-4 K22) while a state-space realization's eigenvalues move by about the rounding itself.
 
 Methods (``method`` strings):
 

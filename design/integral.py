@@ -22,6 +22,14 @@ from design.lmi.common import SynthesisError
 from design.plant_model import LinearPlant, Subsystem, make_plant
 
 
+def augmented(A, B, C, D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, C, D)`` with one integrator per output, ``z' = dy``, and measurements ``(dy, z)``."""
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
+    n, p = A.shape[0], C.shape[0]
+    return (np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]]), np.vstack([B, D]),
+            np.block([[C, np.zeros((p, p))], [np.zeros((p, n)), np.eye(p)]]), np.vstack([D, np.zeros((p, B.shape[1]))]))
+
+
 def with_integrators(plant: LinearPlant) -> LinearPlant:
     """``plant`` (continuous) with one measured integrator per output (module docstring).
     Raises SynthesisError for a discrete plant (the LMI methods are continuous-time) and when
@@ -35,10 +43,7 @@ def with_integrators(plant: LinearPlant) -> LinearPlant:
     if np.linalg.matrix_rank(np.block([[A, B], [C, D]])) < n + p:
         raise SynthesisError(f"integral action: the {p} outputs cannot all be held at their setpoints by the {m} "
                              "inputs (fewer inputs, or a zero at s = 0: [[A, B], [C, D]] has rank below n + p)")
-    Aa = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
-    Ba = np.vstack([B, D])
-    Ca = np.block([[C, np.zeros((p, p))], [np.zeros((p, n)), np.eye(p)]])
-    Da = np.vstack([D, np.zeros((p, m))])
+    Aa, Ba, Ca, Da = augmented(A, B, C, D)
     subsystems = tuple(
         Subsystem(tuple(s.states) + tuple(n + i for i in s.outputs), tuple(s.inputs),
                   tuple(s.outputs) + tuple(p + i for i in s.outputs))

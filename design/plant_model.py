@@ -1,4 +1,4 @@
-"""Linear interconnected plant models for synthesis: the plant class of seed digest section 1.
+"""Linear interconnected plant models for synthesis: the thesis's plant class (chapter 2).
 
 Convention (continuous time; in discrete time read ``x(k+1)`` for ``dx/dt``)::
 
@@ -26,7 +26,7 @@ design takes :meth:`LinearPlant.block`, a design on the whole plant the full mat
 **Which A to use.** Synthesis with the interconnection bound (state feedback, dof, observer and Algorithm OC) uses
 ``plant.A`` together with ``G``, ``H`` and ``alpha``. Everything about the real plant
 (simulation, discretization, closed-loop eigenvalues, frequency responses and the mu
-interaction measure of 2f) uses ``plant.A_nominal``.
+interaction measure of the independent designs) uses ``plant.A_nominal``.
 
 **Disturbance channel** (optional, for the load-rejection method ``structured-hinf``): a
 disturbance ``w`` entering ``dx/dt = ... + Bw w`` and the error it should not move,

@@ -19,6 +19,7 @@ import numpy as np
 
 from design.lti_emit import discrete_document
 from design.pid import PidTuning, decentralized_pid
+from design.mu.interaction import rga as interaction_rga
 from design.plant_fields import plant_fields
 from design.plant_model import LinearPlant
 from design.simc import SimcError, steady_state_gain, tune
@@ -29,8 +30,9 @@ MAX_RGA_SIZE = 8  # 8! = 40320 pairings: exhaustive search stays well under a se
 
 
 def rga(gain: np.ndarray) -> np.ndarray:
-    """The relative gain array ``G * inv(G)'`` of a square steady-state gain matrix."""
-    return gain * np.linalg.inv(gain).T
+    """The relative gain array of a square steady-state gain matrix (design.mu.interaction's,
+    equilibrated first)."""
+    return interaction_rga(np.asarray(gain, complex)[None])[0].real  # a real gain has a real RGA
 
 
 def rga_pairing(gain: np.ndarray) -> tuple[tuple[int, int], ...]:
@@ -115,27 +117,26 @@ def plant_pid_document(desc: PlantDescription, contract: BusContract, A, B, C, D
 
 
 def choose_pairs(desc: PlantDescription, plant: LinearPlant, pairs: Mapping[str, str] | None = None
-                 ) -> tuple[tuple[tuple[int, int], ...], str]:
-    """The pairing and where it came from: ``pairs`` by name, the plant file's subsystems, or
-    the steady-state RGA (module docstring)."""
+                 ) -> tuple[tuple[tuple[int, int], ...], str, np.ndarray | None]:
+    """The pairing, where it came from (``pairs`` by name, the plant file's subsystems, or the
+    steady-state RGA: module docstring) and, for the last, the RGA it was chosen on."""
     if pairs:
-        return named_pairs(desc, pairs), "given"
+        return named_pairs(desc, pairs), "given", None
     from_subsystems = subsystem_pairs(plant.subsystems)
     if from_subsystems is not None:
-        return from_subsystems, "subsystems"
+        return from_subsystems, "subsystems", None
     gain = steady_state_gain(plant.A_nominal, plant.B, plant.C, plant.D, plant.time)
-    return rga_pairing(gain), "rga"
+    return rga_pairing(gain), "rga", rga(gain)
 
 
 def plant_pid(desc: PlantDescription, plant: LinearPlant, contract: BusContract,
               pairs: Mapping[str, str] | None = None, tunings: Mapping[str, PidTuning] | None = None) -> dict:
     """The PI coefficient document for a described plant and its linear model ``plant`` (from
     :func:`design.plant_model.load_plant`: delays as states, a callable plant linearized)."""
-    chosen, source = choose_pairs(desc, plant, pairs)
+    chosen, source, lam = choose_pairs(desc, plant, pairs)
     document = plant_pid_document(desc, contract, plant.A_nominal, plant.B, plant.C, plant.D, plant.time, chosen,
                                   tunings)
     document["metadata"]["design"]["pairing_from"] = source
-    if source == "rga":
-        gain = steady_state_gain(plant.A_nominal, plant.B, plant.C, plant.D, plant.time)
-        document["metadata"]["design"]["rga"] = rga(gain).tolist()
+    if lam is not None:
+        document["metadata"]["design"]["rga"] = lam.tolist()
     return document

@@ -6,16 +6,28 @@ CAN, in a few calls (docs/api.md); the ``fieldloop`` command line is built on th
 - :func:`save_coefficients`, :func:`coefficients`: the document as the runtime runs it;
 - :func:`run_hil`: the plant as a bus node against the controller, setpoint steps by default;
 - :class:`Runtime`: the runtime itself on any python-can bus, for your own benches.
+
+The names are loaded on first use (PEP 562): importing one of the package's modules, as the
+runtime process and the operator commands do, must not load the design tools with it.
 """
 
-from fieldloop.designs import coefficients, design_lmi, design_pi, save_coefficients
-from fieldloop.hil import BusConfig, RunConfig
-from fieldloop.plant import Plant, load_plant
-from fieldloop.plant_hil import PlantHilResult, SetpointStep, run_hil
-from runtime.runtime import Runtime
-from simplant.plant_scenario import InputStep
+import importlib
 
-__all__ = [
-    "BusConfig", "InputStep", "Plant", "PlantHilResult", "RunConfig", "Runtime", "SetpointStep", "coefficients",
-    "design_lmi", "design_pi", "load_plant", "run_hil", "save_coefficients",
-]
+_NAMES = {
+    "coefficients": "fieldloop.designs", "design_lmi": "fieldloop.designs", "design_pi": "fieldloop.designs",
+    "save_coefficients": "fieldloop.designs", "BusConfig": "fieldloop.hil", "RunConfig": "fieldloop.hil",
+    "Plant": "fieldloop.plant", "load_plant": "fieldloop.plant", "PlantHilResult": "fieldloop.plant_hil",
+    "SetpointStep": "fieldloop.plant_hil", "run_hil": "fieldloop.plant_hil", "Runtime": "runtime.runtime",
+    "InputStep": "simplant.plant_scenario",
+}
+__all__ = sorted(_NAMES)
+
+
+def __getattr__(name: str):
+    if name not in _NAMES:
+        raise AttributeError(f"module 'fieldloop' has no attribute {name!r}")
+    return getattr(importlib.import_module(_NAMES[name]), name)
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -145,7 +145,8 @@ def run_described_hil(desc: PlantDescription, contract: BusContract, db, coeffs:
     report, log = run_plant_hil(lambda plant_bus: described_node(plant_bus, db, desc, contract, scenario=scenario),
                                 db, coeffs, bus, run, before_cycle=before_cycle if schedule else None)
     events = sorted({60.0 * s.minute for s in schedule} | {d.time_s for d in disturbances})
-    columns = {name: runtime_io(db).input_index(b.signal) for name, b in bindings.items()}
+    io = runtime_io(db)
+    columns = {name: io.input_index(b.signal) for name, b in bindings.items()}
     refusals = [_refusal(sent.get(k)) for k in range(len(schedule))]
     return report, log, _step_figures(schedule, refusals, events, log, columns, run.minutes)
 

@@ -389,6 +389,3 @@ def plot_lateness(log, path: str | Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-# --- command line -------------------------------------------------------------------------------

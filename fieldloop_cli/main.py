@@ -14,16 +14,13 @@ from protocol.coefficients import CoefficientError, MarginalControllerWarning, l
 from protocol.database import load_database, resolve_signal
 from protocol.errors import ProtocolError
 from runtime.slot import CoefficientSlot
+from fieldloop.shipped import find_file
 from fieldloop_cli.plant_options import plant_file_options
 
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 
 
 def _default_coeffs_path() -> Path:
-    # Imported here: the fieldloop package is the whole front door (design included), which
-    # `fieldloop run` and `fieldloop status` must not pay for at start-up.
-    from fieldloop.shipped import find_file
-
     return find_file(DEFAULT_COEFFS)
 
 

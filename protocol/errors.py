@@ -8,11 +8,13 @@ from __future__ import annotations
 
 
 class ProtocolError(Exception):
-    """Root of every error raised by ``protocol``."""
+    """Root of every error raised by ``protocol`` (and of the field errors elsewhere that derive
+    from :class:`ConfigurationError`)."""
 
 
 class ConfigurationError(ProtocolError, ValueError):
-    """A constructor or function argument is outside what the protocol allows."""
+    """A value is refused: ``field`` names it (a JSON path, an option, an argument), ``reason``
+    says why. The base of every such error in fieldloop (files, plant descriptions, designs)."""
 
     def __init__(self, field: str, reason: str) -> None:
         self.field = field

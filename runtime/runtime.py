@@ -17,8 +17,9 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import can
-import zenoh
 
 from protocol.coefficients import CoefficientSet
 from runtime.can_io import CanIO
@@ -29,10 +30,11 @@ from runtime.io_map import RuntimeIo, runtime_io
 from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
-from runtime.zenoh_link import ZenohLink
 
+if TYPE_CHECKING:
+    import zenoh
 
-BusOpener = Callable[[zenoh.Session | None], can.BusABC]
+BusOpener = Callable[["zenoh.Session | None"], can.BusABC]
 """Opens the runtime's bus given the link's Zenoh session (None without a link)."""
 
 
@@ -50,7 +52,6 @@ class LinkOptions:
     connect: tuple[str, ...] = ()
     bench: str = "default"
     on_accepted: Callable[[bytes], None] | None = None
-    telemetry: bool = True
 
 
 class Runtime:
@@ -88,6 +89,9 @@ class Runtime:
             raise
 
     def _open_link(self, options: LinkOptions) -> None:
+        # Imported here: zenoh costs a third of a second at start-up, and most runs have no link.
+        from runtime.zenoh_link import ZenohLink
+
         try:
             self.link = ZenohLink(self.supervisor, self.db, options.bench, listen=options.listen,
                                   connect=options.connect, on_accepted=options.on_accepted)
@@ -95,9 +99,8 @@ class Runtime:
             where = ", ".join(options.listen + options.connect)
             raise LinkOpenError(f"cannot open the Zenoh link on {where}: {exc}") from exc
         self.supervisor.set_event_sink(self.link.publish_event)
-        if options.telemetry:
-            self._ring = TelemetryRing(self.io_map)
-            self._publisher = TelemetryPublisher(self.link.session, options.bench, self.io_map, self._ring)
+        self._ring = TelemetryRing(self.io_map)
+        self._publisher = TelemetryPublisher(self.link.session, options.bench, self.io_map, self._ring)
 
     def run(self, clock: Clock, cycles: int | None = None, policy: OverrunPolicy = OverrunPolicy.SKIP,
             sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True) -> RunStats:

@@ -16,8 +16,8 @@ class DelayLines:
         d = np.asarray(delays, dtype=int).reshape(-1)
         if (d < 0).any():
             raise ValueError(f"delays must be whole samples >= 0, got {list(delays)}")
-        self._delays = d
         self._channels = np.flatnonzero(d)  # the delayed ones
+        self._channel_delays = d[self._channels]
         self._length = int(d.max(initial=0))
         self._ring = np.zeros((max(self._length, 1), d.size))
         self._pushed = 0  # samples pushed so far; sample q lives in row q % length
@@ -27,7 +27,7 @@ class DelayLines:
         are ``now`` (not yet pushed)."""
         out = np.array(now, dtype=float)
         if self._channels.size:
-            back = self._pushed - self._delays[self._channels]
+            back = self._pushed - self._channel_delays
             out[self._channels] = np.where(
                 back >= 0, self._ring[back % self._length, self._channels], 0.0
             )

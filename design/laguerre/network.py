@@ -22,7 +22,7 @@ import numpy as np
 
 from protocol.errors import ConfigurationError
 
-N_MAX = 64  # terms per input; the digest's practice is 3..10, the thesis's N = 50 adds nothing
+N_MAX = 64  # terms per input; Wang's practice is 3..10, the thesis's N = 50 adds nothing
 
 
 class LaguerreError(ConfigurationError):

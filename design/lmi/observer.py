@@ -21,7 +21,7 @@ matrix" is ``-I``; ``L = K R1`` for the controller) make every condition an LMI:
 Pole regions act on the whole transformed closed-loop matrix with ``P = diag(R1, [[X, I],
 [I, Y]])``, block-scaled (see design.lmi.regions): decay ``a_c`` on the controller block and
 ``a_o`` on the two observer blocks, disc radii ``w_c`` and ``w_o`` likewise, the sector at the
-smaller half-angle. With the digest's regions this reproduces the thesis's pendulum result
+smaller half-angle. With the thesis's regions this reproduces the thesis's pendulum result
 (alpha 0.581, K = [-30.60, -9.23]); placing the regions on the diagonal blocks alone, which the
 triangular structure also allows, is less conservative (see docs/lmi.md).
 

@@ -4,7 +4,7 @@ Plant ``dx/dt = A x + B u + G h(x)``, ``y = C x``, interconnection bounded by
 ``h' h <= alpha^2 x' H' H x`` (``G = I`` unless given; ``H = None``: no interconnection,
 ``h = 0``). Control ``u = K y``; ``K`` (inputs x measurements) may be non-zero only where
 ``mask`` is 1: decentralized, overlapping Type I/II, bordered block diagonal, any pattern.
-``Acl = A + B K C`` (the digest's ``A0 + Bbar Kd Cbar``).
+``Acl = A + B K C`` (the thesis's ``A0 + Bbar Kd Cbar``).
 
 Theorem 3.1: ``Acl`` is Hurwitz, robustly for every ``h`` within the bound with
 ``alpha = gamma^-1/2``, if there are ``X_P > 0``, ``M`` and ``gamma`` with ``F(M'M) < 0``:
@@ -24,7 +24,7 @@ h'h``). ``M = X_P - Acl`` makes the two equivalent, so the slack loses nothing.
 Without an interconnection (``H = None``) the ``X_P G`` and ``H`` rows and columns are both
 dropped (they are the S-procedure terms of ``G h`` with ``h = 0``). The condition is then
 ``Acl' X_P + X_P Acl < 0``, homogeneous in ``X_P``, and the normalization ``X_P >= I`` is
-lossless. Passing ``H = zeros((1, n))`` keeps the ``X_P`` column literally (the digest's matrix
+lossless. Passing ``H = zeros((1, n))`` keeps the ``X_P`` column literally (the thesis's matrix
 with ``G = I``); then ``X_P >= I`` implies every eigenvalue has ``Re < -1/2``.
 
 One CCL step is convex: ``F(Q) < 0`` and the relaxation ``[[Q, M'], [M, r I]] >= 0`` (i.e.

@@ -59,7 +59,7 @@ class PoleRegion:
 
     @classmethod
     def from_angle(cls, a_min=None, w_nmax=None, theta=None) -> "PoleRegion":
-        """The digest's (a_min, w_n, theta) form: zeta = cos(theta)."""
+        """The thesis's (a_min, w_n, theta) form: zeta = cos(theta)."""
         return cls(a_min=a_min, zeta=None if theta is None else math.cos(theta), w_nmax=w_nmax)
 
     @property

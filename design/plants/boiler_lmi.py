@@ -52,7 +52,8 @@ import scipy.linalg
 from scipy.signal import cont2discrete
 
 from design.plants.boiler_io import LOOPS, boiler_fields
-from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
+from design.closed_loop import closed_loop_matrix, from_error_form, schur_refusal, schur_stable
+from design.integral import augmented
 from design.linearize import LinearModel, linearize
 from design.lmi.common import NominalPlant, Partition, SynthesisCheckError, SynthesisResult
 from design.lmi.dof import certificate_residual, controller_pattern, dynamic_output_feedback
@@ -151,16 +152,6 @@ class BoilerLmiDesign:
 # --- the design model -------------------------------------------------------------------------
 
 
-def augmented_plant(lin: LinearModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, C, D)`` with one integrator per output, ``z' = dy``, and measurements ``(dy, z)``."""
-    n, p = lin.A.shape[0], lin.C.shape[0]
-    A = np.block([[lin.A, np.zeros((n, p))], [lin.C, np.zeros((p, p))]])
-    B = np.vstack([lin.B, lin.D])
-    C = np.block([[lin.C, np.zeros((p, p))], [np.zeros((p, n)), np.eye(p)]])
-    D = np.vstack([lin.D, np.zeros((p, lin.B.shape[1]))])
-    return A, B, C, D
-
-
 def boiler_partition(n: int, p: int) -> Partition:
     """The three pairings of :data:`design.plant_model.BOILER_SUBSYSTEMS`, each with its
     integrator (state ``n + i``) and measurements ``(y_i, z_i)``."""
@@ -173,7 +164,7 @@ def boiler_partition(n: int, p: int) -> Partition:
 
 def design_model(lin: LinearModel, recipe: BoilerLmiRecipe) -> DesignModel:
     """Steps 1-4 of the module docstring."""
-    A, B, C, D = augmented_plant(lin)
+    A, B, C, D = augmented(lin.A, lin.B, lin.C, lin.D)
     n, p = lin.A.shape[0], lin.C.shape[0]
     part = boiler_partition(n, p)
     T0 = float(recipe.T0)
@@ -480,7 +471,6 @@ def checked_boiler_document(controller: dict, Ts: float, discretization: str, de
                             design_method=design_method, design=meta, loop_blocks=loop_blocks)
     rho = discrete_closed_loop_radius(document, lin)
     if not schur_stable(rho):
-        raise SynthesisCheckError(f"{design_method}: the discrete closed loop at Ts = {Ts:g} s has spectral radius "
-                                  f"{rho:.6f} >= 1")
+        raise SynthesisCheckError(schur_refusal(f"{design_method}: the discrete closed loop at Ts = {Ts:g} s", rho))
     document["metadata"]["design"]["discrete_closed_loop_spectral_radius"] = rho
     return document
