@@ -3,6 +3,7 @@ header load step (and, for the loop-failure studies, a frozen actuator)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from fieldloop.hil import BusConfig, HilReport, RunConfig, run_plant_hil
@@ -34,6 +35,7 @@ class HilConfig:
     # so the controller keeps running with that loop open.
     freeze_output: str | None = None
     freeze_minute: float = 0.0
+    progress: Callable[[int, int], None] | None = None  # (cycles done, cycles in the run)
 
 
 def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tuple[HilReport, CycleLog]:
@@ -42,7 +44,7 @@ def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tu
     faults, supervision = _loop_failure(config)
     run = RunConfig(minutes=config.minutes, clock=config.clock, rate_hz=config.rate_hz, spin_s=config.spin_s,
                     overrun_policy=config.overrun_policy, zenoh_listen=config.zenoh_listen, bench=config.bench,
-                    capture=config.capture, supervision=supervision)
+                    capture=config.capture, supervision=supervision, progress=config.progress)
     return run_plant_hil(
         lambda plant_bus: PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s, faults=faults),
         db, coeffs, bus, run)

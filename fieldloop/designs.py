@@ -8,7 +8,7 @@ file the runtime will run.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from design.pid import PidTuning
@@ -26,11 +26,13 @@ def design_pi(plant: Plant, pairs: Mapping[str, str] | None = None,
 
 
 def design_lmi(plant: Plant, method: str = "dof", region: str | None = None,
-               integral: bool = True, discretization: str = "tustin") -> dict:
+               integral: bool = True, discretization: str = "tustin",
+               progress: Callable[[int, int], None] | None = None) -> dict:
     """An LMI output-feedback design (``dof`` or ``observer``; ``overlapping`` and
     ``structured-hinf`` as static gains, without integral action) on the plant's linear model,
     discretized at its ``Ts`` and checked on the discrete closed loop. ``region``: the pole
-    region, a ``design.lmi.regions.PoleRegion`` or its text (``"A_MIN,ZETA,W_NMAX"``, ``-`` for a free field)."""
+    region, a ``design.lmi.regions.PoleRegion`` or its text (``"A_MIN,ZETA,W_NMAX"``, ``-`` for a free field).
+    ``progress(done, total)``: the method's iterations (``design.lmi.api.synthesize``)."""
     # Imported here: the LMI methods load cvxpy, which `import fieldloop` need not pay for.
     from design.integral import with_integrators
     from design.lmi.api import synthesize
@@ -41,7 +43,8 @@ def design_lmi(plant: Plant, method: str = "dof", region: str | None = None,
     if isinstance(region, str):
         region = PoleRegion.parse(region)
     integral = integral and method in ("dof", "observer")
-    result = synthesize(with_integrators(plant.model) if integral else plant.model, method, region)
+    result = synthesize(with_integrators(plant.model) if integral else plant.model, method, region,
+                        progress=progress)
     if result.status not in ("optimal", "converged", "certified"):
         raise SynthesisError(f"{method}: {result.status}: {result.message}")
     return plant_lmi_document(plant.desc, plant.contract, plant.model, result, method, discretization, integral)

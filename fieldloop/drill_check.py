@@ -1,115 +1,84 @@
-"""A failure drill checked before anything runs: every name it uses must exist.
+"""A failure drill checked against its plant before anything runs: every name it uses exists.
 
-A fault whose target is not a transmitter or actuator of the plant injects nothing, and the
-drill would pass while testing nothing; a typo'd loop, signal or mode in the expectations
-would fail only after the whole run. Each is a :class:`DrillError` naming the key, with the
-nearest valid name suggested.
+The schema (fieldloop.drill_schema) has already fixed every key and type; what it cannot know
+is the plant. A fault whose target is not a transmitter or actuator of the plant injects
+nothing, and the drill would pass while testing nothing; a typo'd loop, signal, mode or
+controller in the expectations or commands would fail only after the whole run; a criterion
+timed after the end would be decided on the last cycle. Each is a :class:`DrillError` naming
+the key, with the nearest valid name suggested.
 """
 
 from __future__ import annotations
 
-import difflib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
+from fieldloop.drill_schema import DrillError, nearest
 from fieldloop.plant import Plant
 from protocol.database import load_database
-from protocol.errors import ConfigurationError
 from runtime.io_map import runtime_io
-from runtime.modes import Fault, LoopMode
 from simplant.described_node import described_wiring
 from simplant.faults import FaultWindow
 from simplant.node import WIRING
 from simplant.node_wiring import NodeWiring
 
-class DrillError(ConfigurationError):
-    """A drill file that cannot be run; ``field`` names the culprit."""
-
-
 SENSOR_FAULTS = ("sensor_fail", "sensor_frozen")
 ACTUATOR_FAULTS = ("actuator_stuck", "output_frozen")
-EXPECT_KEYS = ("detected", "modes", "always_auto", "max_deviation", "final_error")
 
 
 def check_drill(windows: Iterable[FaultWindow], expect: dict, commands: Iterable[tuple[str, object]],
-                plant: Plant | None) -> None:
-    """Raise DrillError unless every fault target, loop, signal, mode and fault name a drill
-    uses exists on its plant (``plant``; None: the boiler on its packaged DBC). ``commands``:
-    ``(field, command)`` of the drill's command events."""
+                plant: Plant | None, controllers: Sequence[str], minutes: float) -> None:
+    """Raise DrillError unless every fault target, loop, signal and controller a drill uses
+    exists on its plant (``plant``; None: the boiler on its packaged DBC) and every timed
+    criterion lies inside the run of ``minutes``. ``commands``: ``(field, command)`` of the
+    drill's command events; ``controllers``: the names a command may select."""
     wiring = WIRING if plant is None else described_wiring(plant.desc, plant.contract)
     _check_faults(windows, wiring)
     io = runtime_io(load_database() if plant is None else plant.db)
     loops = [io.loop_label(j) for j in range(len(io.outputs))]
     signals = [w.signal.split(".", 1)[1] for w in wiring.sensors]
-    _check_expect(expect, loops, signals)
+    inputs = [name.split(".", 1)[1] for name in io.inputs]
+    _check_expect(expect, loops, signals, minutes)
     for field, command in commands:
-        loop = getattr(command, "loop", None)
-        if isinstance(loop, str):
-            _known(loop, loops, f"{field}.loop", "loop")
+        for key, names, what in (("loop", loops, "loop of this plant"), ("input", inputs, "measured input of this plant"),
+                                 ("name", controllers, "listed or deployed controller")):
+            value = getattr(command, key, None)
+            if isinstance(value, str):
+                _known(value, names, f"{field}.{key}", what)
 
 
 def _check_faults(windows: Iterable[FaultWindow], wiring: NodeWiring) -> None:
     sensors = [w.name for w in wiring.sensors]
     actuators = [w.name for w in wiring.actuators]
     for w in windows:
+        where = f"fault {w.kind} at {w.start_s / 60:g} min: target"
         if w.kind in SENSOR_FAULTS:
-            _known(w.target, sensors, f"fault {w.kind} at {w.start_s / 60:g} min: target", "transmitter")
+            _known(w.target, sensors, where, "transmitter of this plant")
         elif w.kind in ACTUATOR_FAULTS:
-            _known(w.target, actuators, f"fault {w.kind} at {w.start_s / 60:g} min: target", "actuator")
+            _known(w.target, actuators, where, "actuator of this plant")
         elif w.target is not None:
-            raise DrillError(f"fault {w.kind} at {w.start_s / 60:g} min: target",
-                             f"{w.kind} acts on the whole sensor frame; it takes no target")
+            raise DrillError(where, f"{w.kind} acts on the whole sensor frame; it takes no target")
 
 
-def _check_expect(expect: dict, loops: list[str], signals: list[str]) -> None:
-    for key in expect:
-        _known(key, EXPECT_KEYS, f"expect.{key}", "expectation")
-    faults = [f.name for f in Fault if f.name and f.name != "NONE"]
-    modes = [m.name for m in LoopMode]
-    for i, spec in enumerate(_list(expect.get("detected", []), "expect.detected")):
-        where = f"expect.detected[{i}]"
-        _known(_field(spec, "fault", where), faults, f"{where}.fault", "fault")
+def _check_expect(expect: dict, loops: list[str], signals: list[str], minutes: float) -> None:
+    for i, spec in enumerate(expect.get("detected", [])):
         if "loop" in spec:
-            _known(spec["loop"], loops, f"{where}.loop", "loop")
-        number(spec.get("within_cycles", 0), f"{where}.within_cycles")
-    for i, spec in enumerate(_list(expect.get("modes", []), "expect.modes")):
-        where = f"expect.modes[{i}]"
-        _known(_field(spec, "loop", where), loops, f"{where}.loop", "loop")
-        _known(_field(spec, "mode", where), modes, f"{where}.mode", "mode")
-        number(_field(spec, "at_min", where), f"{where}.at_min")
-    for i, loop in enumerate(_list(expect.get("always_auto", []), "expect.always_auto")):
-        _known(loop, loops, f"expect.always_auto[{i}]", "loop")
+            _known(spec["loop"], loops, f"expect.detected[{i}].loop", "loop of this plant")
+    for i, spec in enumerate(expect.get("modes", [])):
+        _known(spec["loop"], loops, f"expect.modes[{i}].loop", "loop of this plant")
+        if spec["at_min"] > minutes:
+            raise DrillError(f"expect.modes[{i}].at_min", f"minute {spec['at_min']:g} is after the end of the run "
+                             f"({minutes:g} min)")
+    for i, loop in enumerate(expect.get("always_auto", [])):
+        _known(loop, loops, f"expect.always_auto[{i}]", "loop of this plant")
     for key in ("max_deviation", "final_error"):
-        bounds = expect.get(key, {})
-        if not isinstance(bounds, dict):
-            raise DrillError(f"expect.{key}", f"must be a table signal = bound, got {type(bounds).__name__}")
-        for signal, bound in bounds.items():
-            _known(signal, signals, f"expect.{key}.{signal}", "measured signal")
-            number(bound, f"expect.{key}.{signal}")
+        for signal in expect.get(key, {}):
+            _known(signal, signals, f"expect.{key}.{signal}", "measured signal of this plant")
 
 
 def _known(name, names: Iterable[str], field: str, what: str) -> None:
     names = list(names)
     if isinstance(name, str) and name in names:
         return
-    near = difflib.get_close_matches(str(name), names, n=1, cutoff=0.5) if isinstance(name, str) else []
-    hint = f"; did you mean {near[0]!r}?" if near else ""
-    raise DrillError(field, f"{name!r} is not a {what} of this plant (known: {', '.join(names)}){hint}")
+    article = "an" if what[0] in "aeiou" else "a"
+    raise DrillError(field, f"{name!r} is not {article} {what} (known: {', '.join(names)}){nearest(name, names)}")
 
-
-def _list(value, field: str) -> list:
-    if not isinstance(value, list):
-        raise DrillError(field, f"must be a list, got {type(value).__name__}")
-    return value
-
-
-def _field(spec, key: str, where: str):
-    if not isinstance(spec, dict) or key not in spec:
-        raise DrillError(f"{where}.{key}", "missing")
-    return spec[key]
-
-
-def number(value, field: str) -> float:
-    """``value`` as a float; DrillError naming ``field`` unless it is a finite TOML number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value or abs(value) == float("inf"):
-        raise DrillError(field, f"must be a finite number, got {value!r}")
-    return float(value)

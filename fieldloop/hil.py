@@ -52,6 +52,8 @@ class BusOpenError(RuntimeError):
 class RunConfig:
     """How a HIL run goes: ``minutes`` of plant time; ``clock`` "virtual" or "wall" (then
     ``rate_hz`` cycles per wall second, ``spin_s`` of busy-wait before each deadline);
+    ``progress(done, total)``: told the cycles done, about 200 times a run (off the cycle in
+    wall time: the scenario thread calls it);
     ``overrun_policy`` "skip" or "late"; ``zenoh_listen`` endpoints of the runtime's peer
     (empty: none); ``capture``: bus capture files (.asc, .blf, .log, python-can writers)."""
 
@@ -64,6 +66,7 @@ class RunConfig:
     bench: str = "default"
     capture: tuple[str, ...] = ()
     supervision: SupervisorConfig = field(default_factory=SupervisorConfig)
+    progress: Callable[[int, int], None] | None = None  # called (cycles done, cycles in the run)
 
 
 @dataclass(frozen=True)
@@ -92,6 +95,10 @@ class HilReport:
     lateness_p99_s: float
     lateness_max_s: float
     clock: str
+    # the supervisor's events ({"cycle", "t_s", "kind", "loop", "detail"}) and the controllers
+    # it held at the end ({"name", "sha256", "kind", "source"}): deployments and switches
+    events: list[dict] = field(default_factory=list)
+    controllers: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -110,6 +117,7 @@ def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: 
     it submits takes effect at the cycle boundary). The figures use the setpoints the runtime
     held (its log), so a command that moved one counts from the cycle it took effect."""
     n_cycles = int(round(run.minutes * 60.0 / coeffs.Ts)) + 1
+    before_cycle = _with_progress(before_cycle, run.progress, n_cycles, coeffs.Ts)
     plant_bus = bus.open()
     try:
         runtime_bus = bus.open()
@@ -149,6 +157,22 @@ def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: 
         plant_bus.shutdown()
         runtime_bus.shutdown()
     return _report(coeffs, stats, runtime, plant, run.clock), runtime.log
+
+
+def _with_progress(hook, progress, n_cycles: int, Ts: float):
+    """``hook`` that also reports progress every 0.5 % of the run (and at its last cycle)."""
+    if progress is None:
+        return hook
+    every = max(1, n_cycles // 200)
+
+    def call(runtime: Runtime, t: float) -> None:
+        k = int(round(t / Ts))
+        if k % every == 0 or k == n_cycles - 1:
+            progress(k + 1, n_cycles)
+        if hook is not None:
+            hook(runtime, t)
+
+    return call
 
 
 def _before(advance: Advance, runtime: Runtime, hook: Callable[[Runtime, float], None]) -> Advance:
@@ -246,6 +270,8 @@ def _report(coeffs, stats: RunStats, runtime: Runtime, plant: PlantBusNode, cloc
         lateness_p99_s=stats.lateness_p99_s,
         lateness_max_s=stats.lateness_max_s,
         clock=clock,
+        events=[dict(e.as_dict(), t_s=e.cycle * coeffs.Ts) for e in runtime.supervisor.events],
+        controllers=runtime.supervisor.snapshot()["controllers"],
     )
 
 
@@ -270,35 +296,3 @@ def loop_figures(name: str, setpoint, t: np.ndarray, y: np.ndarray) -> LoopFigur
         max_abs_error=float(np.max(np.abs(e))) if e.size else 0.0,
         final_error=float(e[-1]) if e.size else 0.0,
     )
-
-
-def plot(log: CycleLog, path, title: str, units: dict[str, str] | None = None) -> None:
-    """The controller inputs with their setpoints and the outputs against plant time, PNG;
-    ``units`` by signal name label the axes."""
-    import matplotlib  # here, not at import: the plot is optional and matplotlib is slow to load
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    units = units or {}
-    t = log.view("t") / 60.0
-    p, m = len(log.input_names), len(log.output_names)
-    fig, axes = plt.subplots(max(p, m), 2, figsize=(11, 2.4 * max(p, m)), sharex=True, squeeze=False)
-    for i, name in enumerate(log.input_names):
-        ax = axes[i, 0]
-        ax.plot(t, log.view("y")[:, i], label=name)
-        ax.plot(t, log.view("setpoint")[:, i], "--", label="setpoint")
-        ax.set_ylabel(f"{name}, {units[name]}" if name in units else name)
-        ax.legend(loc="best", fontsize=8)
-        ax.grid(True, alpha=0.3)
-    for j, name in enumerate(log.output_names):
-        ax = axes[j, 1]
-        ax.step(t, log.view("u")[:, j], where="post")
-        ax.set_ylabel(f"{name}, {units[name]}" if name in units else name)
-        ax.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel("plant time, min")
-    axes[-1, 1].set_xlabel("plant time, min")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

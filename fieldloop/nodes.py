@@ -6,6 +6,9 @@ Each runs in wall time on its own bus handle (python-can: ``virtual`` in one pro
 report. Clocks share ``epoch_ns`` (``time.monotonic_ns()`` is one clock for every process of a
 host) so the plant can sample half a period before each runtime deadline; across hosts each
 side runs on its own epoch (free-running) or the runtime paces the plant (SYNC).
+
+Both return their report and a frozen summary (:class:`RuntimeSummary`,
+:class:`PlantSummary`) that the command line prints at exit.
 """
 
 from __future__ import annotations
@@ -29,12 +32,15 @@ from protocol.coefficients import CoefficientError, load_coefficients
 from runtime.bus import ResilientBus
 from runtime.clock import WallClock
 from runtime.config import SupervisorConfig
+from runtime.executor import RunStats
+from runtime.modes import LoopMode
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
 from runtime.zenoh_bus import ZenohBus
-from runtime.zenoh_link import peer_config
+from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
 from fieldloop.plant import Plant
 from simplant.described import described_node
 from simplant.node import LoadStep, PlantNode, Scenario
+from simplant.plant_node import PlantBusNode
 from simplant.plant_scenario import InputStep, PlantScenario
 
 ACTIVE_FILE = "active.json"
@@ -103,6 +109,40 @@ class RuntimeProcessConfig:
     rendezvous: Rendezvous | None = None
 
 
+@dataclass(frozen=True)
+class RuntimeSummary:
+    """What one run of the runtime did, for the lines ``fieldloop run`` prints at exit.
+    Lateness in wall seconds after each deadline."""
+
+    cycles: int
+    overruns: int
+    skipped_deadlines: int
+    lateness_p50_s: float
+    lateness_p99_s: float
+    lateness_max_s: float
+    frames_tx: int
+    frames_rx: int
+    integrity_errors: int  # received frames that failed their E2E checks
+    faults: int  # fault events: a loop raising one or more fault bits
+    mode_changes: int
+    final_modes: tuple[tuple[str, str], ...]  # (loop, LoopMode name) after the last cycle
+    files: tuple[Path, ...]  # written by the run (cycles.csv and the bus capture)
+
+
+@dataclass(frozen=True)
+class PlantSummary:
+    """What one run of the plant node did, for the lines ``fieldloop plant`` prints at exit."""
+
+    exchanges: int  # sensor exchanges served
+    frames_tx: int
+    frames_rx: int
+    faults_injected: int  # the fault schedule's windows that began before the end
+    frames_corrupted: int  # by fault injection
+    watchdog_trips: int
+    start_s: float  # plant time at the start, s
+    plant_time_s: float  # plant time at the end, s
+
+
 class StopFlag:
     """Set by SIGTERM/SIGINT; checked at cycle boundaries."""
 
@@ -112,14 +152,13 @@ class StopFlag:
             signal.signal(sig, lambda *_: self.event.set())
 
 
-def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Event) -> dict:
+def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Event) -> tuple[dict, PlantSummary]:
     """The plant node (the boiler, or ``config.plant``) in wall time until ``stop`` or the end;
-    returns its report."""
+    returns its report and its summary."""
     scale = config.Ts * config.rate_hz
     session = None
     if bus.interface == "zenoh":  # plant I/O as signal samples; channel: the runtime's endpoint
-        session = zenoh.open(peer_config(connect=[bus.channel]))
-        can_bus = ZenohBus(session, db, config.bench, "Plant")
+        session, can_bus = _plant_zenoh_bus(bus.channel, db, config.bench)
     else:
         can_bus = ResilientBus(bus.open)
     try:
@@ -133,19 +172,47 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
         plant.start_at(config.start_s)
         horizon = config.minutes * 60.0
         epoch = _epoch(config.epoch_ns, config.rendezvous)
+        if not config.sync:
+            clock = WallClock(time_scale=scale, epoch_ns=epoch)
+            clock.start()
+            plant.start_at(max(config.start_s, clock.now()))  # a late or restarted node joins now
+        started_s = plant.t
         if config.sync:
             wall_period = 1.0 / config.rate_hz
             while not stop.is_set() and plant.t < horizon - 1e-9:
                 plant.serve_sync(config.Ts, timeout_s=min(0.2, 20 * wall_period))
         else:
-            clock = WallClock(time_scale=scale, epoch_ns=epoch)
-            clock.start()
-            plant.start_at(max(config.start_s, clock.now()))  # a late or restarted node joins now
             plant.run_wall(clock, config.Ts, 0.5 * config.Ts, horizon, stop, catch_up=True)
     finally:
         can_bus.shutdown()
         if session is not None:
             session.close()
+    return _plant_report(plant, can_bus), _plant_summary(plant, started_s)
+
+
+def _plant_zenoh_bus(endpoint: str, db, bench: str) -> tuple[zenoh.Session, ZenohBus]:
+    """The plant's I/O over Zenoh, connected to the runtime at ``endpoint``."""
+    try:
+        session = zenoh.open(peer_config(connect=[endpoint]))
+    except (zenoh.ZError, EndpointError) as exc:
+        raise BusOpenError(zenoh_failure(exc, [endpoint])) from exc
+    try:
+        return session, ZenohBus(session, db, bench, "Plant")
+    except BaseException as exc:
+        session.close()  # a half-built bus leaves nothing open
+        if isinstance(exc, zenoh.ZError):
+            raise BusOpenError(zenoh_failure(exc, [endpoint])) from exc
+        raise
+
+
+def _plant_summary(plant: PlantBusNode, start_s: float) -> PlantSummary:
+    counters = plant.counters()
+    begun = sum(1 for window in plant.faults.windows if window.start_s <= plant.t)
+    return PlantSummary(len(plant.history_t), counters.frames_tx, counters.frames_rx, begun,
+                        counters.frames_corrupted, plant.watchdog_trips, start_s, plant.t)
+
+
+def _plant_report(plant: PlantBusNode, can_bus) -> dict:
     return {
         "node": "plant", "t": plant.history_t, "y": np.array(plant.history_y).tolist(),
         "sensors": [{"signal": w.signal, "output": w.output, "scale": w.scale} for w in plant.wiring.sensors],
@@ -176,8 +243,10 @@ def persist_deployment(state_dir: Path, data: bytes) -> None:
     os.replace(tmp, state_dir / ACTIVE_FILE)
 
 
-def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessConfig, stop: threading.Event) -> dict:
-    """The runtime in wall time: CAN I/O, supervisor, Zenoh link and telemetry."""
+def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessConfig,
+                stop: threading.Event) -> tuple[dict, RuntimeSummary]:
+    """The runtime in wall time: CAN I/O, supervisor, Zenoh link and telemetry; returns its
+    report and its summary."""
     coeffs, origin = initial_coefficients(coeffs_path, db, config.state_dir)
     n_cycles = int(round(config.minutes * 60.0 / coeffs.Ts)) + 1
     link = None
@@ -195,9 +264,11 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
         stats = runtime.run(clock, sync=config.sync, input_wait_s=0.5 / config.rate_hz if config.sync else 0.0,
                             stop=stop)
     log, sup = runtime.log, runtime.supervisor
+    files: tuple[Path, ...] = ()
     if config.capture_dir is not None:
         log.write_csv(config.capture_dir / "cycles.csv")
-    return {
+        files = tuple(config.capture_dir / name for name in ("cycles.csv", "bus.asc", "bus.log"))
+    report = {
         "node": "runtime", "coefficients": origin, "coeffs_sha256": coeffs.sha256,
         "cycles": stats.cycles, "overruns": stats.overruns, "skipped_deadlines": stats.skipped_deadlines,
         "lateness_p50_s": stats.lateness_p50_s, "lateness_p99_s": stats.lateness_p99_s,
@@ -208,6 +279,16 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
         "y": log.view("y").tolist(), "setpoints": [float(v) if np.isfinite(v) else None for v in sup.setpoints],
         "inputs": list(runtime.io_map.inputs),
     }
+    return report, _runtime_summary(runtime, stats, files)
+
+
+def _runtime_summary(runtime: Runtime, stats: RunStats, files: tuple[Path, ...]) -> RuntimeSummary:
+    counters, sup = runtime.io.counters(), runtime.supervisor
+    kinds = [event.kind for event in sup.events]
+    modes = tuple((runtime.io_map.loop_label(j), LoopMode(int(mode)).name) for j, mode in enumerate(sup.modes))
+    return RuntimeSummary(stats.cycles, stats.overruns, stats.skipped_deadlines, stats.lateness_p50_s,
+                          stats.lateness_p99_s, stats.lateness_max_s, counters.frames_tx, counters.frames_rx,
+                          counters.integrity_errors, kinds.count("fault"), kinds.count("mode"), modes, files)
 
 
 def _open_runtime_bus(bus: BusConfig, db, config: RuntimeProcessConfig, session: zenoh.Session | None) -> can.BusABC:
@@ -216,7 +297,10 @@ def _open_runtime_bus(bus: BusConfig, db, config: RuntimeProcessConfig, session:
     if bus.interface == "zenoh":
         if session is None:
             raise ValueError("--bus zenoh needs the Zenoh link (--zenoh ENDPOINT)")
-        can_bus = ZenohBus(session, db, config.bench, "Runtime")
+        try:
+            can_bus = ZenohBus(session, db, config.bench, "Runtime")
+        except zenoh.ZError as exc:
+            raise BusOpenError(zenoh_failure(exc, config.zenoh_listen)) from exc
     else:
         can_bus = ResilientBus(bus.open)
     if config.capture_dir is not None:

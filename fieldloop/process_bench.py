@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fieldloop.nodes import wait_for_port
+from fieldloop.plant import load_plant
+from protocol.database import load_database
 from fieldloop.shipped import find_file
 
 LOOPBACK = "127.0.0.1"
@@ -239,9 +241,21 @@ def run_process_bench(spec: BenchSpec, out_dir: Path) -> dict:
                                                "events")})
     if runtime and plant:
         sp = dict(zip(runtime["inputs"], runtime["setpoints"]))
-        report["loops"] = truth_figures(plant, sp)
+        units = _units(spec)
+        qualified = {k.split(".", 1)[1]: k for k in sp}
+        report["loops"] = [dict(l, setpoint=sp[qualified[l["signal"]]], unit=units.get(qualified[l["signal"]], ""))
+                           for l in truth_figures(plant, sp)]
         report["plant_watchdog_trips"] = plant["watchdog_trips"]
     return report
+
+
+def _units(spec: BenchSpec) -> dict[str, str]:
+    """The DBC unit of every signal the bench's runtime reads, by qualified name."""
+    if spec.plant_file is not None:
+        db = load_plant(spec.plant_file, spec.dbc, spec.bindings).db
+    else:
+        db = load_database(spec.dbc)
+    return {f"{m.name}.{sig.name}": sig.unit or "" for m in db.messages for sig in m.signals}
 
 
 def load_bench_file(path: str | Path) -> BenchSpec:

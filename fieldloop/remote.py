@@ -10,11 +10,11 @@ import zenoh
 
 from protocol import keys
 from runtime.commands import Command, to_json
-from runtime.zenoh_link import peer_config
+from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
 
 
 class RemoteError(RuntimeError):
-    """No usable answer from the runtime."""
+    """No usable answer from the runtime (or no session to ask on); the text is one line."""
 
 
 class RuntimeClient:
@@ -22,7 +22,11 @@ class RuntimeClient:
 
     def __init__(self, bench: str, connect: Sequence[str], timeout_s: float = 10.0):
         self.bench, self.timeout_s = bench, timeout_s
-        self.session = zenoh.open(peer_config(connect=connect))
+        self._connect = list(connect)
+        try:
+            self.session = zenoh.open(peer_config(connect=connect))
+        except (zenoh.ZError, EndpointError) as exc:
+            raise RemoteError(zenoh_failure(exc, self._connect)) from exc
 
     def close(self) -> None:
         self.session.close()
@@ -52,7 +56,10 @@ class RuntimeClient:
         return self._ask(keys.status_key(self.bench), None)
 
     def _ask(self, selector: str, payload: bytes | None) -> dict[str, Any]:
-        replies = self.session.get(selector, payload=payload, timeout=self.timeout_s)
+        try:
+            replies = self.session.get(selector, payload=payload, timeout=self.timeout_s)
+        except zenoh.ZError as exc:  # e.g. the session was closed under the caller
+            raise RemoteError(zenoh_failure(exc, self._connect)) from exc
         for reply in replies:
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())

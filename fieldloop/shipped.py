@@ -25,12 +25,16 @@ def shipped(relative: str | Path) -> Path:
 
 def find_file(path: str | Path, base: Path | None = None) -> Path:
     """``path`` as given if absolute; else the first that exists of: relative to ``base`` (the
-    file that names it), to the working directory, and to the shipped folders. When none
-    exists, the path as given (relative to ``base`` if any), so the caller's error names it."""
+    file that names it), to the working directory, and to the shipped folders (the top, then
+    drills/ and examples/, so a shipped drill's ``../examples/boiler_pi.json`` still holds in
+    a copy of it elsewhere). When none exists, the path as given (relative to ``base`` if
+    any), so the caller's error names it."""
     path = Path(path)
     if path.is_absolute():
         return path
-    candidates = ([base / path] if base is not None else []) + [Path.cwd() / path, shipped_root() / path]
+    root = shipped_root()
+    candidates = ([base / path] if base is not None else []) + [Path.cwd() / path, root / path,
+                                                                root / "drills" / path, root / "examples" / path]
     for candidate in candidates:
         if candidate.exists():
             return candidate

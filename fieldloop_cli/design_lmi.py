@@ -7,10 +7,11 @@ from pathlib import Path
 
 import click
 
+from fieldloop_cli.progress import progress
 from fieldloop_cli.report_json import write_report
 
 from design.discretize import DiscretizeError
-from design.lmi.api import METHODS, synthesize
+from design.lmi.api import ITERATIVE, METHODS, synthesize
 from design.lmi.common import SynthesisCheckError, SynthesisError
 from design.lmi.regions import PoleRegion
 from design.lti_emit import EmitError
@@ -120,19 +121,17 @@ def design_lmi(plant, plant_file, dbc, bindings, method, region, observer_region
     options = {}
     if method == "overlapping":
         options["max_iterations"] = 50 if max_iterations is None else max_iterations
-        options["progress"] = lambda k, objective, max_eig: click.echo(
-            f"  OC iteration {k:3d}: objective {objective:.6g}, unrelaxed max eig {max_eig:.3e}", err=True)
     if method == "structured-hinf" and max_iterations is not None:
         options["max_iterations"] = max_iterations
     if gain_bound is not None:
         options["gain_bound"] = gain_bound
-    if method == "structured-hinf":
-        options["progress"] = lambda k, bound: click.echo(f"  iteration {k:3d}: ||T_zw||_inf bound {bound:.6g}", err=True)
     report = {"plant": lin.name, "method": method,
               "region": region.as_dict() if region else None,
               "observer_region": observer_region.as_dict() if observer_region else None}
     try:
-        result = synthesize(with_integrators(lin) if integral else lin, method, region, observer_region, **options)
+        with progress("LMI iterations") as report_progress:  # on stderr: no design command has --json
+            result = synthesize(with_integrators(lin) if integral else lin, method, region, observer_region,
+                                progress=report_progress, **options)
     except SynthesisCheckError as exc:
         write_report(report_path, {**report, "status": "check_failed", "message": str(exc)})
         raise click.ClickException(str(exc)) from exc
@@ -160,7 +159,8 @@ def design_lmi(plant, plant_file, dbc, bindings, method, region, observer_region
     write_report(report_path, report)
     alpha = ", ".join("-" if a is None else f"{a:.4g}" for a in result.alpha)
     bound = result.checks.get("hinf_bound")
-    click.echo(f"{method}: {result.status}; alpha per subsystem [{alpha}]; "
+    iterations = f" after {result.iterations} iteration(s)" if method in ITERATIVE else ""
+    click.echo(f"{method}: {result.status}{iterations}; alpha per subsystem [{alpha}]; "
                + (f"||T_zw||_inf bound {bound:.4g} (start {result.checks['start_hinf']:.4g}); " if bound else "")
                + f"max Re(closed loop) {result.checks.get('closed_loop_max_real', float('nan')):.4g}; "
                f"{result.solver} {result.solve_time_s:.2f} s; report {report_path}"
@@ -224,15 +224,12 @@ def _boiler_hinf(plant, region, observer_region, structure, Ts, discretization, 
     if overlap_start is not None and structure == DECENTRALIZED:
         raise click.UsageError("--overlap-start needs an overlapping --structure (e.g. 100;011;001)")
     report = {"plant": plant, "method": "structured-hinf", "structure": [list(r) for r in structure]}
-
-    def progress(k, bound):
-        click.echo(f"  iteration {k:3d}: ||T_zw||_inf bound {bound:.6g}", err=True)
-
     try:
         starts = None if overlap_start is None else [boiler_hinf.stored_start(read_strict_json(overlap_start))]
-        design = boiler_hinf.synthesize(structure, progress=progress,
-                                        max_iterations=max_iterations or boiler_hinf.MAX_ITERATIONS,
-                                        overlap_starts_from=starts)
+        with progress("LMI iterations") as report_progress:  # every run, one total
+            design = boiler_hinf.synthesize(structure, progress=report_progress,
+                                            max_iterations=max_iterations or boiler_hinf.MAX_ITERATIONS,
+                                            overlap_starts_from=starts)
         document = boiler_hinf.boiler_hinf_document(design, Ts, discretization) if output is not None else None
     except (SynthesisError, EmitError, DiscretizeError, StrictJsonError) as exc:
         write_report(report_path, {**report, "status": "check_failed" if isinstance(exc, SynthesisCheckError) else "error",

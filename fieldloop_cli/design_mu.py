@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from fieldloop_cli.plant_options import contract_options
+from fieldloop_cli.progress import progress
 from fieldloop_cli.report_json import write_report
 
 from design.lti_emit import EmitError
@@ -17,6 +18,7 @@ from design.mu.loop_design import LoopDesignError
 from design.plant_model import PlantModelError
 
 PLANTS = ("boiler_header",)
+MU_PROGRESS = "mu design"  # units: mu grid points and candidate tunings; on stderr (no --json here)
 _ERRORS = (PlantModelError, ApproximationError, InteractionError, LoopDesignError, IndependentDesignError,
            EmitError, ValueError, ArithmeticError)
 
@@ -67,7 +69,8 @@ def design_mu(plant, plant_file, dbc, bindings, Ts, margin, points, output, repo
             from design.plants.boiler_mu import mu_document
             from protocol.coefficients import dump_coefficients
 
-            document, design = mu_document(Ts, points, margin)
+            with progress(MU_PROGRESS) as report_progress:
+                document, design = mu_document(Ts, points, margin, progress=report_progress)
             names = tuple(b["name"] for b in document["bindings"]["inputs"])
             report.update(status="certified", **design.report(names),
                           certificate_from_emitted=document["metadata"]["design"]["certificate"])
@@ -94,12 +97,16 @@ def design_mu(plant, plant_file, dbc, bindings, Ts, margin, points, output, repo
             report["Ts"] = Ts
             G = paired_system(lin)
             if output is None:
-                design = design_independent(G, Ts, lin.output_names, margin=margin, points=points)
+                with progress(MU_PROGRESS) as report_progress:
+                    design = design_independent(G, Ts, lin.output_names, margin=margin, points=points,
+                                                progress=report_progress)
                 report.update(status="certified", **design.report(lin.output_names))
             else:
                 pairing = Pairing.from_plant(lin)
                 fields = plant_fields(desc, wire(desc, dbc, bindings)[1], range(len(desc.outputs)), pairing.inputs)
-                document, design = independent_document(G, lin.output_names, fields, desc.name, Ts, points, margin)
+                with progress(MU_PROGRESS) as report_progress:
+                    document, design = independent_document(G, lin.output_names, fields, desc.name, Ts, points,
+                                                            margin, progress=report_progress)
                 report.update(status="certified", **design.report(lin.output_names),
                               certificate_from_emitted=document["metadata"]["design"]["certificate"])
                 report["emit"] = {"status": "written", "path": str(output), "sha256": dump_coefficients(document, output)}

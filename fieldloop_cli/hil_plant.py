@@ -9,8 +9,10 @@ from pathlib import Path
 import click
 
 from design.plant_model import PlantModelError
-from fieldloop.hil import BusConfig, BusOpenError, RunConfig, plot
+from fieldloop.hil import BusConfig, BusOpenError, RunConfig
 from fieldloop.plant import load_plant
+from fieldloop_cli.hil_output import print_table, write_reports
+from fieldloop_cli.progress import progress
 from fieldloop.plant_hil import SetpointStep, run_hil
 from protocol.coefficients import CoefficientError
 from protocol.database import resolve_signal
@@ -31,7 +33,7 @@ def parse_timed(spec: str, option: str) -> tuple[str, float, float]:
 
 
 def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, disturbances, minutes, bus: BusConfig,
-              run: RunConfig, out_dir: Path, no_plot: bool, as_json: bool, print_table) -> None:
+              run: RunConfig, out_dir: Path, no_plot: bool, html_dir: Path | None, as_json: bool) -> None:
     if coeffs_path is None:
         raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
     try:
@@ -50,13 +52,14 @@ def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, 
     run = dataclasses.replace(run, capture=(str(out_dir / "bus.asc"), str(out_dir / "bus.log")))
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        result = run_hil(plant, coeffs, schedule, loads, minutes, bus, run)
+        with progress("HIL cycles", enabled=not as_json) as report_progress:
+            result = run_hil(plant, coeffs, schedule, loads, minutes, bus,
+                             dataclasses.replace(run, progress=report_progress))
     except (BusOpenError, ProtocolError, ValueError, PlantDynamicsError) as exc:
         raise click.ClickException(str(exc)) from exc
     result.log.write_csv(out_dir / "cycles.csv")
-    if not no_plot:
-        units = {s.name: s.unit for s in desc.inputs + desc.outputs}
-        plot(result.log, out_dir / "hil.png", f"fieldloop hil: {desc.name}, {coeffs_path.name}", units)
+    write_reports(result.report, result.log, plant.db, coeffs, coeffs_path, desc.name,
+                  None if no_plot else out_dir / "hil.png", html_dir)
     if as_json:
         click.echo(json.dumps({**result.report.as_dict(), "plant": desc.name,
                                "steps": [dataclasses.asdict(f) for f in result.steps]}))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import sys
@@ -83,6 +84,8 @@ def cli() -> None:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("hil-out"),
               show_default=True, help="Directory for cycles.csv and hil.png.")
 @click.option("--no-plot", is_flag=True, help="Skip the PNG.")
+@click.option("--report-html", "html_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Also write a self-contained HTML report (DIR/index.html: plots, figures, events, files).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table.")
 @click.option("--zenoh", "zenoh_listen", default="tcp/127.0.0.1:7447", show_default=True,
               help="Zenoh peer endpoint the runtime listens on for deploy/status/commands; 'off' for none.")
@@ -106,13 +109,17 @@ def cli() -> None:
 @click.option("--disturbance", "disturbances", multiple=True, metavar="INPUT:DELTA@MIN",
               help="--plant-file: a load step added to a plant input (its unit) at a plant minute; repeat.")
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
-        spin_s, overrun_policy, out_dir, no_plot, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
+        spin_s, overrun_policy, out_dir, no_plot, html_dir, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
         scenario, processes, bench_file, plant_file, dbc, bindings, steps, disturbances) -> None:
     """A plant + coefficient file over CAN in one process: the boiler (the main job), or your own
     plant with --plant-file."""
     from fieldloop.boiler import HilConfig, run_hil
-    from fieldloop.hil import BusConfig, BusOpenError, RunConfig, plot
+    from fieldloop.hil import BusConfig, BusOpenError, RunConfig
+    from fieldloop_cli.hil_output import print_table, write_reports
+    from fieldloop_cli.progress import progress
 
+    if html_dir is not None and (processes or bench_file or scenario != "load-step"):
+        raise click.UsageError("--report-html is for the in-process run (the process bench writes its own reports)")
     if plant_file is not None:
         from fieldloop_cli.hil_plant import hil_plant, parse_timed
 
@@ -132,7 +139,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
                         zenoh_listen=() if zenoh_listen == "off" else (zenoh_listen,), bench=bench)
         hil_plant(plant_file, coeffs_path, dbc, bindings, [parse_timed(s, "--step") for s in steps],
                   [parse_timed(s, "--disturbance") for s in disturbances], minutes, BusConfig(interface, channel),
-                  run, out_dir, no_plot, as_json, _print_table)
+                  run, out_dir, no_plot, html_dir, as_json)
         return
     if steps or disturbances or dbc or bindings:
         raise click.UsageError("--step, --disturbance, --dbc and --bindings need --plant-file")
@@ -174,18 +181,19 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     )
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        report, log = run_hil(coeffs, db, BusConfig(interface, channel), config)
+        with progress("HIL cycles", enabled=not as_json) as report_progress:
+            report, log = run_hil(coeffs, db, BusConfig(interface, channel),
+                                  dataclasses.replace(config, progress=report_progress))
     except (BusOpenError, ProtocolError) as exc:
         raise click.ClickException(str(exc)) from exc
-    out_dir.mkdir(parents=True, exist_ok=True)
     log.write_csv(out_dir / "cycles.csv")
-    if not no_plot:
-        plot(log, out_dir / "hil.png", f"fieldloop hil: {path.name}, {load_step_kpph:g} kpph step")
+    write_reports(report, log, db, coeffs, path, f"boiler, {load_step_kpph:g} kpph step at minute {load_step_minute:g}",
+                  None if no_plot else out_dir / "hil.png", html_dir)
     if as_json:
         click.echo(json.dumps(report.as_dict()))
         return
     units = [resolve_signal(db, b.signal).unit or "1" for b in coeffs.inputs]
-    _print_table(report, units, out_dir, no_plot)
+    print_table(report, units, out_dir, no_plot)
 
 
 def _check_wall_options(clock, rate_hz, spin_s) -> None:
@@ -252,35 +260,11 @@ def _run_bench(spec, out_dir, as_json) -> None:
     if as_json:
         click.echo(json.dumps(report))
     else:
-        click.echo(f"processes: CAN {report['channel']}, Zenoh {report['zenoh']}, bench {report['bench']}")
-        click.echo(f"runtime: {report.get('cycles')} cycles, {report.get('overruns')} overruns, lateness p99 "
-                   f"{1e3 * report.get('lateness_p99_s', float('nan')):.2f} ms, exit {report['runtime_exit']}")
-        for loop in report.get("loops", []):
-            click.echo(f"  {loop['signal']:<16} IAE {loop['iae']:<12.5g} peak |e| {loop['peak_deviation']:<10.4g} "
-                       f"final e {loop['final_error']:.3g}")
-        click.echo(f"cleanup: children left {report['cleanup']['alive_children']}, "
-                   f"ports bound {report['cleanup']['bound_ports']}; logs and reports in {out_dir}")
+        from fieldloop_cli.hil_output import print_bench
+
+        print_bench(report, out_dir)
     if report["runtime_exit"] != 0 or report["cleanup"]["alive_children"] or report["cleanup"]["bound_ports"]:
         sys.exit(1)
-
-
-def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None:
-    click.echo(f"{'loop':<20} {'unit':<6} {'setpoint':>10} {'IAE (unit s)':>13} {'max |e|':>10} {'final e':>11}")
-    for loop, unit in zip(report.loops, units):
-        click.echo(f"{loop.name:<20} {unit:<6} {loop.setpoint:>10.4g} {loop.iae:>13.5g} "
-                   f"{loop.max_abs_error:>10.4g} {loop.final_error:>11.3e}")
-    click.echo("")
-    click.echo(f"cycles {report.cycles}   overruns {report.overruns} (skipped {report.skipped_deadlines})   "
-               f"fallback cycles {report.fallback_cycles}   integrity errors {report.integrity_errors}")
-    click.echo(f"frames tx {report.frames_tx}   rx {report.frames_rx}")
-    speed = report.plant_time_s / report.wall_time_s if report.wall_time_s > 0 else float("inf")
-    click.echo(f"plant time {report.plant_time_s:.0f} s   wall time {report.wall_time_s:.3f} s   ({speed:.0f}x real time)")
-    if report.clock == "wall":
-        click.echo(f"lateness p50 {report.lateness_p50_s * 1e6:.0f} us   p99 {report.lateness_p99_s * 1e6:.0f} us   "
-                   f"max {report.lateness_max_s * 1e6:.0f} us")
-    click.echo(f"coefficients sha256 {report.coeffs_sha256}")
-    click.echo(f"wrote {out_dir / 'cycles.csv'}, {out_dir / 'bus.asc'}, {out_dir / 'bus.log'}"
-               + ("" if no_plot else f" and {out_dir / 'hil.png'}"))
 
 
 @cli.command()
@@ -288,28 +272,30 @@ def _print_table(report, units: list[str], out_dir: Path, no_plot: bool) -> None
 @click.option("--minutes", type=click.FloatRange(min=0, min_open=True), default=60.0, show_default=True)
 @click.option("--load-step", "load_step_kpph", type=float, default=30.0, show_default=True)
 @click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True)
-def compare(coeff_files, minutes, load_step_kpph, load_step_minute) -> None:
-    """Run the main job for each coefficient file; print a Markdown table per loop (IAE, max |e|)."""
-    from fieldloop.boiler import HilConfig, run_hil
-    from fieldloop.hil import BusConfig
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("compare-out"),
+              show_default=True, help="Directory for compare.png (every loop, all files overlaid).")
+@click.option("--no-plot", is_flag=True, help="Skip the overlay plot.")
+def compare(coeff_files, minutes, load_step_kpph, load_step_minute, out_dir, no_plot) -> None:
+    """Run the main job for each coefficient file; print a Markdown table per loop (IAE, max |e|,
+    final e) and write an overlay plot. Rows are named by file, or by path where names collide."""
+    from fieldloop.boiler import HilConfig
+    from fieldloop.compare import compare as compare_runs, markdown, overlay
 
     db = load_database()
-    config = HilConfig(minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute)
-    rows = []
-    for k, path in enumerate(coeff_files):
+    files = []
+    for path in coeff_files:
         try:
-            coeffs = load_coefficients(path, db=db)
+            files.append((path, load_coefficients(path, db=db)))
         except CoefficientError as exc:
             raise click.ClickException(f"{path}: {exc}") from exc
-        report, _ = run_hil(coeffs, db, BusConfig("virtual", f"compare-{k}"), config)
-        rows.append((path.name, coeffs.metadata.get("method", "?"), report))
-    loops = [loop.name for loop in rows[0][2].loops]
-    head = "| file | method | " + " | ".join(f"{n} IAE | {n} max abs e" for n in loops) + " | fallback cycles |"
-    click.echo(head)
-    click.echo("|" + "---|" * (3 + 2 * len(loops)))
-    for name, method, report in rows:
-        cells = " | ".join(f"{l.iae:.4g} | {l.max_abs_error:.4g}" for l in report.loops)
-        click.echo(f"| {name} | {method} | {cells} | {report.fallback_cycles} |")
+    config = HilConfig(minutes=minutes, load_step_kpph=load_step_kpph, load_step_minute=load_step_minute)
+    runs = compare_runs(files, db, config)
+    click.echo(markdown(runs, db))
+    if not no_plot:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        overlay(runs, db, out_dir / "compare.png",
+                f"fieldloop compare: boiler, {load_step_kpph:g} kpph step at minute {load_step_minute:g}")
+        click.echo(f"wrote {out_dir / 'compare.png'}")
 
 
 @cli.group(cls=LazyGroup, lazy={

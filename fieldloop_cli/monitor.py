@@ -379,7 +379,7 @@ def monitor(bench, endpoints, dbc_path, window, event_rows, once, min_samples, s
     from rich.console import Console
 
     from runtime.telemetry import telemetry_key
-    from runtime.zenoh_link import peer_config
+    from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
 
     try:
         telemetry, events = telemetry_key(bench), keys.events_key(bench)
@@ -391,12 +391,15 @@ def monitor(bench, endpoints, dbc_path, window, event_rows, once, min_samples, s
     limit = seconds if seconds is not None else (10.0 if once else None)
     try:
         session = zenoh.open(peer_config(connect=list(endpoints)))
-    except zenoh.ZError as exc:  # a malformed endpoint
-        raise click.ClickException(f"cannot open a Zenoh session to {', '.join(endpoints)}: {exc}") from exc
+    except (zenoh.ZError, EndpointError) as exc:  # a malformed endpoint
+        raise click.ClickException(zenoh_failure(exc, endpoints)) from exc
     subscribers = []
     try:
-        subscribers = [session.declare_subscriber(telemetry, feed.callback("telemetry")),
-                       session.declare_subscriber(events, feed.callback("event"))]
+        try:
+            subscribers = [session.declare_subscriber(telemetry, feed.callback("telemetry")),
+                           session.declare_subscriber(events, feed.callback("event"))]
+        except zenoh.ZError as exc:
+            raise click.ClickException(zenoh_failure(exc, endpoints)) from exc
         start = time.monotonic()
 
         def running() -> bool:

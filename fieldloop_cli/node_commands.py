@@ -1,12 +1,17 @@
-"""``fieldloop plant`` and ``fieldloop run``: the two bench programs (thin CLI over nodes.py)."""
+"""``fieldloop plant`` and ``fieldloop run``: the two bench programs (thin CLI over nodes.py).
+Each prints a short summary when it exits (end of --minutes, SIGTERM, Ctrl-C)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from fieldloop_cli.plant_options import plant_file_options
+
+if TYPE_CHECKING:
+    from fieldloop.nodes import PlantSummary, RuntimeSummary
 
 _bus_options = [
     click.option("--bus", "interface", default="virtual", show_default=True,
@@ -115,7 +120,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
     stop = StopFlag()
     token = _presence(zenoh_connect, bench, "plant")
     try:
-        report = run_plant(BusConfig(interface, channel), db, config, stop.event)
+        report, summary = run_plant(BusConfig(interface, channel), db, config, stop.event)
     except (BusOpenError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     finally:
@@ -123,6 +128,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
             token[1].undeclare()
             token[0].close()
     write_report(report_path, report)
+    _echo_plant_summary(summary, report_path)
 
 
 @click.command()
@@ -161,10 +167,34 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
     )
     stop = StopFlag()
     try:
-        report = run_runtime(coeff_file, BusConfig(interface, channel), db, config, stop.event)
+        report, summary = run_runtime(coeff_file, BusConfig(interface, channel), db, config, stop.event)
     except (BusOpenError, CoefficientError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     write_report(report_path, report)
+    _echo_runtime_summary(summary, report_path)
+
+
+def _echo_runtime_summary(s: RuntimeSummary, report_path: Path | None) -> None:
+    click.echo(f"runtime: {s.cycles} cycles, {s.overruns} overruns ({s.skipped_deadlines} deadlines skipped), "
+               f"lateness p50 {s.lateness_p50_s * 1e6:.0f} us  p99 {s.lateness_p99_s * 1e6:.0f} us  "
+               f"max {s.lateness_max_s * 1e6:.0f} us")
+    click.echo(f"frames tx {s.frames_tx}  rx {s.frames_rx}  integrity errors {s.integrity_errors}  "
+               f"faults {s.faults}  mode changes {s.mode_changes}")
+    click.echo("final modes: " + ", ".join(f"{loop} {mode}" for loop, mode in s.final_modes))
+    _echo_files(s.files, report_path)
+
+
+def _echo_plant_summary(s: PlantSummary, report_path: Path | None) -> None:
+    click.echo(f"plant: {s.exchanges} exchanges, plant time {s.start_s:.1f} -> {s.plant_time_s:.1f} s, "
+               f"frames tx {s.frames_tx}  rx {s.frames_rx}, faults injected {s.faults_injected} "
+               f"({s.frames_corrupted} frames corrupted), watchdog trips {s.watchdog_trips}")
+    _echo_files((), report_path)
+
+
+def _echo_files(files: tuple[Path, ...], report_path: Path | None) -> None:
+    written = [*files, *([report_path] if report_path is not None else [])]
+    if written:
+        click.echo("wrote " + ", ".join(str(p) for p in written))
 
 
 def _presence(endpoint: str | None, bench: str, node: str):
@@ -174,7 +204,18 @@ def _presence(endpoint: str | None, bench: str, node: str):
     import zenoh
 
     from protocol import keys
-    from runtime.zenoh_link import peer_config
+    from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
 
-    session = zenoh.open(peer_config(connect=[endpoint]))
-    return session, session.liveliness().declare_token(keys.alive_key(bench, node))
+    try:
+        key = keys.alive_key(bench, node)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--bench") from exc
+    try:
+        session = zenoh.open(peer_config(connect=[endpoint]))
+    except (zenoh.ZError, EndpointError) as exc:
+        raise click.ClickException(zenoh_failure(exc, [endpoint])) from exc
+    try:
+        return session, session.liveliness().declare_token(key)
+    except zenoh.ZError as exc:
+        session.close()
+        raise click.ClickException(zenoh_failure(exc, [endpoint])) from exc

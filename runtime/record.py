@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import csv
+import functools
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from runtime.modes import Fault, LoopMode
 
 
 class CycleLog:
@@ -38,28 +42,68 @@ class CycleLog:
         return getattr(self, name)[: self.rows]
 
     def write_csv(self, path: str | Path) -> None:
-        header = ["k", "t_s", "lateness_s", "compute_s", "io_s", "overrun"]
-        header += [f"y_{n}" for n in self.input_names] + [f"sp_{n}" for n in self.input_names]
-        header += [f"valid_{n}" for n in self.input_names] + [f"integrity_error_{n}" for n in self.input_names]
-        header += [f"u_{n}" for n in self.output_names] + [f"mode_{n}" for n in self.output_names]
-        header += [f"faults_{n}" for n in self.output_names]
-        header += [f"qp_status_{n}" for n in self.output_names] + [f"qp_iterations_{n}" for n in self.output_names]
-        header += [f"qp_time_s_{n}" for n in self.output_names]
+        """Write the log as CSV: one header row, then one row per executed cycle.
+
+        Columns, per cycle (``<in>``: each input signal, ``<loop>``: each output signal):
+
+        - ``k`` cycle index; ``t_s`` loop time of the deadline, s;
+        - ``lateness_s`` wake-up after the deadline (0.0 in virtual time), ``compute_s``
+          controller and limits, ``io_s`` bus read + write: wall s;
+        - ``overrun`` 1 when the cycle overran its period, else 0;
+        - ``y_<in>`` measurement and ``sp_<in>`` setpoint, the signal's DBC unit (``nan``: none);
+        - ``valid_<in>`` 1 when the input was valid this cycle; ``integrity_error_<in>`` 1 when
+          its frame failed the E2E checks;
+        - ``u_<loop>`` output sent, the signal's DBC unit;
+        - ``mode_<loop>`` one of OFF, MANUAL, AUTO, FALLBACK (:class:`runtime.modes.LoopMode`);
+        - ``faults_<loop>`` the active :class:`runtime.modes.Fault` flags joined by ``+``
+          (SENSOR_TIMEOUT, INTEGRITY, OUT_OF_RANGE, ACTUATOR_MISMATCH, NUMERICAL, SAFE_MOVE,
+          STALE, in that order), ``NONE`` when none is;
+        - ``qp_status_<loop>`` the loop's QP outcome (:class:`runtime.qp.base.QpStatus`:
+          OPTIMAL, ITERATION_LIMIT, INFEASIBLE, NUMERICAL), ``NONE`` when no QP drove the loop
+          this cycle; ``qp_iterations_<loop>``; ``qp_time_s_<loop>`` solve time, wall s.
+
+        Floats are written shortest round-trip (``repr``): ``float(cell)`` gives back the
+        logged value exactly.
+        """
+        # Imported here: the QP package loads its solvers, and a log is written at most once.
+        from runtime.qp.base import QpStatus
+
+        qp_names = {int(status): status.name for status in QpStatus} | {0: "NONE"}
+        ins, outs = self.input_names, self.output_names
+        blocks: list[tuple[list[str], np.ndarray, Callable]] = [  # column names, rows x columns, cell
+            (["k"], self.k, int), (["t_s"], self.t, repr), (["lateness_s"], self.lateness, repr),
+            (["compute_s"], self.compute, repr), (["io_s"], self.io, repr), (["overrun"], self.overrun, int),
+            ([f"y_{n}" for n in ins], self.y, repr), ([f"sp_{n}" for n in ins], self.setpoint, repr),
+            ([f"valid_{n}" for n in ins], self.input_valid, int),
+            ([f"integrity_error_{n}" for n in ins], self.input_integrity, int),
+            ([f"u_{n}" for n in outs], self.u, repr),
+            ([f"mode_{n}" for n in outs], self.mode, lambda v: _MODE_NAMES.get(v, str(v))),
+            ([f"faults_{n}" for n in outs], self.faults, fault_names),
+            ([f"qp_status_{n}" for n in outs], self.solver_status, lambda v: qp_names.get(v, str(v))),
+            ([f"qp_iterations_{n}" for n in outs], self.solver_iterations, int),
+            ([f"qp_time_s_{n}" for n in outs], self.solve_time, repr),
+        ]
+        cells = [_cells(values[: self.rows], cell) for _, values, cell in blocks]
         with open(path, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
-            writer.writerow(header)
-            for r in range(self.rows):
-                writer.writerow(
-                    [int(self.k[r]), repr(float(self.t[r])), f"{self.lateness[r]:.9f}",
-                     f"{self.compute[r]:.9f}", f"{self.io[r]:.9f}", int(self.overrun[r])]
-                    + [repr(float(v)) for v in self.y[r]]
-                    + [repr(float(v)) for v in self.setpoint[r]]
-                    + [int(v) for v in self.input_valid[r]]
-                    + [int(v) for v in self.input_integrity[r]]
-                    + [repr(float(v)) for v in self.u[r]]
-                    + [int(v) for v in self.mode[r]]
-                    + [int(v) for v in self.faults[r]]
-                    + [int(v) for v in self.solver_status[r]]
-                    + [int(v) for v in self.solver_iterations[r]]
-                    + [f"{v:.9f}" for v in self.solve_time[r]]
-                )
+            writer.writerow([name for names, _, _ in blocks for name in names])
+            writer.writerows([c for part in row for c in part] for row in zip(*cells))
+
+
+_MODE_NAMES = {int(m): m.name for m in LoopMode}
+
+
+@functools.lru_cache(maxsize=256)
+def fault_names(bits: int) -> str:
+    """A cycles.csv fault cell: the flags' names joined by ``+``, ``NONE`` for none (bits
+    without a name, if any, as their integer)."""
+    names = Fault.names(bits)
+    unnamed = bits & ~sum(int(f) for f in Fault)
+    return "+".join(names + ([str(unnamed)] if unnamed else [])) or "NONE"
+
+
+def _cells(values: np.ndarray, cell: Callable) -> list[list]:
+    """Per row of a column (1-D) or of a block of columns (2-D), its cells. ``tolist`` first:
+    ``repr`` of a Python float is the shortest text that reads back as the same float."""
+    rows = values[:, None] if values.ndim == 1 else values
+    return [[cell(v) for v in row] for row in rows.tolist()]

@@ -90,14 +90,13 @@ class Runtime:
 
     def _open_link(self, options: LinkOptions) -> None:
         # Imported here: zenoh costs a third of a second at start-up, and most runs have no link.
-        from runtime.zenoh_link import ZenohLink
+        from runtime.zenoh_link import ZenohLink, zenoh_failure
 
         try:
             self.link = ZenohLink(self.supervisor, self.db, options.bench, listen=options.listen,
                                   connect=options.connect, on_accepted=options.on_accepted)
         except Exception as exc:  # zenoh.ZError: the endpoint is taken or malformed
-            where = ", ".join(options.listen + options.connect)
-            raise LinkOpenError(f"cannot open the Zenoh link on {where}: {exc}") from exc
+            raise LinkOpenError(zenoh_failure(exc, [*options.listen, *options.connect])) from exc
         self.supervisor.set_event_sink(self.link.publish_event)
         self._ring = TelemetryRing(self.io_map)
         self._publisher = TelemetryPublisher(self.link.session, options.bench, self.io_map, self._ring)

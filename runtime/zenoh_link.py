@@ -15,11 +15,15 @@ Every request is a Zenoh query answered with JSON (key expressions in protocol/k
 
 Queries wait for the cycle thread (at most ``reply_timeout_s``); a loop that is not running
 answers "timeout", never blocks a caller forever.
+
+Whoever opens a session or declares on one turns a failure into one line for the user with
+:func:`zenoh_failure` (Zenoh's own text carries Rust source paths and debug wrappers).
 """
 
 from __future__ import annotations
 
 import json
+import re
 from typing import Any, Callable, Sequence
 
 import zenoh
@@ -32,8 +36,36 @@ from runtime.kernels import make_kernel
 from runtime.supervisor import Deployment, Event, StatusQuery, Supervisor
 
 
+_HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+_MALFORMED = "malformed Zenoh endpoint '{endpoint}': expected tcp/HOST:PORT, PORT 1..65535 (e.g. tcp/127.0.0.1:7447)"
+
+
+class EndpointError(ValueError):
+    """A malformed endpoint, refused before Zenoh sees it (its text is the user's one line)."""
+
+
+def check_endpoint(endpoint: str, listen: bool) -> None:
+    """Raise :class:`EndpointError` unless ``endpoint`` is ``PROTOCOL/ADDRESS`` and, for the
+    host-and-port protocols, ``HOST:PORT`` (port 0 only to listen on: any free port).
+
+    Checked here because in peer mode Zenoh accepts a malformed connect endpoint without a
+    word and then never connects: a typo would look like a silent runtime."""
+    protocol, slash, address = endpoint.partition("/")
+    if protocol and slash and protocol not in _HOST_PORT_PROTOCOLS:
+        return  # Zenoh checks the other protocols' addresses (and refuses unknown protocols)
+    host, colon, port = re.split(r"[?#]", address, maxsplit=1)[0].rpartition(":")
+    lowest = 0 if listen else 1
+    if not (protocol and slash and colon and host and port.isdigit() and lowest <= int(port) <= 65535):
+        raise EndpointError(_MALFORMED.format(endpoint=endpoint))
+
+
 def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
-    """A peer with scouting off and only the given endpoints (``tcp/host:port``)."""
+    """A peer with scouting off and only the given endpoints (``tcp/host:port``); raises
+    :class:`EndpointError` on a malformed one."""
+    for endpoint in listen:
+        check_endpoint(endpoint, listen=True)
+    for endpoint in connect:
+        check_endpoint(endpoint, listen=False)
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -41,6 +73,76 @@ def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return config
+
+
+# Zenoh's messages (zenoh 1.x, as raised by zenoh.open and config.insert_json5) -> one line.
+# {endpoint}: the endpoint the message names, else the suspects among those given; {host}:
+# its PROTOCOL/HOST part; {address}: its HOST.
+_LISTENER = r"listener bound to (?P<endpoint>\S+?):\s.*"
+_KNOWN = tuple((re.compile(pattern), line) for pattern, line in (
+    (_LISTENER + "Address already in use",
+     "cannot listen on {endpoint}: the port is in use (another runtime or bench?); pick another with "
+     "--zenoh {host}:PORT"),
+    (_LISTENER + "Cannot assign requested address",
+     "cannot listen on {endpoint}: {address} is not an address of this machine; listen on one of its own "
+     "(tcp/127.0.0.1:PORT for a bench on one host)"),
+    (_LISTENER + "Permission denied",
+     "cannot listen on {endpoint}: permission denied (ports below 1024 need privileges); pick a port above 1024"),
+    (r"Endpoints must be of the form .*?: (?P<endpoint>\S*)$", _MALFORMED),
+    ("invalid socket address|invalid port value|Endpoints must be of the form", _MALFORMED),
+    (r"Unicast not supported for (?P<protocol>\S+) protocol",
+     "unsupported Zenoh protocol '{protocol}' in {endpoint}: expected tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447)"),
+    ("(?P<protocol>TLS)", "cannot use {endpoint}: TLS needs certificates in the Zenoh configuration, which fieldloop does "
+            "not set; use tcp/HOST:PORT"),
+    ("failed to lookup address information",
+     "cannot resolve the host of {endpoint}: check its spelling, or give an IP address (tcp/127.0.0.1:PORT)"),
+))
+_SOURCE_LOCATION = re.compile(r"\s*\bat \S*\.rs:\d+(?::\d+)?\.?")  # " at /root/.cargo/.../tcp.rs:61."
+_DEBUG_WRAPPER = re.compile(r'\w+\((?:Message \{ msg: )?"((?:[^"\\]|\\.)*)".*', re.S)  # Json5Err(..), Str(..)
+_NOISE = re.compile(r"\s*\(os error \d+\)|\S*(?:/\.cargo/|src/)\S*")
+
+
+def zenoh_failure(exc: BaseException, endpoints: Sequence[str]) -> str:
+    """One line for a failed Zenoh open or declaration on ``endpoints``: what went wrong and
+    what to do, e.g. ``cannot listen on tcp/127.0.0.1:7447: the port is in use (another
+    runtime or bench?); pick another with --zenoh tcp/127.0.0.1:PORT``. An unknown failure
+    gives Zenoh's first line, without source paths and Rust debug wrappers."""
+    if isinstance(exc, EndpointError):
+        return str(exc)
+    text = _plain(str(exc))
+    for pattern, line in _KNOWN:
+        match = pattern.search(text)
+        if match:
+            fields = match.groupdict()
+            endpoint = fields.get("endpoint") or ", ".join(_suspects(endpoints, fields.get("protocol")))
+            host = endpoint.rpartition(":")[0]
+            return line.format(endpoint=endpoint, host=host, address=host.partition("/")[2],
+                               protocol=fields.get("protocol"))
+    return f"Zenoh failed on {', '.join(endpoints) or 'no endpoint'}: {text}"
+
+
+def _plain(text: str) -> str:
+    """The first line of Zenoh's message, without source paths and Rust debug wrappers."""
+    text = _SOURCE_LOCATION.sub("", text)
+    wrapped = _DEBUG_WRAPPER.search(text)
+    if wrapped:
+        text = text[:wrapped.start()] + wrapped.group(1).replace('\\"', '"').replace("\\n", "\n")
+        text = _SOURCE_LOCATION.sub("", text)
+    lines = [line.strip() for line in _NOISE.sub("", text).splitlines() if line.strip()]
+    return lines[0].rstrip(".") if lines else "no reason given"
+
+
+def _suspects(endpoints: Sequence[str], protocol: str | None) -> list[str]:
+    """The endpoints a message that names none is about: the malformed ones, else those of
+    ``protocol``, else all."""
+    malformed = []
+    for endpoint in endpoints:
+        try:
+            check_endpoint(endpoint, listen=True)
+        except EndpointError:
+            malformed.append(endpoint)
+    of_protocol = [e for e in endpoints if protocol and e.lower().startswith(protocol.lower() + "/")]
+    return malformed or of_protocol or list(endpoints) or ["(no endpoint)"]
 
 
 class ZenohLink:
@@ -55,13 +157,17 @@ class ZenohLink:
         self._on_accepted = on_accepted
         self._timeout = reply_timeout_s
         self.session = zenoh.open(peer_config(listen, connect))
-        self._declared = [
-            self.session.declare_queryable(keys.command_key(bench), self._on_command),
-            self.session.declare_queryable(keys.deploy_key(bench), self._on_deploy),
-            self.session.declare_queryable(keys.status_key(bench), self._on_status),
-        ]
-        self._events = self.session.declare_publisher(keys.events_key(bench))
-        self._token = self.session.liveliness().declare_token(keys.alive_key(bench, keys.RUNTIME_NODE))
+        try:
+            self._declared = [
+                self.session.declare_queryable(keys.command_key(bench), self._on_command),
+                self.session.declare_queryable(keys.deploy_key(bench), self._on_deploy),
+                self.session.declare_queryable(keys.status_key(bench), self._on_status),
+            ]
+            self._events = self.session.declare_publisher(keys.events_key(bench))
+            self._token = self.session.liveliness().declare_token(keys.alive_key(bench, keys.RUNTIME_NODE))
+        except BaseException:
+            self.session.close()  # its listener would hold the port until the process exits
+            raise
         self.rejected = 0  # deployments refused before reaching the loop
 
     def publish_event(self, event: Event) -> None:

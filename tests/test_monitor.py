@@ -254,7 +254,9 @@ def test_monitor_without_once_runs_live_for_the_given_seconds(db, baseline_coeff
 
 def test_monitor_names_a_malformed_endpoint():
     result = CliRunner().invoke(monitor, ["--connect", "127.0.0.1:7447", "--once"])
-    assert result.exit_code == 1 and "cannot open a Zenoh session to 127.0.0.1:7447" in result.output
+    assert result.exit_code == 1
+    assert result.output == ("Error: malformed Zenoh endpoint '127.0.0.1:7447': expected tcp/HOST:PORT, "
+                             "PORT 1..65535 (e.g. tcp/127.0.0.1:7447)\n")
 
 
 def test_monitor_refuses_a_bench_name_that_is_not_one_key_chunk():

@@ -26,8 +26,10 @@ from design.lmi.regions import PoleRegion
 from design.lmi.static_sf import static_state_feedback
 from design.lmi.structured_hinf import structured_hinf
 from design.plant_model import LinearPlant
+from design.progress import Progress, report
 
 METHODS = ("static-sf", "dof", "observer", "overlapping", "structured-hinf")
+ITERATIVE = ("overlapping", "structured-hinf")  # the others solve one SDP
 
 
 def partition_of(plant: LinearPlant) -> Partition:
@@ -64,9 +66,24 @@ def synthesize(
     method: str,
     region: PoleRegion | None = None,
     observer_region: PoleRegion | None = None,
+    *,
+    progress: Progress | None = None,
     **options,
 ) -> SynthesisResult:
-    """Run ``method`` on ``plant``; ``options`` go to the method (solver, iteration limits)."""
+    """Run ``method`` on ``plant``; ``options`` go to the method (solver, iteration limits).
+
+    ``progress(done, total)``: the iterations of the ITERATIVE methods (``total`` their
+    ``max_iterations``); a one-SDP method reports 1 of 1 once solved."""
+    if method in ITERATIVE:
+        return _synthesize(plant, method, region, observer_region, progress=progress, **options)
+    result = _synthesize(plant, method, region, observer_region, **options)
+    report(progress, 1, 1)
+    return result
+
+
+def _synthesize(plant: LinearPlant, method: str, region: PoleRegion | None, observer_region: PoleRegion | None,
+                **options) -> SynthesisResult:
+    """:func:`synthesize` without the progress report of the one-SDP methods."""
     if plant.time != "continuous":
         raise SynthesisError("time: the LMI methods here are continuous-time; give a continuous plant")
     part = partition_of(plant)

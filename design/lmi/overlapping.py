@@ -92,6 +92,7 @@ import numpy as np
 
 from design.lmi.common import SynthesisCheckError, SynthesisError
 from design.lmi.regions import PoleRegion, characteristic_matrices, region_residual
+from design.progress import Progress, counting, report
 
 __all__ = [
     "DynamicOverlappingResult",
@@ -216,8 +217,8 @@ def _plant(A, B, C, mask, H=None, G=None):
     return A, B, C, mask, H, G
 
 
-def _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress,
-                   normalize) -> None:
+def _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, on_iteration,
+                   progress, normalize) -> None:
     if variant not in VARIANTS:
         raise SynthesisError(f"variant: must be one of {VARIANTS}, got {variant!r}")
     if gamma is not None:
@@ -238,8 +239,10 @@ def _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_s
         raise SynthesisError(f"solver: {solver!r} is not an installed cvxpy solver {installed}")
     if fallback_solver is not None and fallback_solver not in installed:
         raise SynthesisError(f"fallback_solver: {fallback_solver!r} is not an installed cvxpy solver {installed}")
+    if on_iteration is not None and not callable(on_iteration):
+        raise SynthesisError("on_iteration: must be callable(iteration, objective, max_eig) or None")
     if progress is not None and not callable(progress):
-        raise SynthesisError("progress: must be callable(iteration, objective, max_eig) or None")
+        raise SynthesisError("progress: must be callable(done, total) or None")
 
 
 # ----------------------------------------------------------------------------- the LMI
@@ -474,7 +477,8 @@ def overlapping_static(
     normalize: bool = True, r: float = 1.0, max_iterations: int = 50, tol: float = 1e-6,
     region: PoleRegion | None = None, K0=None,
     solver: str = "CLARABEL", fallback_solver: str | None = "SCS",
-    progress: Callable[[int, float, float], None] | None = None,
+    on_iteration: Callable[[int, float, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> OverlappingResult:
     """Static overlapping output feedback ``u = K y``, ``K[i, j] = 0`` where ``mask[i, j] = 0``.
 
@@ -489,7 +493,9 @@ def overlapping_static(
     ``tol``: converged when the unrelaxed matrix has largest eigenvalue ``<= -tol``.
     ``region``: closed-loop pole region on ``A + B K C``, certified with the same ``X_P``.
     ``K0``: warm start (ccl), a gain respecting the mask (module docstring).
-    ``progress(iteration, objective, max_eig)`` is called after every step.
+    ``on_iteration(iteration, objective, max_eig)`` is called after every step;
+    ``progress(done, total)`` counts the steps, ``total = max_iterations`` (1 for convex),
+    ``done == total`` once it stops.
 
     Never raises for non-convergence or infeasibility (see ``status``). Raises SynthesisError
     (a ValueError) for bad arguments, SynthesisCheckError if a certified K fails the
@@ -497,8 +503,8 @@ def overlapping_static(
     """
     t0 = time.perf_counter()
     A, B, C, mask, H, G = _plant(A, B, C, mask, H, G)
-    _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, progress,
-                   normalize)
+    _check_options(H, gamma, variant, r, max_iterations, tol, solver, fallback_solver, on_iteration,
+                   progress, normalize)
     if region is not None and not isinstance(region, PoleRegion):
         raise SynthesisError(f"region: must be a PoleRegion or None, got {type(region).__name__}")
     if K0 is not None and variant != "ccl":
@@ -506,6 +512,7 @@ def overlapping_static(
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
     with_h = H is not None
     margin = 10.0 * tol
+    steps = 1 if variant == "convex" else max_iterations
 
     # Certain infeasibility: an eigenvalue no masked K moves, in the region the certificate
     # excludes (Re >= 0; with H and X_P >= I also Re >= -r/2 lambda_min(G G'); outside the
@@ -519,6 +526,7 @@ def overlapping_static(
         why = "" if np.any(bad.real >= 0) else (
             " (outside the requested region)" if region is not None and not np.all(region.contains(bad)) else
             f" (with H, G and X_P >= I the certificate needs Re < -{decay:.3g}; try normalize=False)")
+        report(progress, steps, steps)  # nothing to iterate: the count is complete
         return _result("infeasible", t0, with_h=with_h,
                        message=f"fixed modes {np.round(bad, 6).tolist()} cannot be moved by any K "
                                f"with this mask{why}")
@@ -574,54 +582,55 @@ def overlapping_static(
     history: list[float] = []
     used: list[str] = []
     notes: list[str] = []
-    steps = 1 if variant == "convex" else max_iterations
     certified = False
     region_eig = None
-    for iteration in range(1, steps + 1):
-        status, name, step_notes = _solve(problem, solver, fallback_solver)
-        used.append(name)
-        notes += [f"step {iteration}: {s}" for s in step_notes]
-        if status in _INFEASIBLE:
-            return _result("infeasible", t0, with_h=with_h, iterations=iteration, history=history,
-                           solver=name, message=f"{variant} LMI infeasible ({name}: {status})"
-                           + (f"; {'; '.join(notes)}" if notes else ""))
-        if status not in _SOLVED or Kv.value is None or X_P.value is None or M.value is None:
-            return _result("not_converged", t0, with_h=with_h, iterations=iteration,
-                           history=history, solver=name,
-                           message=f"solver failure at step {iteration}: {'; '.join(notes)}")
-        Kval = np.where(mask == 1, Kv.value, 0.0)
-        Xval = (X_P.value + X_P.value.T) / 2
-        Mval = np.array(M.value)
-        gval = (float(g.value) if isinstance(g, cp.Variable) else g) if with_h else None
-        Aval = A + B @ Kval @ C
-        As_val = Aval + shift * np.eye(n)
-        if variant == "convex":
-            max_eig = _max_eig(oc_matrix(As_val, Xval, Mval, r * np.eye(n) - (Mval + Mval.T), H, gval, r, G))
-            M_cert, star = Mval, False
-        else:
-            max_eig = _max_eig(oc_matrix(As_val, Xval, Mval, -(Mval.T @ Mval) / r, H, gval, r, G))
-            # The best slack for this (K, X_P, gamma) in the Loewner order: Theorem 3.1 holds
-            # with some M iff it holds with M* = X_P - Acl / r.
-            Ms = Xval - As_val / r
-            max_eig_s = _max_eig(oc_matrix(As_val, Xval, Ms, -(Ms.T @ Ms) / r, H, gval, r, G))
-            star = max_eig_s <= -tol < max_eig
-            max_eig, M_cert = (max_eig_s, Ms) if star else (max_eig, Mval)
-        worst = max_eig
-        if region is not None:
-            # The region condition itself (the slacks at their optimum), in numpy.
-            region_eig = region_residual(Aval.T, Xval, region)
-            worst = max(max_eig, region_eig)
-        x_min = float(np.linalg.eigvalsh(Xval).min())
-        history.append(float(problem.value))
-        if progress is not None:
-            progress(iteration, history[-1], worst)
-        if worst <= -tol and x_min > 0:
-            certified = True
-            break
-        if Mk is not None:
-            Mk.value = Mval
-            for sl in slacks:
-                sl.Wk.value = np.array(sl.W.value)
+    with counting(progress, steps) as step:  # an early stop or return completes the count
+        for iteration in range(1, steps + 1):
+            status, name, step_notes = _solve(problem, solver, fallback_solver)
+            used.append(name)
+            notes += [f"step {iteration}: {s}" for s in step_notes]
+            if status in _INFEASIBLE:
+                return _result("infeasible", t0, with_h=with_h, iterations=iteration, history=history,
+                               solver=name, message=f"{variant} LMI infeasible ({name}: {status})"
+                               + (f"; {'; '.join(notes)}" if notes else ""))
+            if status not in _SOLVED or Kv.value is None or X_P.value is None or M.value is None:
+                return _result("not_converged", t0, with_h=with_h, iterations=iteration,
+                               history=history, solver=name,
+                               message=f"solver failure at step {iteration}: {'; '.join(notes)}")
+            Kval = np.where(mask == 1, Kv.value, 0.0)
+            Xval = (X_P.value + X_P.value.T) / 2
+            Mval = np.array(M.value)
+            gval = (float(g.value) if isinstance(g, cp.Variable) else g) if with_h else None
+            Aval = A + B @ Kval @ C
+            As_val = Aval + shift * np.eye(n)
+            if variant == "convex":
+                max_eig = _max_eig(oc_matrix(As_val, Xval, Mval, r * np.eye(n) - (Mval + Mval.T), H, gval, r, G))
+                M_cert, star = Mval, False
+            else:
+                max_eig = _max_eig(oc_matrix(As_val, Xval, Mval, -(Mval.T @ Mval) / r, H, gval, r, G))
+                # The best slack for this (K, X_P, gamma) in the Loewner order: Theorem 3.1 holds
+                # with some M iff it holds with M* = X_P - Acl / r.
+                Ms = Xval - As_val / r
+                max_eig_s = _max_eig(oc_matrix(As_val, Xval, Ms, -(Ms.T @ Ms) / r, H, gval, r, G))
+                star = max_eig_s <= -tol < max_eig
+                max_eig, M_cert = (max_eig_s, Ms) if star else (max_eig, Mval)
+            worst = max_eig
+            if region is not None:
+                # The region condition itself (the slacks at their optimum), in numpy.
+                region_eig = region_residual(Aval.T, Xval, region)
+                worst = max(max_eig, region_eig)
+            x_min = float(np.linalg.eigvalsh(Xval).min())
+            history.append(float(problem.value))
+            if on_iteration is not None:
+                on_iteration(iteration, history[-1], worst)
+            step(iteration)
+            if worst <= -tol and x_min > 0:
+                certified = True
+                break
+            if Mk is not None:
+                Mk.value = Mval
+                for sl in slacks:
+                    sl.Wk.value = np.array(sl.W.value)
 
     abscissa = float(np.linalg.eigvals(Aval).real.max())
     diagnosis = dict(iterations=len(history), history=history, solver=used[-1],

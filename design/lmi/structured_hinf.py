@@ -50,6 +50,7 @@ import cvxpy as cp
 import numpy as np
 
 from design.lmi.common import SynthesisCheckError, SynthesisError, max_eig_sym, sym
+from design.progress import Progress, counting
 from design.sdp import solve
 from design.mu.approximation import hinf_norm
 from design.mu.frequency import StateSpace
@@ -83,9 +84,13 @@ class StructuredHinfResult:
 def structured_hinf(
     A, B, C, Bw, Cz, Dzw=None, *, mask, K0, a_min: float = 0.0, gain_bound: float | None = None,
     max_iterations: int = 200, tol: float = 1e-3, patience: int = 5, solver: str = "CLARABEL",
-    fallback_solver: str | None = "SCS", progress: Callable[[int, float], None] | None = None,
+    fallback_solver: str | None = "SCS", on_iteration: Callable[[int, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> StructuredHinfResult:
     """Minimize the ``||T_zw||_inf`` bound over ``K`` with ``mask`` (module docstring).
+
+    ``on_iteration(iteration, bound)`` after every certified bound (iteration 0: the start);
+    ``progress(done, total)`` with ``total = max_iterations``, ``done == total`` once it stops.
 
     Raises SynthesisError for bad shapes or a start ``K0`` that is not stabilizing, violates
     the mask or the decay; SynthesisCheckError when the independent checks refuse the result.
@@ -105,35 +110,37 @@ def structured_hinf(
     status, used = "iteration_limit", solver
     best = None  # (K, P, P2, gamma) of the best certified iterate
     carried = None  # the synthesis step's P, P2 and bound, certified for the new K
-    for iteration in range(max_iterations + 1):
-        analysis = _analysis(A, B, C, Bw, Cz, Dzw, K, a_min, solver, fallback_solver)
-        if analysis is None and carried is None:
-            status = "stopped: the analysis LMI did not solve"
-            break
-        if analysis is not None and (carried is None or analysis[2] <= carried[2]):
-            P, P2, gamma, used = analysis
-            sources.append(f"analysis ({used})")
-        else:  # the analysis solve failed or came out worse than the certificate in hand
-            P, P2, gamma = carried
-            sources.append("synthesis step's certificate")
-        if best is None or gamma < best[3]:
-            best = (K, P, P2, gamma)
-        history.append(gamma)
-        iterates.append(K)
-        if progress is not None:
-            progress(iteration, gamma)
-        flat = _flat(history, best[3], tol, patience)
-        if flat is not None:
-            status = flat
-            break
-        if iteration == max_iterations:
-            break
-        step = _synthesis(A, B, C, Bw, Cz, Dzw, P, P2, mask, a_min, gain_bound, solver, fallback_solver)
-        if step is None:
-            status = "stopped: the synthesis LMI did not solve"
-            break
-        carried = _recertified(A, B, C, Bw, Cz, Dzw, step, P, P2, gamma, a_min)
-        K = step
+    with counting(progress, max_iterations) as step:  # an early stop completes the count
+        for iteration in range(max_iterations + 1):
+            analysis = _analysis(A, B, C, Bw, Cz, Dzw, K, a_min, solver, fallback_solver)
+            if analysis is None and carried is None:
+                status = "stopped: the analysis LMI did not solve"
+                break
+            if analysis is not None and (carried is None or analysis[2] <= carried[2]):
+                P, P2, gamma, used = analysis
+                sources.append(f"analysis ({used})")
+            else:  # the analysis solve failed or came out worse than the certificate in hand
+                P, P2, gamma = carried
+                sources.append("synthesis step's certificate")
+            if best is None or gamma < best[3]:
+                best = (K, P, P2, gamma)
+            history.append(gamma)
+            iterates.append(K)
+            if on_iteration is not None:
+                on_iteration(iteration, gamma)
+            step(iteration)
+            flat = _flat(history, best[3], tol, patience)
+            if flat is not None:
+                status = flat
+                break
+            if iteration == max_iterations:
+                break
+            new_K = _synthesis(A, B, C, Bw, Cz, Dzw, P, P2, mask, a_min, gain_bound, solver, fallback_solver)
+            if new_K is None:
+                status = "stopped: the synthesis LMI did not solve"
+                break
+            carried = _recertified(A, B, C, Bw, Cz, Dzw, new_K, P, P2, gamma, a_min)
+            K = new_K
     if best is None:
         raise SynthesisError(f"{METHOD}: the start gain could not be certified ({status})")
     K, P, P2, gamma = best

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from design.mu.structure import Structure, StructureError
+from design.progress import Progress, report
 from design.sdp import solve
 
 METHODS = ("scaling", "lmi")
@@ -413,10 +414,12 @@ def _aligned_q(a: np.ndarray, w: np.ndarray, structure: Structure) -> np.ndarray
     return Q
 
 
-def mu_bounds_grid(Ms: np.ndarray, structure: Structure, method: str = "scaling") -> list[MuBounds]:
+def mu_bounds_grid(Ms: np.ndarray, structure: Structure, method: str = "scaling", *,
+                   progress: Progress | None = None) -> list[MuBounds]:
     """:func:`mu_bounds` at each ``Ms[k]`` (a stack of matrices, one per frequency), each
-    seeded by the previous one."""
+    seeded by the previous one. ``progress(done, total)``: frequencies done of ``len(Ms)``."""
     out: list[MuBounds] = []
     for M in Ms:
         out.append(mu_bounds(M, structure, method, start=out[-1] if out else None))
+        report(progress, len(out), len(Ms))
     return out

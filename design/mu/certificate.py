@@ -31,6 +31,7 @@ from design.mu.loop_design import block_diagonal
 from design.mu.interaction import W0, loop_failure_bound, relative_error, steady_state_dic, steady_state_frequency
 from design.mu.bounds import mu_bounds_grid
 from design.mu.structure import Structure
+from design.progress import Progress, stages
 
 
 class CertificateError(ValueError):
@@ -118,8 +119,13 @@ def certify(
     Ts: float,
     points: int = 200,
     w_min: float | None = None,
+    *,
+    progress: Progress | None = None,
 ) -> Certificate:
-    """The certificate of discrete error-form ``loops`` on continuous paired plant ``G``."""
+    """The certificate of discrete error-form ``loops`` on continuous paired plant ``G``.
+
+    ``progress(done, total)``: frequency points of its mu grids, ``total =``
+    :func:`certify_work` ``(p, points)``."""
     p = G.D.shape[0]
     if len(loops) != p or len(elements) != p or len(names) != p:
         raise CertificateError(f"expected {p} loops, elements and names")
@@ -133,7 +139,8 @@ def certify(
     for i, e in enumerate(gd):
         Gt[:, i, i] = e.response(w)[:, 0, 0]
     E = relative_error(Gr, Gt)
-    bounds = mu_bounds_grid(E, Structure.diagonal(p))
+    grids = stages(progress, [len(w)] * (1 + p))  # all loops, then one grid per failed loop
+    bounds = mu_bounds_grid(E, Structure.diagonal(p), progress=grids[0])
     mu_up = np.array([b.upper for b in bounds])
     c_h = np.where(mu_up > 0, 1.0 / np.where(mu_up > 0, mu_up, 1.0), np.inf)
     h = np.empty((len(w), p))
@@ -145,7 +152,7 @@ def certify(
         rho = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(g.A, g.B, g.C, ctrl, g.D)))))
         stable.append(schur_stable(rho))
     slack = c_h - h.max(axis=1)
-    failure = tuple(_failure(E, h, w, f, names, Gd, gd) for f in range(p))
+    failure = tuple(_failure(E, h, w, f, names, Gd, gd, grids[1 + f]) for f in range(p))
     counts = {"plant": unstable_count(Gd), "approximation": sum(unstable_count(e) for e in gd)}
     dic = steady_state_dic(G, elements, Structure.diagonal(p), steady_state_frequency(G)).report()
     return Certificate(
@@ -156,6 +163,11 @@ def certify(
     )
 
 
+def certify_work(p: int, points: int) -> int:
+    """The work units of :func:`certify` on ``p`` loops: frequency points of its ``1 + p`` mu grids."""
+    return (1 + p) * points
+
+
 def slowest_rate(G: StateSpace) -> float:
     """The slowest nonzero pole rate of G in rad/s (grid starts two decades below it)."""
     ev = np.abs(np.linalg.eigvals(G.A))
@@ -163,9 +175,9 @@ def slowest_rate(G: StateSpace) -> float:
     return float(ev.min()) if ev.size else W0
 
 
-def _failure(E, h, w, f: int, names, Gd: StateSpace, gd) -> dict:
+def _failure(E, h, w, f: int, names, Gd: StateSpace, gd, progress: Progress | None = None) -> dict:
     keep = [k for k in range(E.shape[1]) if k != f]
-    c_rest, _ = loop_failure_bound(E, f)
+    c_rest, _ = loop_failure_bound(E, f, progress=progress)
     slack = c_rest - h[:, keep].max(axis=1)
     margin = float(slack.min())
     same = unstable_count(Gd.sub(keep, keep)) == sum(unstable_count(gd[k]) for k in keep)

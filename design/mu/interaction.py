@@ -38,6 +38,7 @@ from design.mu.bounds import MuBounds, mu_bounds, mu_bounds_grid
 from design.mu.frequency import StateSpace, default_grid, relative_degree
 from design.mu.structure import Structure
 from design.plant_model import LinearPlant
+from design.progress import Progress
 
 W0 = 1e-6  # steady-state limit: this fraction of the slowest nonzero pole rate
 CHECK_EVERY = 10
@@ -250,8 +251,9 @@ def analyze(
     )
 
 
-def _mu_arrays(Ms: np.ndarray, structure: Structure) -> tuple[np.ndarray, np.ndarray]:
-    bounds = mu_bounds_grid(Ms, structure)
+def _mu_arrays(Ms: np.ndarray, structure: Structure, *,
+               progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
+    bounds = mu_bounds_grid(Ms, structure, progress=progress)
     return np.array([b.upper for b in bounds]), np.array([b.lower for b in bounds])
 
 
@@ -313,13 +315,14 @@ def c_h_doubled(E: np.ndarray, structure: Structure) -> np.ndarray:
     return np.array([c_h_from_bounds(b) for b in aug])
 
 
-def loop_failure_bound(E: np.ndarray, failed: int) -> tuple[np.ndarray, Structure]:
+def loop_failure_bound(E: np.ndarray, failed: int, *,
+                       progress: Progress | None = None) -> tuple[np.ndarray, Structure]:
     """``c_H`` of the remaining loops when loop ``failed`` is opened, and their structure.
 
     With a diagonal Gtilde the remaining loops' relative error is E without row and column
-    ``failed``.
+    ``failed``. ``progress(done, total)``: frequencies done of ``E.shape[0]``.
     """
     keep = [k for k in range(E.shape[1]) if k != failed]
     sub = E[:, keep][:, :, keep]
     structure = Structure.diagonal(len(keep))
-    return _inverse(_mu_arrays(sub, structure)[0]), structure
+    return _inverse(_mu_arrays(sub, structure, progress=progress)[0]), structure

@@ -35,10 +35,12 @@ import scipy.linalg
 from design.closed_loop import closed_loop_matrix, schur_stable
 from design.discretize import discretize
 from design.mu.frequency import StateSpace
+from design.progress import Progress, counting
 
 MS_MAX = 2.0  # sensitivity peak bound: gain margin >= 2, phase margin >= 29 deg
 Q_GRID = tuple(10.0**k for k in np.arange(-4.0, 8.01, 0.5))
 WI_FACTORS = (0.1, 0.3, 1.0)
+CANDIDATES = len(Q_GRID) * len(WI_FACTORS)  # tunings scanned per loop
 
 
 class LoopDesignError(ValueError):
@@ -100,10 +102,13 @@ def design_loop(
     c_h: np.ndarray,
     Ts: float,
     margin: float = 0.05,
+    *,
+    progress: Progress | None = None,
 ) -> LoopDesign:
     """Scan the tuning of loop ``index`` (module docstring) against the discrete ``c_h`` on ``w``.
 
     ``g``: the continuous element ``gtilde_i``; ``g_d``: its ZOH discretization at ``Ts``.
+    ``progress(done, total)``: candidates tried of ``CANDIDATES``.
     """
     crossing = np.nonzero(c_h < 1.0)[0]
     w_x = float(w[crossing[0]]) if crossing.size else float(np.sqrt(w[0] * w[-1]))
@@ -114,27 +119,29 @@ def design_loop(
     g_n = StateSpace(g.A, g.B * scale, g.C, g.D * scale)
     gd_resp = g_d.response(w)[:, 0, 0]
     best, tried, ok = None, 0, 0
-    for q in Q_GRID:
-        try:
-            L = kalman_gain(g_n, q)
-        except (np.linalg.LinAlgError, ValueError):
-            tried += len(WI_FACTORS)
-            continue
-        for factor in WI_FACTORS:
-            tried += 1
+    with counting(progress, CANDIDATES) as step:
+        for q in Q_GRID:
             try:
-                k_n = lqg_integral(g_n, q, factor * w_x, L)
+                L = kalman_gain(g_n, q)
             except (np.linalg.LinAlgError, ValueError):
+                tried += len(WI_FACTORS)
                 continue
-            k = StateSpace(k_n.A, k_n.B, k_n.C * scale, k_n.D * scale)
-            figures = _discrete_figures(k, g_d, gd_resp, w, c_h, Ts, margin)
-            if figures is None:
-                continue
-            ok += 1
-            bandwidth, ms, slack = figures
-            # Widest bandwidth (a grid frequency, so ties happen); among those the largest slack.
-            if best is None or (bandwidth, slack) > (best[0], best[2]):
-                best = (bandwidth, ms, slack, q, factor * w_x, k)
+            for factor in WI_FACTORS:
+                step(tried)  # the candidates finished so far
+                tried += 1
+                try:
+                    k_n = lqg_integral(g_n, q, factor * w_x, L)
+                except (np.linalg.LinAlgError, ValueError):
+                    continue
+                k = StateSpace(k_n.A, k_n.B, k_n.C * scale, k_n.D * scale)
+                figures = _discrete_figures(k, g_d, gd_resp, w, c_h, Ts, margin)
+                if figures is None:
+                    continue
+                ok += 1
+                bandwidth, ms, slack = figures
+                # Widest bandwidth (a grid frequency, so ties happen); among those the largest slack.
+                if best is None or (bandwidth, slack) > (best[0], best[2]):
+                    best = (bandwidth, ms, slack, q, factor * w_x, k)
     if best is None:
         raise LoopDesignError(
             f"loop {index}: no tuning satisfies |htilde| <= (1 - {margin:g}) c_H with a stable loop and "

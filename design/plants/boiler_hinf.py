@@ -27,7 +27,7 @@ radius with the ZOH plant and the float32 check (:func:`design.plants.boiler_lmi
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +39,7 @@ from design.closed_loop import closed_loop_matrix
 from design.linearize import LinearModel, linearize
 from design.lmi.common import SynthesisCheckError, SynthesisError
 from design.lmi.structured_hinf import StructuredHinfResult, structured_hinf
+from design.progress import Progress, stages
 from simplant.boiler_header import BoilerHeader
 
 KPPH_PER_KG_S = 3600 / 453.59237  # kpph (1000 lb/h) per kg/s
@@ -47,6 +48,8 @@ ERROR_WEIGHTS = (0.3, 1.0, 1.0)  # level, pressure, temperature, in the recipe's
 A_MIN = 0.002  # 1/s; the PI baseline's slowest closed-loop mode is at -0.0028 1/s
 GAIN_BOUND = 50.0  # |K_ij| in design units: 50 x the baseline's typical moves per error
 MAX_ITERATIONS = 300  # per run
+_OVERLAP_START_FRACTIONS = (0.0, 0.25, 0.5, 0.75)  # of the decentralized run's iterates
+OVERLAP_START_COUNT = len(_OVERLAP_START_FRACTIONS) + 1  # and its best gain
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,36 +93,52 @@ def load_channel(lin: LinearModel, recipe: BoilerLmiRecipe, model) -> tuple[np.n
     return Bw, Cz, Dzw
 
 
-def synthesize(structure=DECENTRALIZED, lin: LinearModel | None = None, progress=None,
+def synthesize(structure=DECENTRALIZED, lin: LinearModel | None = None,
+               on_iteration: Callable[[int, float], None] | None = None,
                recipe: BoilerLmiRecipe = BoilerLmiRecipe(), max_iterations: int | None = None,
-               overlap_starts_from: Sequence[np.ndarray] | None = None) -> BoilerHinfDesign:
+               overlap_starts_from: Sequence[np.ndarray] | None = None,
+               progress: Progress | None = None) -> BoilerHinfDesign:
     """The decentralized design, and with an overlapping ``structure`` the overlapping one:
     started from ``overlap_starts_from`` (gains in design units, e.g. the winning start stored
     in a shipped file's metadata) or, without them, from five gains of the decentralized run
     (:func:`overlap_starts`); in both cases also from the decentralized best. The best certified
     result is kept, and it is never worse than the decentralized one (a decentralized gain
-    meets any overlapping mask). ``max_iterations`` per run (default MAX_ITERATIONS). Raises
-    SynthesisError / SynthesisCheckError as the method does."""
+    meets any overlapping mask). ``max_iterations`` per run (default MAX_ITERATIONS).
+    ``on_iteration(iteration, bound)`` per iteration of every run; ``progress(done, total)``
+    over all runs, ``max_iterations`` units each (a run that stops early fills its share).
+    Raises SynthesisError / SynthesisCheckError as the method does."""
     lin = lin or linearize(BoilerHeader())
     model = design_model(lin, recipe)
     Bw, Cz, Dzw = load_channel(lin, recipe, model)
-    common = dict(a_min=A_MIN * recipe.T0, gain_bound=GAIN_BOUND,
-                  max_iterations=MAX_ITERATIONS if max_iterations is None else max_iterations, progress=progress)
+    iterations = MAX_ITERATIONS if max_iterations is None else max_iterations
+    common = dict(a_min=A_MIN * recipe.T0, gain_bound=GAIN_BOUND, max_iterations=iterations,
+                  on_iteration=on_iteration)
+    structure = tuple(tuple(int(v) for v in row) for row in structure)
+    runs = stages(progress, [iterations] * _run_count(structure, overlap_starts_from))
     decentralized = np.hstack([np.asarray(DECENTRALIZED, bool)] * 2)
     result = structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=decentralized,
-                             K0=baseline_gain(recipe), **common)
-    structure = tuple(tuple(int(v) for v in row) for row in structure)
+                             K0=baseline_gain(recipe), progress=runs[0], **common)
     first, starts = None, ()
     if structure != DECENTRALIZED:
         mask = np.hstack([np.asarray(structure, bool)] * 2)  # a loop that sees y_j also sees z_j
         first = result
         gains = overlap_starts(first) if overlap_starts_from is None else [*overlap_starts_from, first.K]
-        starts = tuple(structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask, K0=K0, **common)
-                       for K0 in gains)
+        starts = tuple(structured_hinf(model.A, model.B, model.C, Bw, Cz, Dzw, mask=mask, K0=K0, progress=run,
+                                       **common)
+                       for K0, run in zip(gains, runs[1:], strict=True))
         result = min((first, *starts), key=lambda r: r.gamma)
     controller = real_controller(result.K, recipe)
     return BoilerHinfDesign(structure, result, controller, loop_blocks(controller),
                             real_checks(controller, lin), first, starts)
+
+
+def _run_count(structure: tuple[tuple[int, ...], ...], overlap_starts_from: Sequence[np.ndarray] | None) -> int:
+    """How many structured_hinf runs :func:`synthesize` makes: the decentralized one, and for
+    an overlapping structure one per start (:func:`overlap_starts`, or the given ones and the
+    decentralized best)."""
+    if structure == DECENTRALIZED:
+        return 1
+    return 1 + (OVERLAP_START_COUNT if overlap_starts_from is None else len(overlap_starts_from) + 1)
 
 
 def overlap_starts(decentralized: StructuredHinfResult) -> list[np.ndarray]:
@@ -131,7 +150,7 @@ def overlap_starts(decentralized: StructuredHinfResult) -> list[np.ndarray]:
     differ with the BLAS kernels), so the winner is stored in the file
     (:func:`boiler_hinf_document`) and a regeneration starts from it."""
     its = decentralized.iterates
-    picks = [its[int(f * (len(its) - 1))] for f in (0.0, 0.25, 0.5, 0.75)] + [decentralized.K]
+    picks = [its[int(f * (len(its) - 1))] for f in _OVERLAP_START_FRACTIONS] + [decentralized.K]
     return picks
 
 

@@ -27,6 +27,7 @@ from design.mu.emit import independent_document
 from design.mu.independent import IndependentDesign
 from design.mu.interaction import paired_system
 from design.plant_model import boiler_header_plant
+from design.progress import Progress
 from simplant.boiler_header import BoilerHeader
 
 TS = 6.0
@@ -34,10 +35,13 @@ Y_SCALE = (0.05, 0.005, 5.0)  # m, MPa, degC: errors worth one unit of cost
 U_SCALE = (10.0, 0.05, 0.5)  # kg/s, 1, kg/s: moves worth one unit of cost
 
 
-def mu_document(Ts: float = TS, points: int = 200, margin: float = 0.05) -> tuple[dict, IndependentDesign]:
-    """The (unsealed) coefficient document of the independent design, and the design."""
+def mu_document(Ts: float = TS, points: int = 200, margin: float = 0.05, *,
+                progress: Progress | None = None) -> tuple[dict, IndependentDesign]:
+    """The (unsealed) coefficient document of the independent design, and the design;
+    ``progress(done, total)`` as :func:`design.mu.emit.independent_document` reports it."""
     G = paired_system(boiler_header_plant())
-    return independent_document(G, LOOPS, boiler_fields(BoilerHeader(), Ts), "boiler_header", Ts, points, margin)
+    return independent_document(G, LOOPS, boiler_fields(BoilerHeader(), Ts), "boiler_header", Ts, points, margin,
+                                progress=progress)
 
 
 def centralized_document(Ts: float = TS, rho: float = 1.0, w_I: float = 0.005) -> dict:

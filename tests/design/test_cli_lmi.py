@@ -82,7 +82,8 @@ def test_overlapping_on_example_3_1_converges_with_the_mask_respected(tmp_path):
     K = data["controller"]["K"]
     assert K[0][2] == 0.0 and K[1][0] == 0.0
     assert max(re for re, _ in data["closed_loop_eigenvalues"]) < 0
-    assert "OC iteration" in result.output  # the progress display
+    assert "LMI iterations" in result.stderr and "LMI iterations" not in result.stdout  # the progress bar
+    assert "converged after" in result.stdout  # the final summary line
 
 
 def test_overlapping_takes_a_pole_region_and_reports_its_check(tmp_path):
@@ -138,7 +139,7 @@ def test_the_structured_hinf_recipe_reports_its_bound_and_writes_a_loadable_file
     result = _run(["--plant", "boiler_header", "--method", "structured-hinf", "--recipe", "boiler",
                    "--max-iterations", "5", "-o", str(out), "--report", str(report)])
     assert result.exit_code == 0, result.output
-    assert "iteration" in result.output  # the progress display
+    assert "LMI iterations" in result.stderr  # the progress bar
     data = json.loads(report.read_text())
     assert data["status"] == "iteration_limit" and data["iterations"] == 5  # a short run, on purpose
     assert data["emit"]["status"] == "written"

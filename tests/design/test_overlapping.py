@@ -62,7 +62,7 @@ def max_real(A, B, C, K):
 @pytest.fixture(scope="module")
 def ex31():
     calls = []
-    res = overlapping_static(A31, B31, C31, MASK31, progress=lambda *a: calls.append(a))
+    res = overlapping_static(A31, B31, C31, MASK31, on_iteration=lambda *a: calls.append(a))
     return res, calls
 
 
@@ -162,7 +162,7 @@ def test_convex_variant_solves_in_one_step_where_it_is_feasible():
 def test_without_normalization_the_ccl_drifts_to_a_singular_X_P_and_an_unstable_K():
     seen = []
     res = overlapping_static(A31, B31, C31, MASK31, normalize=False,
-                             progress=lambda i, obj, me: seen.append(me))
+                             on_iteration=lambda i, obj, me: seen.append(me))
     assert res.status == "not_converged" and res.K is None
     assert "not a proof" in res.message
     # X_P sits on its floor (10 tol), the last iterate is unstable, and the unrelaxed matrix

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fieldloop.drills import parse_drill, run_drill
+from fieldloop.drill_file import parse_drill
+from fieldloop.drills import run_drill
 from protocol.coefficients import dump_coefficients, seal
 
 REPO = Path(__file__).resolve().parents[2]
@@ -46,7 +47,7 @@ def _drill(tmp_path, controllers, events, minutes, active=None):
         ctl["active"] = active
     loads = [{"at_min": 10, "load_step_kpph": 30}, {"at_min": 40, "load_step_kpph": 20}]
     return parse_drill({"name": "bumpless", "minutes": minutes, "controllers": ctl,
-                        "events": loads + events}, base=tmp_path)
+                        "events": [e for e in loads if e["at_min"] < minutes] + events, "expect": {"max_deviation": {"DrumLevel": 0.3}}}, base=tmp_path)
 
 
 def _switch_step(run, at_min):

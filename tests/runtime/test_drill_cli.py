@@ -24,7 +24,7 @@ def test_a_drill_whose_expectation_fails_exits_one(tmp_path):
     text = DRILL.read_text().replace("max_deviation = {DrumLevel = 0.3", "max_deviation = {DrumLevel = 0.001")
     strict.write_text(text.replace('"../examples/', f'"{DRILL.parents[1]}/examples/'))
     result = CliRunner().invoke(cli, ["drill", str(strict), "--out", str(tmp_path), "--no-plot"])
-    assert result.exit_code == 1 and "[FAIL] DrumLevel peak deviation" in result.output
+    assert result.exit_code == 1 and "[FAIL] DrumLevel peak |setpoint - y|" in result.output
 
 
 def test_the_timing_drill_is_still_a_subcommand():
