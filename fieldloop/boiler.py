@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from fieldloop.hil import BusConfig, HilReport, RunConfig, run_plant_hil
 from protocol.coefficients import CoefficientSet
@@ -12,6 +13,9 @@ from runtime.config import LoopPolicy, SupervisorConfig
 from runtime.record import CycleLog
 from simplant.faults import FaultSchedule, FaultWindow
 from simplant.node import LoadStep, PlantNode, Scenario
+
+if TYPE_CHECKING:  # zenoh loads only with a link
+    from runtime.zenoh_link import ZenohSettings
 
 
 @dataclass(frozen=True)
@@ -36,6 +40,7 @@ class HilConfig:
     freeze_output: str | None = None
     freeze_minute: float = 0.0
     progress: Callable[[int, int], None] | None = None  # (cycles done, cycles in the run)
+    zenoh: ZenohSettings | None = None  # the runtime peer's TLS identity and ACL (None: a plain peer)
 
 
 def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tuple[HilReport, CycleLog]:
@@ -44,7 +49,7 @@ def run_hil(coeffs: CoefficientSet, db, bus: BusConfig, config: HilConfig) -> tu
     faults, supervision = _loop_failure(config)
     run = RunConfig(minutes=config.minutes, clock=config.clock, rate_hz=config.rate_hz, spin_s=config.spin_s,
                     overrun_policy=config.overrun_policy, zenoh_listen=config.zenoh_listen, bench=config.bench,
-                    capture=config.capture, supervision=supervision, progress=config.progress)
+                    capture=config.capture, supervision=supervision, progress=config.progress, zenoh=config.zenoh)
     return run_plant_hil(
         lambda plant_bus: PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s, faults=faults),
         db, coeffs, bus, run)

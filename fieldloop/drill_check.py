@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 
-from fieldloop.drill_schema import DrillError, nearest
+from fieldloop.drill_schema import DrillError
+from fieldloop.schema_check import nearest
 from fieldloop.plant import Plant
 from protocol.database import load_database
 from runtime.io_map import runtime_io

@@ -37,12 +37,12 @@ against the DBC, every deployment present), then the names (fieldloop.drill_chec
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from design.plant_model import PlantModelError
+from fieldloop.bounded_toml import load_toml
 from fieldloop.drill_check import check_drill
 from fieldloop.drill_schema import DrillError, validate_drill_document
 from fieldloop.plant import Plant, load_plant
@@ -86,14 +86,7 @@ class Drill:
 
 def load_drill(path: str | Path) -> Drill:
     path = Path(path)
-    try:
-        if path.stat().st_size > MAX_DRILL_BYTES:
-            raise DrillError(str(path), f"larger than {MAX_DRILL_BYTES} bytes; a drill is a page of TOML")
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise DrillError(str(path), f"cannot read: {exc}") from exc
-    return parse_drill(doc, base=path.parent, source=str(path))
+    return parse_drill(load_toml(path, MAX_DRILL_BYTES, DrillError, "a drill"), base=path.parent, source=str(path))
 
 
 def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> Drill:

@@ -13,14 +13,11 @@ make every comparison false.
 
 from __future__ import annotations
 
-import difflib
 import json
-import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
-import jsonschema
-
+from fieldloop.schema_check import SchemaChecker
 from protocol.errors import ConfigurationError
 from runtime.modes import Fault, LoopMode
 from simplant.faults import KINDS
@@ -141,76 +138,13 @@ class DrillError(ConfigurationError):
     """A drill file that cannot be run; ``field`` names the culprit (``events[2].at_min``)."""
 
 
-def _finite_number(checker, instance) -> bool:
-    return (isinstance(instance, (int, float)) and not isinstance(instance, bool)
-            and math.isfinite(instance))
-
-
-_Validator = jsonschema.validators.extend(
-    jsonschema.Draft202012Validator,
-    type_checker=jsonschema.Draft202012Validator.TYPE_CHECKER.redefine("number", _finite_number),
-)
-_VALIDATOR = _Validator(DRILL_SCHEMA)
+_CHECKER = SchemaChecker(DRILL_SCHEMA, DrillError)
 
 
 def validate_drill_document(doc: Mapping[str, Any]) -> None:
     """Raise DrillError for the first schema violation of ``doc`` (a parsed drill file),
     naming the key and, for an unknown key, the nearest known one."""
-    errors = sorted(_VALIDATOR.iter_errors(doc), key=lambda e: (list(e.absolute_path), e.validator))
-    if errors:
-        raise _drill_error(errors[0])
-
-
-def _drill_error(error: jsonschema.ValidationError) -> DrillError:
-    where = _field(error.absolute_path)
-    schema, instance = error.schema, error.instance
-    if error.validator == "additionalProperties" and isinstance(instance, dict):
-        known = list(schema.get("properties", {}))
-        for key in _unknown(instance, schema):
-            return DrillError(_join(where, key), f"unknown key{nearest(key, known) or '; known: ' + ', '.join(known)}")
-    if error.validator == "oneOf":
-        given = [a for a in ACTIONS if a in instance] if isinstance(instance, dict) else []
-        return DrillError(where, f"needs exactly one of {', '.join(ACTIONS)}"
-                          + (f"; has {', '.join(given)}" if given else ""))
-    if error.validator == "dependentRequired":
-        key = next(k for k, needs in schema["dependentRequired"].items() if k in instance
-                   and any(n not in instance for n in needs))
-        return DrillError(_join(where, key), f"goes with {' and '.join(schema['dependentRequired'][key])}")
-    if error.validator == "required":
-        missing = next(k for k in error.validator_value if k not in instance)
-        return DrillError(_join(where, missing), "missing")
-    if error.validator == "enum":
-        return DrillError(where, f"{instance!r} is not one of {', '.join(map(str, error.validator_value))}"
-                          f"{nearest(instance, error.validator_value)}")
-    if error.validator == "type":
-        want = error.validator_value
-        what = "a finite number" if want == "number" else f"a{'n' if str(want)[0] in 'aeiou' else ''} {want}"
-        return DrillError(where, f"must be {what}, got {instance!r}")
-    unit = schema.get("x-unit")
-    return DrillError(where, error.message + (f" ({unit})" if unit else ""))
-
-
-def nearest(name, names: Iterable) -> str:
-    """``"; did you mean 'X'?"`` for the closest of ``names`` (case-blind), or ``""``."""
-    by_lower = {str(n).lower(): str(n) for n in names}
-    near = difflib.get_close_matches(str(name).lower(), list(by_lower), n=1, cutoff=0.5)
-    return f"; did you mean {by_lower[near[0]]!r}?" if near else ""
-
-
-def _unknown(instance: dict, schema: dict) -> Iterator[str]:
-    known = schema.get("properties", {})
-    return (k for k in sorted(instance) if k not in known)
-
-
-def _field(path) -> str:
-    out = ""
-    for part in path:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out or "$"
-
-
-def _join(where: str, key: str) -> str:
-    return key if where == "$" else f"{where}.{key}"
+    _CHECKER.check(doc)
 
 
 def schema_json() -> str:

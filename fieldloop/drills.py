@@ -10,6 +10,7 @@ freeze), in the signal's DBC unit.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -59,9 +60,11 @@ class DrillRun:
     results: list = field(default_factory=list)  # (cycle, action, Result or rejection text)
 
 
-def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = True) -> DrillRun:
+def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = True,
+              on_cycle: Callable[[int], None] | None = None) -> DrillRun:
     """Run ``drill`` in virtual time over a python-can bus (virtual by default); ``db`` is the
-    boiler's DBC (a drill on your own plant runs on that plant's)."""
+    boiler's DBC (a drill on your own plant runs on that plant's). ``on_cycle(k)``: called
+    before cycle ``k`` (e.g. to sample memory)."""
     bus = bus or BusConfig("virtual", f"drill-{id(drill)}")
     if drill.plant is not None:
         db = drill.plant.db
@@ -81,9 +84,12 @@ def run_drill(drill: Drill, db, bus: BusConfig | None = None, tracking: bool = T
         pending = list(drill.actions)
 
         def advance(t: float) -> None:
+            k = int(round(t / runtime.supervisor.Ts))
+            if on_cycle is not None:
+                on_cycle(k)
             plant.advance_to(t)
             while pending and pending[0].at_s <= t + 1e-9:
-                _submit(run, pending.pop(0), db, int(round(t / runtime.supervisor.Ts)))
+                _submit(run, pending.pop(0), db, k)
 
         runtime.run(VirtualClock(advance))
     finally:
@@ -111,8 +117,14 @@ def _submit(run: DrillRun, action: TimedAction, db, cycle: int) -> None:
         run.results.append((cycle, action, f"rejected: {exc}"))
         sup.log_event("rejected", f"{Path(path).name}: {exc}")
         return
-    dep = Deployment(name or coeffs.metadata.get("method", Path(path).stem), coeffs, make_kernel(coeffs), activate)
-    run.results.append((cycle, action, sup.submit(dep, origin="drill")))
+    name = name or coeffs.metadata.get("method", Path(path).stem)
+    try:  # prepared here, on the submitter's side, as over Zenoh: the cycle only swaps it in
+        prepared = sup.prepare_deployment(Deployment(name, coeffs, make_kernel(coeffs), activate))
+    except ValueError as exc:
+        run.results.append((cycle, action, f"rejected: {exc}"))
+        sup.log_event("rejected", f"{name}: {exc}")
+        return
+    run.results.append((cycle, action, sup.submit(prepared, origin="drill")))
 
 
 def report(run: DrillRun) -> DrillReport:

@@ -15,6 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
@@ -28,6 +29,9 @@ from runtime.modes import LoopMode
 from runtime.record import CycleLog
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
 from simplant.plant_node import PlantBusNode
+
+if TYPE_CHECKING:  # zenoh loads only with a link
+    from runtime.zenoh_link import ZenohSettings
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,7 @@ class RunConfig:
     capture: tuple[str, ...] = ()
     supervision: SupervisorConfig = field(default_factory=SupervisorConfig)
     progress: Callable[[int, int], None] | None = None  # called (cycles done, cycles in the run)
+    zenoh: ZenohSettings | None = None  # the runtime peer's TLS identity and ACL (None: a plain peer)
 
 
 @dataclass(frozen=True)
@@ -129,7 +134,7 @@ def run_plant_hil(make_plant: Callable[[can.BusABC], PlantBusNode], db, coeffs: 
         if run.capture:
             recorder = BusRecorder(bus.open(), run.capture)
         plant = make_plant(plant_bus)
-        link = LinkOptions(listen=run.zenoh_listen, bench=run.bench) if run.zenoh_listen else None
+        link = LinkOptions(listen=run.zenoh_listen, bench=run.bench, settings=run.zenoh) if run.zenoh_listen else None
         try:
             runtime = Runtime(runtime_bus, db, {str(coeffs.metadata["method"]): coeffs}, n_cycles,
                               run.supervision, link=link)

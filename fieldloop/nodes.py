@@ -9,12 +9,14 @@ side runs on its own epoch (free-running) or the runtime paces the plant (SYNC).
 
 Both return their report and a frozen summary (:class:`RuntimeSummary`,
 :class:`PlantSummary`) that the command line prints at exit.
+
+With a state directory the runtime persists its supervisor's state on every change and a
+restart takes it over exactly, or refuses to start (:mod:`fieldloop.runtime_state`).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import threading
 import time
@@ -28,22 +30,31 @@ import zenoh
 
 from fieldloop.buslog import TappedBus
 from fieldloop.hil import BusConfig, BusOpenError, loop_figures
-from protocol.coefficients import CoefficientError, load_coefficients
+from fieldloop.runtime_state import RestoredState, StateFileError, StateStore, StateWriter
+from protocol.coefficients import (
+    MAX_FILE_BYTES, CoefficientError, CoefficientSet, SignatureVerifier, parse_coefficient_bytes,
+)
+from protocol.strict_json import StrictJsonError, read_bounded
 from runtime.bus import ResilientBus
 from runtime.clock import WallClock
 from runtime.config import SupervisorConfig
 from runtime.executor import RunStats
 from runtime.modes import LoopMode
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
+from runtime.supervisor import Supervisor
 from runtime.zenoh_bus import ZenohBus
-from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
+from runtime.zenoh_link import PLAIN, ZenohConfigError, ZenohSettings, zenoh_failure
 from fieldloop.plant import Plant
 from simplant.described import described_node
 from simplant.node import LoadStep, PlantNode, Scenario
 from simplant.plant_node import PlantBusNode
 from simplant.plant_scenario import InputStep, PlantScenario
 
-ACTIVE_FILE = "active.json"
+UNSIGNED_WARNING = ("coefficient signatures are not enforced: any intact file is run and deployed "
+                    "(--trusted-keys DIR enforces them)")
+# A query waits this many wall periods for a cycle boundary (at least 5 s): the swap at the
+# boundary is cheap, so only a loop that is not running lets it time out.
+_REPLY_PERIODS = 20
 
 
 @dataclass(frozen=True)
@@ -90,6 +101,7 @@ class PlantProcessConfig:
     start_s: float = 0.0  # plant time to start at (a restarted plant resumes the timeline)
     rendezvous: Rendezvous | None = None
     bench: str = "default"  # the Zenoh key chunk, for --bus zenoh
+    zenoh: ZenohSettings = PLAIN  # the Zenoh session's configuration, for --bus zenoh
     plant: Plant | None = None  # a described plant instead of the boiler (its DBC is the bus's)
     input_steps: tuple[InputStep, ...] = ()  # a described plant's load steps on its inputs
 
@@ -101,12 +113,16 @@ class RuntimeProcessConfig:
     sync: bool = False
     zenoh_listen: tuple[str, ...] = ()
     bench: str = "default"
-    state_dir: Path | None = None  # last deployed file, for a restart
+    state_dir: Path | None = None  # the supervisor's persisted state, taken over by a restart
+    reset_state: bool = False  # discard the state in state_dir (kept aside) and start from the file
     capture_dir: Path | None = None  # bus.asc, bus.log and cycles.csv of the run
     epoch_ns: int | None = None
     supervisor: SupervisorConfig = SupervisorConfig()
     spin_s: float = 0.0
     rendezvous: Rendezvous | None = None
+    trusted: SignatureVerifier | None = None  # trusted keys: deployments and start files must be signed
+    zenoh: ZenohSettings = PLAIN  # the link's configuration (certificates, a file) and the operators it serves
+    can_key: Path | None = None  # the key file that authenticates CAN commands (None: they are not)
 
 
 @dataclass(frozen=True)
@@ -158,7 +174,7 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     scale = config.Ts * config.rate_hz
     session = None
     if bus.interface == "zenoh":  # plant I/O as signal samples; channel: the runtime's endpoint
-        session, can_bus = _plant_zenoh_bus(bus.channel, db, config.bench)
+        session, can_bus = _plant_zenoh_bus(bus.channel, db, config.bench, config.zenoh)
     else:
         can_bus = ResilientBus(bus.open)
     try:
@@ -190,18 +206,18 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     return _plant_report(plant, can_bus), _plant_summary(plant, started_s)
 
 
-def _plant_zenoh_bus(endpoint: str, db, bench: str) -> tuple[zenoh.Session, ZenohBus]:
+def _plant_zenoh_bus(endpoint: str, db, bench: str, settings: ZenohSettings) -> tuple[zenoh.Session, ZenohBus]:
     """The plant's I/O over Zenoh, connected to the runtime at ``endpoint``."""
     try:
-        session = zenoh.open(peer_config(connect=[endpoint]))
-    except (zenoh.ZError, EndpointError) as exc:
-        raise BusOpenError(zenoh_failure(exc, [endpoint])) from exc
+        session = settings.open("plant", connect=[endpoint])
+    except (zenoh.ZError, ZenohConfigError) as exc:
+        raise BusOpenError(zenoh_failure(exc, settings.endpoints([endpoint]))) from exc
     try:
         return session, ZenohBus(session, db, bench, "Plant")
     except BaseException as exc:
         session.close()  # a half-built bus leaves nothing open
         if isinstance(exc, zenoh.ZError):
-            raise BusOpenError(zenoh_failure(exc, [endpoint])) from exc
+            raise BusOpenError(zenoh_failure(exc, settings.endpoints([endpoint]))) from exc
         raise
 
 
@@ -214,7 +230,7 @@ def _plant_summary(plant: PlantBusNode, start_s: float) -> PlantSummary:
 
 def _plant_report(plant: PlantBusNode, can_bus) -> dict:
     return {
-        "node": "plant", "t": plant.history_t, "y": np.array(plant.history_y).tolist(),
+        "node": "plant", "t": plant.history_t.tolist(), "y": np.array(plant.history_y).tolist(),
         "sensors": [{"signal": w.signal, "output": w.output, "scale": w.scale} for w in plant.wiring.sensors],
         "u": np.array(plant.history_u).tolist(), "watchdog_trips": plant.watchdog_trips,
         "bus_errors": getattr(can_bus, "errors", 0), "bus_reconnects": getattr(can_bus, "reconnects", 0),
@@ -222,59 +238,109 @@ def _plant_report(plant: PlantBusNode, can_bus) -> dict:
     }
 
 
-def initial_coefficients(path: Path, db, state_dir: Path | None):
-    """The last deployed file if the state directory holds a valid one, else ``path``."""
-    if state_dir is not None and (state_dir / ACTIVE_FILE).exists():
+@dataclass(frozen=True)
+class Startup:
+    """What a runtime process starts on: the persisted state, or the given file."""
+
+    controllers: dict[str, CoefficientSet]  # in slot order
+    origin: str  # "state" or "file"
+    restored: RestoredState | None = None
+    reset: str | None = None  # what --reset-state discarded, for the event log
+
+
+def startup(coeffs_path: Path, db, config: RuntimeProcessConfig) -> Startup:
+    """The state in ``config.state_dir`` if it holds one (StateFileError if it cannot be taken
+    over exactly: never a silent fresh start), else ``coeffs_path``, kept there under its hash.
+    ``config.reset_state`` sets the state aside, once ``coeffs_path`` has loaded."""
+    store = StateStore(config.state_dir) if config.state_dir is not None else None
+    if store is not None and not config.reset_state:
+        restored = store.load(db, config.trusted)
+        if restored is not None:
+            return Startup(restored.controllers(), "state", restored)
+    try:
+        data = read_bounded(coeffs_path, MAX_FILE_BYTES)
+    except StrictJsonError as exc:  # unreadable or too large: refused as the loader refuses it
+        raise CoefficientError("$", str(exc)) from exc
+    coeffs = parse_coefficient_bytes(data, db=db, source=str(coeffs_path), trusted=config.trusted)
+    reset = store.reset() if store is not None and config.reset_state else None
+    if store is not None:
+        store.put_file(coeffs.sha256, data)
+    return Startup({str(coeffs.metadata["method"]): coeffs}, "file", None, reset)
+
+
+def _take_over(sup: Supervisor, start: Startup, writer: StateWriter | None, signed: bool) -> None:
+    """Before the first cycle: the restored state; the events saying what the runtime took
+    over, what it discarded and whether signatures are enforced; persistence from now on."""
+    if start.restored is not None:
         try:
-            return load_coefficients(state_dir / ACTIVE_FILE, db=db), "state"
-        except CoefficientError:
-            pass  # a damaged state file never stops a restart: fall back to the given file
-    return load_coefficients(path, db=db), "file"
+            sup.restore(start.restored.state, start.restored.files)
+        except ValueError as exc:
+            raise StateFileError(str(start.restored.path), f"does not fit this runtime: {exc}; start with "
+                                                           "--reset-state to discard it") from None
+        sup.log_event("restore", start.restored.describe())
+    if start.reset is not None:
+        sup.log_event("state_reset", start.reset)
+    if not signed:
+        sup.log_event("warning", UNSIGNED_WARNING)
+    if writer is not None:
+        sup.set_state_sink(writer.offer)
+        writer.offer(sup.state())  # on disk before any change: a crash now restarts on the same
 
 
-def persist_deployment(state_dir: Path, data: bytes) -> None:
-    """Write the deployed file atomically: a crash leaves the old file or the new one."""
-    state_dir.mkdir(parents=True, exist_ok=True)
-    tmp = state_dir / (ACTIVE_FILE + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, state_dir / ACTIVE_FILE)
+def _started_sha256(sup: Supervisor) -> str:
+    """The file driving the first driven loop (the one file, for a single-controller run)."""
+    snapshot = sup.snapshot()
+    shas = {c["name"]: c["sha256"] for c in snapshot["controllers"]}
+    driving = next((loop["controller"] for loop in snapshot["loops"] if loop["controller"]), None)
+    return shas[driving] if driving is not None else snapshot["controllers"][0]["sha256"]
 
 
 def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessConfig,
                 stop: threading.Event) -> tuple[dict, RuntimeSummary]:
-    """The runtime in wall time: CAN I/O, supervisor, Zenoh link and telemetry; returns its
-    report and its summary."""
-    coeffs, origin = initial_coefficients(coeffs_path, db, config.state_dir)
-    n_cycles = int(round(config.minutes * 60.0 / coeffs.Ts)) + 1
+    """The runtime in wall time: CAN I/O, supervisor, Zenoh link, telemetry and, with a state
+    directory, its persisted state; returns its report and its summary."""
+    start = startup(coeffs_path, db, config)
+    first = next(iter(start.controllers.values()))
+    n_cycles = int(round(config.minutes * 60.0 / first.Ts)) + 1
+    writer = StateWriter(StateStore(config.state_dir)) if config.state_dir is not None else None
     link = None
     if config.zenoh_listen:
-        persist = partial(persist_deployment, config.state_dir) if config.state_dir else None
-        link = LinkOptions(listen=config.zenoh_listen, bench=config.bench, on_accepted=persist)
+        link = LinkOptions(listen=config.zenoh_listen, bench=config.bench,
+                           reply_timeout_s=max(5.0, _REPLY_PERIODS / config.rate_hz),
+                           durable=writer.wait_durable if writer is not None else None, trusted=config.trusted,
+                           settings=config.zenoh)
+    driving = [c.name for c in start.restored.state.controllers if c.drives] if start.restored else None
     try:
-        runtime = Runtime(partial(_open_runtime_bus, bus, db, config), db, {str(coeffs.metadata["method"]): coeffs},
-                          n_cycles, config.supervisor, link=link)
-    except LinkOpenError as exc:
-        raise BusOpenError(str(exc)) from exc
-    with runtime:
-        epoch = _epoch(config.epoch_ns, config.rendezvous)
-        clock = WallClock(time_scale=coeffs.Ts * config.rate_hz, spin_s=config.spin_s, epoch_ns=epoch)
-        stats = runtime.run(clock, sync=config.sync, input_wait_s=0.5 / config.rate_hz if config.sync else 0.0,
-                            stop=stop)
+        try:
+            runtime = Runtime(partial(_open_runtime_bus, bus, db, config), db, start.controllers, n_cycles,
+                              config.supervisor, active=driving or None, link=link, can_command_key=config.can_key)
+        except LinkOpenError as exc:
+            raise BusOpenError(str(exc)) from exc
+        with runtime:
+            served = runtime.link  # closed (and dropped) with the runtime; its counts are read after
+            _take_over(runtime.supervisor, start, writer, signed=config.trusted is not None)
+            started_sha = _started_sha256(runtime.supervisor)
+            epoch = _epoch(config.epoch_ns, config.rendezvous)
+            clock = WallClock(time_scale=first.Ts * config.rate_hz, spin_s=config.spin_s, epoch_ns=epoch)
+            stats = runtime.run(clock, sync=config.sync, input_wait_s=0.5 / config.rate_hz if config.sync else 0.0,
+                                stop=stop)
+    finally:
+        if writer is not None:
+            writer.close()  # what the last cycles changed, on disk before the process ends
     log, sup = runtime.log, runtime.supervisor
     files: tuple[Path, ...] = ()
     if config.capture_dir is not None:
         log.write_csv(config.capture_dir / "cycles.csv")
         files = tuple(config.capture_dir / name for name in ("cycles.csv", "bus.asc", "bus.log"))
     report = {
-        "node": "runtime", "coefficients": origin, "coeffs_sha256": coeffs.sha256,
+        "node": "runtime", "coefficients": start.origin, "coeffs_sha256": started_sha,
+        "controllers": sup.snapshot()["controllers"],
         "cycles": stats.cycles, "overruns": stats.overruns, "skipped_deadlines": stats.skipped_deadlines,
         "lateness_p50_s": stats.lateness_p50_s, "lateness_p99_s": stats.lateness_p99_s,
         "lateness_max_s": stats.lateness_max_s, "counters": runtime.io.counters().__dict__,
         "bus_errors": getattr(runtime.bus, "errors", 0), "bus_reconnects": getattr(runtime.bus, "reconnects", 0),
-        "events": [e.as_dict() for e in sup.events],
+        "events": [e.as_dict() for e in sup.events], "events_dropped": sup.events_dropped,
+        "requests_refused": served.refused if served is not None else 0,  # not an allowed operator
         "t": log.view("t").tolist(), "u": log.view("u").tolist(), "mode": log.view("mode").tolist(),
         "y": log.view("y").tolist(), "setpoints": [float(v) if np.isfinite(v) else None for v in sup.setpoints],
         "inputs": list(runtime.io_map.inputs),

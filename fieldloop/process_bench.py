@@ -20,10 +20,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fieldloop.child_guard import guarded
 from fieldloop.nodes import wait_for_port
 from fieldloop.plant import load_plant
 from protocol.database import load_database
-from fieldloop.shipped import find_file
 
 LOOPBACK = "127.0.0.1"
 
@@ -64,6 +64,7 @@ class BenchSpec:
     disturbances: tuple[str, ...] = ()  # with plant_file: INPUT:DELTA@MIN load steps on its inputs
     dbc: Path | None = None  # with plant_file: your own DBC ...
     bindings: Path | None = None  # ... and its binding map, for both nodes
+    certs: Path | None = None  # bench certificates (fieldloop certs new): the nodes' Zenoh on mutual TLS
 
 
 @dataclass
@@ -82,7 +83,7 @@ class ProcessBench:
             self.can_port = free_port()
             self.channel = f"ws://{LOOPBACK}:{self.can_port}/"
         if self.spec.interface == "zenoh":
-            self.channel = f"tcp/{LOOPBACK}:{self.zenoh_port}"  # the plant connects to the runtime
+            self.channel = self.zenoh_endpoint  # the plant connects to the runtime
         self.ports = [p for p in (self.zenoh_port, self.can_port) if p]
         self.epoch_ns = None
         self.rendezvous = self.out_dir / "rendezvous"
@@ -121,7 +122,7 @@ class ProcessBench:
         model = ["--plant-file", str(s.plant_file), *self._contract_args()] if s.plant_file else ["boiler_header"]
         args = ["plant", *model, *self._bus_args(), "--ts", str(s.Ts), "--watchdog", str(s.watchdog_s),
                 "--report", str(self.out_dir / "plant.json"), "--start-minute", str(start_minute),
-                "--zenoh-connect", f"tcp/{LOOPBACK}:{self.zenoh_port}", "--bench", s.bench]
+                "--zenoh-connect", self.zenoh_endpoint, "--bench", s.bench, *self._certs_args()]
         for minute, kpph in s.load_steps:
             args += ["--load-step", f"{minute}:{kpph}"]
         for spec in s.disturbances:
@@ -132,9 +133,9 @@ class ProcessBench:
 
     def start_runtime(self) -> None:
         s = self.spec
-        args = ["run", str(s.coeffs), *self._bus_args(), "--zenoh", f"tcp/{LOOPBACK}:{self.zenoh_port}",
+        args = ["run", str(s.coeffs), *self._bus_args(), "--zenoh", self.zenoh_endpoint,
                 "--bench", s.bench, "--report", str(self.out_dir / "runtime.json"),
-                "--capture-dir", str(self.out_dir)]
+                "--capture-dir", str(self.out_dir), *self._certs_args()]
         if s.state_dir:
             args += ["--state-dir", str(s.state_dir)]
         if s.supervisor:
@@ -142,6 +143,14 @@ class ProcessBench:
         if s.plant_file:
             args += ["--plant-file", str(s.plant_file), *self._contract_args()]
         self._spawn("runtime", self._fieldloop(args))
+
+    @property
+    def zenoh_endpoint(self) -> str:
+        """The runtime's Zenoh endpoint (TLS with certificates)."""
+        return f"{'tls' if self.spec.certs else 'tcp'}/{LOOPBACK}:{self.zenoh_port}"
+
+    def _certs_args(self) -> list[str]:
+        return ["--certs", str(self.spec.certs)] if self.spec.certs else []
 
     def _contract_args(self) -> list[str]:
         """A user DBC and its binding map, when the bench has them (both nodes take them)."""
@@ -164,7 +173,8 @@ class ProcessBench:
 
     def _spawn(self, name: str, argv: list[str]) -> None:
         log = open(self.out_dir / f"{name}.log", "ab")
-        self.children[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.children[name] = subprocess.Popen(guarded(argv), stdout=log, stderr=subprocess.STDOUT,
+                                               start_new_session=True)
         log.close()
 
     # --- drills -----------------------------------------------------------------------------
@@ -234,7 +244,7 @@ def run_process_bench(spec: BenchSpec, out_dir: Path) -> dict:
         leftovers = bench.stop()
     runtime, plant = bench.report("runtime"), bench.report("plant")
     report = {"runtime_exit": code, "cleanup": leftovers, "bench": spec.bench, "channel": bench.channel,
-              "zenoh": f"tcp/{LOOPBACK}:{bench.zenoh_port}"}
+              "zenoh": bench.zenoh_endpoint}
     if runtime:
         report.update({k: runtime[k] for k in ("cycles", "overruns", "skipped_deadlines", "lateness_p50_s",
                                                "lateness_p99_s", "lateness_max_s", "coeffs_sha256", "counters",
@@ -256,41 +266,3 @@ def _units(spec: BenchSpec) -> dict[str, str]:
     else:
         db = load_database(spec.dbc)
     return {f"{m.name}.{sig.name}": sig.unit or "" for m in db.messages for sig in m.signals}
-
-
-def load_bench_file(path: str | Path) -> BenchSpec:
-    """A bench TOML file (examples/benches/*.toml) as a :class:`BenchSpec`; paths in it are
-    relative to the file. ValueError names the offending key."""
-    import tomllib
-
-    path = Path(path)
-    with open(path, "rb") as fh:
-        doc = tomllib.load(fh)
-    allowed = {"bench": {"name", "minutes", "rate_hz", "sync"}, "bus": {"interface", "channel"},
-               "zenoh": {"port"}, "runtime": {"coefficients", "supervisor", "state_dir", "Ts"},
-               "plant": {"model", "watchdog_s", "safe_values", "load_steps"}}
-    for table, body in doc.items():
-        if table not in allowed:
-            raise ValueError(f"{path}: unknown table [{table}]")
-        extra = set(body) - allowed[table]
-        if extra:
-            raise ValueError(f"{path}: [{table}] unknown key {sorted(extra)[0]!r}")
-    bench, bus, runtime, plant = (doc.get(k, {}) for k in ("bench", "bus", "runtime", "plant"))
-    if "coefficients" not in runtime:
-        raise ValueError(f"{path}: [runtime] coefficients is required")
-    if plant.get("model", "boiler_header") != "boiler_header":
-        raise ValueError(f"{path}: [plant] model must be 'boiler_header'")
-    base = path.parent
-    return BenchSpec(
-        coeffs=find_file(runtime["coefficients"], base),
-        supervisor=find_file(runtime["supervisor"], base) if "supervisor" in runtime else None,
-        state_dir=base / runtime["state_dir"] if "state_dir" in runtime else None,
-        Ts=float(runtime.get("Ts", 6.0)),
-        bench=str(bench.get("name", "bench")), minutes=float(bench.get("minutes", 10.0)),
-        rate_hz=float(bench.get("rate_hz", 20.0)), sync=bool(bench.get("sync", False)),
-        interface=str(bus.get("interface", "remote")), channel=bus.get("channel"),
-        zenoh_port=doc.get("zenoh", {}).get("port"),
-        watchdog_s=float(plant.get("watchdog_s", 30.0)),
-        safe=tuple(f"{k}={v}" for k, v in plant.get("safe_values", {"FiringRate": 0.3}).items()),
-        load_steps=tuple((float(s["at_min"]), float(s["kpph"])) for s in plant.get("load_steps", [])),
-    )

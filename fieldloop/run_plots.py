@@ -31,6 +31,7 @@ EVENT_STYLES = {
     "rollback": ("rollback", "#8c564b", "-."),
     "rejected": ("deployment refused", "#8c564b", ":"),
     "command": ("operator command", "#17becf", "-."),
+    "stall": ("stall (missed deadlines)", "#e377c2", "-"),
 }
 
 

@@ -112,7 +112,8 @@ def _bench_timing(bench_file: Path, rate_hz: float, cycles: int, out_dir: Path, 
 
     import numpy as np
 
-    from fieldloop.process_bench import load_bench_file, run_process_bench
+    from fieldloop.bench_file import load_bench_file
+    from fieldloop.process_bench import run_process_bench
 
     try:
         spec = load_bench_file(bench_file)

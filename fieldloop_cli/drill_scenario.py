@@ -109,10 +109,12 @@ def drill() -> None:
 
 def _register() -> None:
     from fieldloop_cli.drill import drill as named_drills
+    from fieldloop_cli.drill_soak import soak
 
     for name, command in named_drills.commands.items():
         drill.add_command(command, name)
     drill.add_command(drill_scenario)
+    drill.add_command(soak)
 
 
 _register()

@@ -33,12 +33,13 @@ def parse_timed(spec: str, option: str) -> tuple[str, float, float]:
 
 
 def hil_plant(plant_file: Path, coeffs_path: Path | None, dbc, bindings, steps, disturbances, minutes, bus: BusConfig,
-              run: RunConfig, out_dir: Path, no_plot: bool, html_dir: Path | None, as_json: bool) -> None:
+              run: RunConfig, out_dir: Path, no_plot: bool, html_dir: Path | None, as_json: bool,
+              accept_marginal: bool = False) -> None:
     if coeffs_path is None:
         raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
     try:
         plant = load_plant(plant_file, dbc, bindings)
-        coeffs = CoefficientSlot(plant.db).load(coeffs_path)
+        coeffs = CoefficientSlot(plant.db, accept_marginal=accept_marginal).load(coeffs_path)
     except (PlantModelError, CoefficientError, ProtocolError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from exc
     desc = plant.desc

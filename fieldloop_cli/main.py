@@ -11,11 +11,8 @@ from pathlib import Path
 
 import click
 
-from protocol.coefficients import CoefficientError, MarginalControllerWarning, load_coefficients
-from protocol.database import load_database, resolve_signal
-from protocol.errors import ProtocolError
-from runtime.slot import CoefficientSlot
 from fieldloop.shipped import find_file
+from fieldloop_cli.certs import zenoh_options, zenoh_settings
 from fieldloop_cli.plant_options import plant_file_options
 
 DEFAULT_COEFFS = "examples/boiler_pi.json"
@@ -27,34 +24,69 @@ def _default_coeffs_path() -> Path:
 
 class LazyGroup(click.Group):
     """A group whose subcommands live in other modules and are imported only when run (the
-    pattern of click's documentation), so `fieldloop run` never imports cvxpy or scipy."""
+    pattern of click's documentation), so `fieldloop run` never imports cvxpy or scipy, and
+    `fieldloop --help` imports none of them: ``lazy`` maps a name to ``("module:attribute",
+    short help)``, the help being the command's own first sentence (a test holds them equal)."""
 
-    def __init__(self, *args, lazy: dict[str, str] | None = None, **kwargs):
+    def __init__(self, *args, lazy: dict[str, tuple[str, str]] | None = None, **kwargs):
         super().__init__(*args, **kwargs)
-        self._lazy = dict(lazy or {})  # name -> "module:attribute"
+        self.lazy = dict(lazy or {})
 
     def list_commands(self, ctx: click.Context) -> list[str]:
-        return sorted(set(super().list_commands(ctx)) | set(self._lazy))
+        return sorted(set(super().list_commands(ctx)) | set(self.lazy))
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        if name in self._lazy:
-            module, attribute = self._lazy[name].split(":")
+        if name in self.lazy:
+            module, attribute = self.lazy[name][0].split(":")
             return getattr(importlib.import_module(module), attribute)
         return super().get_command(ctx, name)
 
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = []
+        limit = formatter.width - 6 - max((len(n) for n in self.list_commands(ctx)), default=0)
+        for name in self.list_commands(ctx):
+            if name in self.lazy:
+                rows.append((name, click.Command(name, help=self.lazy[name][1]).get_short_help_str(limit)))
+            else:
+                command = super().get_command(ctx, name)
+                if command is not None and not command.hidden:
+                    rows.append((name, command.get_short_help_str(limit)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
 
 @click.group(cls=LazyGroup, lazy={
-    "analyze": "fieldloop_cli.analyze:analyze",
-    "drill": "fieldloop_cli.drill_scenario:drill",
-    "deploy": "fieldloop_cli.ops:deploy",
-    "status": "fieldloop_cli.ops:status",
-    "command": "fieldloop_cli.ops:command",
-    "plant": "fieldloop_cli.node_commands:plant",
-    "run": "fieldloop_cli.node_commands:run",
-    "replay": "fieldloop_cli.replay:replay",
-    "monitor": "fieldloop_cli.monitor:monitor",
-    "dbc": "fieldloop_cli.dbc_command:dbc",
-    "import": "fieldloop_cli.import_command:import_group",
+    "analyze": ("fieldloop_cli.analyze:analyze",
+                'Offline analysis of plants (no coefficient file is written).'),
+    "drill": ("fieldloop_cli.drill_scenario:drill",
+              'Drills: failure drills from a scenario file (fieldloop drill drills/NAME.toml), and the'),
+    "deploy": ("fieldloop_cli.ops:deploy",
+               'Deploy a coefficient file into a running loop; exit 1 if the runtime refuses it.'),
+    "status": ("fieldloop_cli.ops:status",
+               'The running configuration: controllers and hashes, loop modes and faults, setpoints.'),
+    "command": ("fieldloop_cli.ops:command",
+                "Send one operator command and print the runtime's answer; exit 1 if refused."),
+    "plant": ("fieldloop_cli.node_commands:plant",
+              "Run a simulated plant as a bus node in wall time (one of the bench's programs): the"),
+    "run": ("fieldloop_cli.node_commands:run",
+            "Run the runtime against a plant over the bus in wall time (one of the bench's programs),"),
+    "replay": ("fieldloop_cli.replay:replay",
+               'Re-run COEFFS.json on a recorded bus capture LOG (.asc, .blf, candump .log) and compare'),
+    "monitor": ("fieldloop_cli.monitor:monitor",
+                'Live view of a bench over Zenoh: signals with units, loop modes and faults, cycle'),
+    "dbc": ("fieldloop_cli.dbc_command:dbc",
+            'Write the DBC of a described plant: its sensor, actuator and feedback frames (E2E'),
+    "import": ("fieldloop_cli.import_command:import_group",
+               'Import models from other tools.'),
+    "keys": ("fieldloop_cli.keys:keys",
+             'Ed25519 key pairs that sign coefficient files (fieldloop sign, verify, --trusted-keys).'),
+    "sign": ("fieldloop_cli.keys:sign",
+             'Sign a sealed coefficient file; its content and sha256 stay as they are.'),
+    "verify": ("fieldloop_cli.keys:verify",
+               'Check that COEFF_FILE is signed by a trusted key: exit 0 printing the key id if it is'),
+    "certs": ("fieldloop_cli.certs:certs",
+              'Bench TLS identities for Zenoh: a CA and a key and certificate per role (--certs DIR).'),
 })
 @click.version_option(package_name="fieldloop")
 def cli() -> None:
@@ -95,6 +127,9 @@ def cli() -> None:
                    "unnoticed by the supervisor.")
 @click.option("--accept-marginal", is_flag=True,
               help='Override: load a controller declared "marginal, accepted as is" (with a warning).')
+@click.option("--trusted-keys", "trusted_dir", type=click.Path(file_okay=False, exists=True, path_type=Path),
+              default=None, help="Load the coefficient file only if signed by a key in DIR (*.pub); "
+                                 "the in-process boiler run.")
 @click.option("--scenario", type=click.Choice(["load-step", "fuel-economy"]), default="load-step", show_default=True,
               help="fuel-economy: the multi-boiler header, PI baseline against the Laguerre MPC CO-boiler "
                    "master, 100 kpph load increase (docs/fuel_economy.md).")
@@ -108,16 +143,29 @@ def cli() -> None:
                    "of range on each output in turn.")
 @click.option("--disturbance", "disturbances", multiple=True, metavar="INPUT:DELTA@MIN",
               help="--plant-file: a load step added to a plant input (its unit) at a plant minute; repeat.")
+@zenoh_options("runtime")
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
         spin_s, overrun_policy, out_dir, no_plot, html_dir, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
-        scenario, processes, bench_file, plant_file, dbc, bindings, steps, disturbances) -> None:
+        trusted_dir, scenario, processes, bench_file, plant_file, dbc, bindings, steps, disturbances, zenoh_config,
+        certs_dir) -> None:
     """A plant + coefficient file over CAN in one process: the boiler (the main job), or your own
     plant with --plant-file."""
     from fieldloop.boiler import HilConfig, run_hil
     from fieldloop.hil import BusConfig, BusOpenError, RunConfig
     from fieldloop_cli.hil_output import print_table, write_reports
     from fieldloop_cli.progress import progress
+    from protocol.coefficients import CoefficientError, MarginalControllerWarning
+    from protocol.database import load_database, resolve_signal
+    from protocol.errors import ProtocolError
+    from runtime.slot import CoefficientSlot
 
+    zenoh = None if zenoh_config is None and certs_dir is None else zenoh_settings(zenoh_config, certs_dir)
+    if zenoh_config is not None and (processes or bench_file):
+        raise click.UsageError("--processes takes --certs (each node its own identity), not one --zenoh-config")
+    if trusted_dir is not None and (plant_file is not None or processes or bench_file or scenario != "load-step"):
+        # Refused rather than ignored: those runs load their files elsewhere, unchecked.
+        raise click.UsageError("--trusted-keys is for the in-process boiler run (no --plant-file, --processes, "
+                               "--bench-file or --scenario)")
     if html_dir is not None and (processes or bench_file or scenario != "load-step"):
         raise click.UsageError("--report-html is for the in-process run (the process bench writes its own reports)")
     if plant_file is not None:
@@ -130,16 +178,16 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
             if (dbc is None) != (bindings is None):
                 raise click.UsageError("--dbc and --bindings go together")
             _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json,
-                             dbc, bindings)
+                             dbc, bindings, certs_dir)
             return
         if bench_file or scenario != "load-step" or freeze_output:
             raise click.UsageError("--plant-file takes no --bench-file, --scenario or --freeze-output")
         _check_wall_options(clock, rate_hz, spin_s)
         run = RunConfig(clock=clock, rate_hz=rate_hz, spin_s=spin_s, overrun_policy=overrun_policy,
-                        zenoh_listen=() if zenoh_listen == "off" else (zenoh_listen,), bench=bench)
+                        zenoh_listen=() if zenoh_listen == "off" else (zenoh_listen,), bench=bench, zenoh=zenoh)
         hil_plant(plant_file, coeffs_path, dbc, bindings, [parse_timed(s, "--step") for s in steps],
                   [parse_timed(s, "--disturbance") for s in disturbances], minutes, BusConfig(interface, channel),
-                  run, out_dir, no_plot, html_dir, as_json)
+                  run, out_dir, no_plot, html_dir, as_json, accept_marginal)
         return
     if steps or disturbances or dbc or bindings:
         raise click.UsageError("--step, --disturbance, --dbc and --bindings need --plant-file")
@@ -155,7 +203,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
 
     if processes or bench_file:
         _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_hz, bench, bench_file,
-                       out_dir, as_json)
+                       out_dir, as_json, certs_dir)
         return
 
     _check_wall_options(clock, rate_hz, spin_s)
@@ -164,10 +212,11 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
                    f"the run ({minutes:g} min); no disturbance will act (see --load-step-at)", err=True)
     db = load_database()
     path = coeffs_path or _default_coeffs_path()
+    trusted = _trusted_keys(trusted_dir)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", MarginalControllerWarning)
-            coeffs = CoefficientSlot(db, accept_marginal=accept_marginal).load(path)
+            coeffs = CoefficientSlot(db, accept_marginal=accept_marginal, trusted=trusted).load(path)
     except CoefficientError as exc:
         raise click.ClickException(f"{path}: {exc}") from exc
     for w in caught:
@@ -183,7 +232,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     try:
         with progress("HIL cycles", enabled=not as_json) as report_progress:
             report, log = run_hil(coeffs, db, BusConfig(interface, channel),
-                                  dataclasses.replace(config, progress=report_progress))
+                                  dataclasses.replace(config, progress=report_progress, zenoh=zenoh))
     except (BusOpenError, ProtocolError) as exc:
         raise click.ClickException(str(exc)) from exc
     log.write_csv(out_dir / "cycles.csv")
@@ -194,6 +243,20 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
         return
     units = [resolve_signal(db, b.signal).unit or "1" for b in coeffs.inputs]
     print_table(report, units, out_dir, no_plot)
+
+
+def _trusted_keys(trusted_dir: Path | None):
+    """The keys of --trusted-keys; without it, the one warning that signatures are not enforced."""
+    if trusted_dir is None:
+        click.echo("warning: coefficient signatures are not enforced (pass --trusted-keys DIR)", err=True)
+        return None
+    from protocol.errors import ConfigurationError
+    from protocol.signing import TrustedKeys
+
+    try:
+        return TrustedKeys.load(trusted_dir)
+    except ConfigurationError as exc:
+        raise click.BadParameter(str(exc), param_hint="--trusted-keys") from exc
 
 
 def _check_wall_options(clock, rate_hz, spin_s) -> None:
@@ -216,11 +279,11 @@ def _freeze(spec: str | None) -> dict:
 
 
 def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturbances, out_dir, as_json,
-                     dbc=None, bindings=None) -> None:
+                     dbc=None, bindings=None, certs=None) -> None:
     """``--processes --plant-file``: CAN server, your plant and the runtime as processes; the
     scenario is the --disturbance load steps (setpoints stay at the operating point)."""
-    from fieldloop.shipped import find_file
     from fieldloop.process_bench import BenchSpec
+    from protocol.coefficients import CoefficientError, load_coefficients
 
     if coeffs_path is None:
         raise click.UsageError("--plant-file needs --coeffs (e.g. from fieldloop design pid --plant-file)")
@@ -231,13 +294,14 @@ def _plant_processes(plant_file, coeffs_path, minutes, rate_hz, bench, disturban
     spec = BenchSpec(coeffs=coeffs_path, minutes=minutes or 10.0, rate_hz=rate_hz or 20.0, Ts=Ts, bench=bench,
                      load_steps=(), safe=(), plant_file=find_file(plant_file).resolve(),
                      disturbances=tuple(disturbances), dbc=dbc and dbc.resolve(),
-                     bindings=bindings and bindings.resolve())
+                     bindings=bindings and bindings.resolve(), certs=certs and certs.resolve())
     _run_bench(spec, out_dir, as_json)
 
 
 def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_hz, bench, bench_file, out_dir,
-                   as_json) -> None:
-    from fieldloop.process_bench import BenchSpec, load_bench_file
+                   as_json, certs=None) -> None:
+    from fieldloop.bench_file import load_bench_file
+    from fieldloop.process_bench import BenchSpec
 
     if bench_file:
         try:
@@ -247,6 +311,8 @@ def _hil_processes(coeffs_path, minutes, load_step_kpph, load_step_minute, rate_
     else:
         spec = BenchSpec(coeffs=coeffs_path or _default_coeffs_path(), minutes=minutes, rate_hz=rate_hz or 20.0,
                          bench=bench, load_steps=((load_step_minute, load_step_kpph),) if load_step_kpph else ())
+    if certs is not None:  # the children are started with their own role's identity from DIR
+        spec = dataclasses.replace(spec, certs=certs.resolve())
     _run_bench(spec, out_dir, as_json)
 
 
@@ -280,6 +346,8 @@ def compare(coeff_files, minutes, load_step_kpph, load_step_minute, out_dir, no_
     final e) and write an overlay plot. Rows are named by file, or by path where names collide."""
     from fieldloop.boiler import HilConfig
     from fieldloop.compare import compare as compare_runs, markdown, overlay
+    from protocol.coefficients import CoefficientError, load_coefficients
+    from protocol.database import load_database
 
     db = load_database()
     files = []
@@ -299,12 +367,18 @@ def compare(coeff_files, minutes, load_step_kpph, load_step_minute, out_dir, no_
 
 
 @cli.group(cls=LazyGroup, lazy={
-    "lmi": "fieldloop_cli.design_lmi:design_lmi",
-    "mu": "fieldloop_cli.design_mu:design_mu",
-    "mpc": "fieldloop_cli.design_mpc:design_mpc",
-    "pid": "fieldloop_cli.design_pid:design_pid",
-    "multi-boiler-pi": "fieldloop_cli.design_multi_boiler:design_multi_boiler_pi",
-    "multi-boiler-mpc": "fieldloop_cli.design_multi_boiler:design_multi_boiler_mpc",
+    "lmi": ("fieldloop_cli.design_lmi:design_lmi",
+            'Robust decentralized / overlapping LMI synthesis (cvxpy), checked independently.'),
+    "mu": ("fieldloop_cli.design_mu:design_mu",
+           "Independent loops (or blocks) on Gtilde's (block) diagonal, certified by mu(E) in the"),
+    "mpc": ("fieldloop_cli.design_mpc:design_mpc",
+            "Laguerre-function MPC (augmented model, Kalman estimator fitted to the sensors' noise),"),
+    "pid": ("fieldloop_cli.design_pid:design_pid",
+            "Discrete PI/PID loops as one state-space coefficient file: the boiler's, or one PI per"),
+    "multi-boiler-pi": ("fieldloop_cli.design_multi_boiler:design_multi_boiler_pi",
+                        "The multi-boiler header's PI baseline as one coefficient file."),
+    "multi-boiler-mpc": ("fieldloop_cli.design_multi_boiler:design_multi_boiler_mpc",
+                         "The fuel-economy scenario's Laguerre MPC (CO firing-rate master), designed against a PI"),
 })
 def design() -> None:
     """Offline design tools that emit coefficient files."""
@@ -326,7 +400,7 @@ def design_thesis(controller, declare, Ts, discretization, output) -> None:
     from design.plants.boiler_io import boiler_fields
     from design.plants.boiler_thesis import CH4_TS, ch3_partial_overlapping, ch4_z_domain
     from design.lti_emit import EmitError, anti_windup_gain, discrete_document, lti_document
-    from protocol.coefficients import MARGINAL, dump_coefficients
+    from protocol.coefficients import MARGINAL, CoefficientError, dump_coefficients
     from simplant.boiler_header import BoilerHeader
 
     if controller == "ch4-z-domain":

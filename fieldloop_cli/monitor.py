@@ -30,6 +30,7 @@ from typing import Any, Mapping, Sequence
 import click
 import numpy as np
 
+from fieldloop_cli.certs import zenoh_options, zenoh_settings
 from protocol import keys
 from protocol.database import load_database, resolve_signal
 
@@ -372,26 +373,30 @@ def _drain(feed: _Feed, model: MonitorModel, wait_s: float) -> None:
               help="Stop after this many seconds [default: run until Ctrl-C; with --once: wait at most 10 s].")
 @click.option("--refresh", "refresh_hz", type=click.FloatRange(min=0.1, max=60), default=4.0, show_default=True,
               help="Screen refreshes per second.")
-def monitor(bench, endpoints, dbc_path, window, event_rows, once, min_samples, seconds, refresh_hz) -> None:
+@zenoh_options("operator")
+def monitor(bench, endpoints, dbc_path, window, event_rows, once, min_samples, seconds, refresh_hz, zenoh_config,
+            certs_dir) -> None:
     """Live view of a bench over Zenoh: signals with units, loop modes and faults, cycle lateness,
     integrity counters, events. Read-only: it only subscribes."""
     import zenoh
     from rich.console import Console
 
     from runtime.telemetry import telemetry_key
-    from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
+    from runtime.zenoh_link import ZenohConfigError, zenoh_failure
 
     try:
         telemetry, events = telemetry_key(bench), keys.events_key(bench)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--bench") from exc
+    settings = zenoh_settings(zenoh_config, certs_dir)
+    endpoints = settings.endpoints(endpoints)
     model = MonitorModel(bench, signal_units(load_database(dbc_path)), window, event_rows)
     feed = _Feed()
     console = Console()
     limit = seconds if seconds is not None else (10.0 if once else None)
     try:
-        session = zenoh.open(peer_config(connect=list(endpoints)))
-    except (zenoh.ZError, EndpointError) as exc:  # a malformed endpoint
+        session = settings.open("operator", connect=endpoints)
+    except (zenoh.ZError, ZenohConfigError) as exc:  # a malformed endpoint or configuration
         raise click.ClickException(zenoh_failure(exc, endpoints)) from exc
     subscribers = []
     try:

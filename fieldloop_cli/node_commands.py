@@ -3,15 +3,19 @@ Each prints a short summary when it exits (end of --minutes, SIGTERM, Ctrl-C).""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import click
 
+from fieldloop_cli.certs import zenoh_options, zenoh_settings
 from fieldloop_cli.plant_options import plant_file_options
 
 if TYPE_CHECKING:
     from fieldloop.nodes import PlantSummary, RuntimeSummary
+    from protocol.signing import TrustedKeys
+    from runtime.zenoh_link import ZenohSettings
 
 _bus_options = [
     click.option("--bus", "interface", default="virtual", show_default=True,
@@ -75,8 +79,10 @@ def _bus_database(plant_file, dbc, bindings):
 @click.option("--start-minute", type=float, default=0.0, help="Plant time to start at (a restarted node).")
 @click.option("--zenoh-connect", "zenoh_connect", default=None, help="Zenoh endpoint for the presence token.")
 @click.option("--bench", default="default", show_default=True)
+@zenoh_options("plant")
 def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, plant_file, dbc,
-          bindings, Ts, load_steps, disturbances, watchdog_s, safe, start_minute, zenoh_connect, bench) -> None:
+          bindings, Ts, load_steps, disturbances, watchdog_s, safe, start_minute, zenoh_connect, bench, zenoh_config,
+          certs_dir) -> None:
     """Run a simulated plant as a bus node in wall time (one of the bench's programs): the
     boiler (MODEL boiler_header, the default) or your own (--plant-file)."""
     from fieldloop.hil import BusConfig, BusOpenError
@@ -87,6 +93,7 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
 
     if model is not None and plant_file is not None:
         raise click.UsageError("give MODEL or --plant-file, not both")
+    settings = zenoh_settings(zenoh_config, certs_dir)
     if plant_file is None and disturbances:
         raise click.UsageError("--disturbance needs --plant-file (the boiler takes --load-step)")
     db, described = _bus_database(plant_file, dbc, bindings)
@@ -115,10 +122,10 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
     config = PlantProcessConfig(Ts=Ts, rate_hz=rate_hz, minutes=minutes, load_steps=tuple(steps), sync=sync,
                                 watchdog_s=watchdog_s or None, safe_u=safe_u, epoch_ns=epoch_ns,
                                 start_s=60.0 * start_minute, rendezvous=rendezvous(rendezvous_dir, "plant"),
-                                bench=bench, plant=described,
+                                bench=bench, zenoh=settings, plant=described,
                                 input_steps=tuple(InputStep(t, n, d) for n, t, d in inputs))
     stop = StopFlag()
-    token = _presence(zenoh_connect, bench, "plant")
+    token = _presence(zenoh_connect, bench, "plant", settings)
     try:
         report, summary = run_plant(BusConfig(interface, channel), db, config, stop.event)
     except (BusOpenError, ValueError) as exc:
@@ -139,13 +146,30 @@ def plant(model, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvou
               help="Zenoh endpoint to listen on for deploy/status/commands/telemetry; 'off' for none.")
 @click.option("--bench", default="default", show_default=True)
 @click.option("--state-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Keep the last deployed file here (atomically) and start from it after a restart.")
+              help="Persist the runtime's state here on every change (loaded controllers and the loops each "
+                   "drives, the rollback history, loop modes, setpoints) and take it over exactly after a restart; "
+                   "a damaged state refuses to start.")
+@click.option("--reset-state", is_flag=True,
+              help="Discard the state in --state-dir (kept aside as runtime_state.discarded.json) and start from "
+                   "COEFF_FILE.")
+@click.option("--trusted-keys", "trusted_keys", type=click.Path(file_okay=False, exists=True, path_type=Path),
+              default=None, help="Directory of trusted public keys (*.pub): COEFF_FILE, the persisted state's files "
+                                 "and every deployment must be signed by one of them.")
 @click.option("--capture-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Write the bus traffic (bus.asc, bus.log: python-can writers) and cycles.csv here.")
+@click.option("--can-key", "can_key", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
+              help="AES-128 key file (32 hex digits) that authenticates CAN commands: each RuntimeCommand must be "
+                   "followed by its RuntimeCommandAuth frame; forged and replayed ones are refused and counted.")
 @click.option("--supervisor", "supervisor_path", type=click.Path(dir_okay=False, exists=True, path_type=Path),
               default=None, help="Supervisor policy TOML (runtime/config.py).")
+@zenoh_options("runtime")
+@click.option("--allow-operator", "operators", multiple=True, metavar="NAME",
+              help="An operator allowed to send commands, deployments and status queries (repeatable): a "
+                   "certificate common name [default with --certs or --zenoh-config: fieldloop-operator]; others "
+                   "are refused and logged.")
 def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendezvous_dir, report_path, plant_file,
-        dbc, bindings, zenoh_listen, bench, state_dir, capture_dir, supervisor_path) -> None:
+        dbc, bindings, zenoh_listen, bench, state_dir, reset_state, trusted_keys, capture_dir, can_key,
+        supervisor_path, zenoh_config, certs_dir, operators) -> None:
     """Run the runtime against a plant over the bus in wall time (one of the bench's programs),
     on the boiler's DBC, the one generated from --plant-file, or --dbc."""
     from fieldloop.hil import BusConfig, BusOpenError
@@ -154,7 +178,11 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
     from protocol.errors import ProtocolError
     from runtime.config import SupervisorConfig, load_supervisor_config
 
+    if reset_state and state_dir is None:
+        raise click.UsageError("--reset-state needs --state-dir")
+    settings = zenoh_settings(zenoh_config, certs_dir, operators)
     db, _ = _bus_database(plant_file, dbc, bindings)
+    trusted = _trusted_keys(trusted_keys)
 
     try:
         supervisor = load_supervisor_config(supervisor_path) if supervisor_path else SupervisorConfig()
@@ -163,15 +191,37 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
     config = RuntimeProcessConfig(
         rate_hz=rate_hz, minutes=minutes, sync=sync, bench=bench, state_dir=state_dir, epoch_ns=epoch_ns,
         zenoh_listen=() if zenoh_listen == "off" else (zenoh_listen,), supervisor=supervisor,
-        rendezvous=rendezvous(rendezvous_dir, "runtime"), capture_dir=capture_dir,
+        rendezvous=rendezvous(rendezvous_dir, "runtime"), capture_dir=capture_dir, reset_state=reset_state,
+        trusted=trusted, zenoh=settings, can_key=can_key,
     )
     stop = StopFlag()
     try:
         report, summary = run_runtime(coeff_file, BusConfig(interface, channel), db, config, stop.event)
-    except (BusOpenError, CoefficientError, ValueError) as exc:
+    except CoefficientError as exc:  # the start file (a persisted one is a StateFileError, naming itself)
+        raise click.ClickException(f"{coeff_file}: {exc}") from exc
+    except (BusOpenError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     write_report(report_path, report)
     _echo_runtime_summary(summary, report_path)
+
+
+def _trusted_keys(directory: Path | None) -> TrustedKeys | None:
+    """The trusted keys in ``directory``, or None: the runtime's event log then says that
+    signatures are not enforced, and so does a terminal (a captured stderr keeps only the
+    summary lines)."""
+    if directory is None:
+        if sys.stderr.isatty():
+            from fieldloop.nodes import UNSIGNED_WARNING
+
+            click.echo(f"warning: {UNSIGNED_WARNING}", err=True)
+        return None
+    from protocol.errors import ConfigurationError
+    from protocol.signing import TrustedKeys
+
+    try:
+        return TrustedKeys.load(directory)
+    except ConfigurationError as exc:
+        raise click.ClickException(str(exc)) from exc
 
 
 def _echo_runtime_summary(s: RuntimeSummary, report_path: Path | None) -> None:
@@ -197,25 +247,26 @@ def _echo_files(files: tuple[Path, ...], report_path: Path | None) -> None:
         click.echo("wrote " + ", ".join(str(p) for p in written))
 
 
-def _presence(endpoint: str | None, bench: str, node: str):
+def _presence(endpoint: str | None, bench: str, node: str, settings: ZenohSettings):
     """A Zenoh liveliness token for this node (None without an endpoint)."""
     if not endpoint:
         return None
     import zenoh
 
     from protocol import keys
-    from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
+    from runtime.zenoh_link import ZenohConfigError, zenoh_failure
 
     try:
         key = keys.alive_key(bench, node)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--bench") from exc
+    endpoints = settings.endpoints([endpoint])
     try:
-        session = zenoh.open(peer_config(connect=[endpoint]))
-    except (zenoh.ZError, EndpointError) as exc:
-        raise click.ClickException(zenoh_failure(exc, [endpoint])) from exc
+        session = settings.open(node, connect=[endpoint])
+    except (zenoh.ZError, ZenohConfigError) as exc:
+        raise click.ClickException(zenoh_failure(exc, endpoints)) from exc
     try:
         return session, session.liveliness().declare_token(key)
     except zenoh.ZError as exc:
         session.close()
-        raise click.ClickException(zenoh_failure(exc, [endpoint])) from exc
+        raise click.ClickException(zenoh_failure(exc, endpoints)) from exc

@@ -12,7 +12,9 @@ so the runtime can count statuses. The receive pattern is::
     if status is E2EStatus.OK:
         values = codec.decode(payload)
 
-``Receiver`` bundles exactly that.
+``Receiver`` bundles exactly that. A receiver that keeps one value per cycle
+must also drop the value it took in the current cycle when a later frame of
+the stream is STALE (see ``E2EChecker``: one of the two frames is old).
 """
 
 from __future__ import annotations
@@ -249,16 +251,21 @@ class Receiver:
     __slots__ = ("_codec", "_checker")
 
     def __init__(
-        self, codec: MessageCodec, max_delta_counter: int = 1, timeout_cycles: int = 3
+        self,
+        codec: MessageCodec,
+        max_delta_counter: int = 1,
+        timeout_cycles: int = 3,
+        periodic: bool = False,
     ) -> None:
-        """``timeout_cycles`` in receiver cycles; see ``E2EChecker``."""
+        """``timeout_cycles`` in receiver cycles; ``periodic``: one frame per receiver
+        cycle (the EARLY rule); see ``E2EChecker``."""
         if codec.data_id is None:
             raise ConfigurationError(
                 "codec", f"message {codec.name!r} is not E2E protected"
             )
         self._codec = codec
         self._checker = E2EChecker(
-            codec.data_id, codec.length, max_delta_counter, timeout_cycles
+            codec.data_id, codec.length, max_delta_counter, timeout_cycles, periodic
         )
 
     @property

@@ -25,6 +25,7 @@ A coefficient file is JSON::
       },
       "metadata": {"plant": ..., "method": ..., "design": {...}, "created": ISO 8601,
                    "tool_version": ...},
+      "signature": {"alg": "Ed25519", "key_id": ..., "value": base64},   optional (below)
       "sha256": hex digest of the canonical serialization of everything else
     }
 
@@ -43,10 +44,21 @@ evolves with ``A - Kaw C``, which the loader requires to be Schur stable, so it 
 up. ``Kaw = B D^-1`` is the Hanus conditioning technique (the state becomes what it would be
 had the controller produced the applied output).
 
-Canonical serialization (for ``sha256``): the parsed JSON object without ``sha256`` in the
-JSON Canonicalization Scheme, RFC 8785 (sorted keys, no whitespace, ECMAScript number
-formatting, UTF-8), so any language with a JCS implementation can seal and verify a file;
-``6`` and ``6.0`` hash alike. Integers beyond +/-(2^53 - 1) are not representable and are refused.
+Canonical serialization (for ``sha256``): the parsed JSON object without ``sha256`` and
+``signature`` in the JSON Canonicalization Scheme, RFC 8785 (sorted keys, no whitespace,
+ECMAScript number formatting, UTF-8), so any language with a JCS implementation can seal and
+verify a file; ``6`` and ``6.0`` hash alike. Integers beyond +/-(2^53 - 1) are not representable
+and are refused.
+
+Signature (optional; protocol/signing.py): an Ed25519 signature over exactly the bytes the
+``sha256`` covers, by the key whose id (16 hex digits of the SHA-256 of the raw public key) is
+``key_id``. The schema checks its shape always; a loader given trusted keys verifies it right
+after the hash, before the expensive checks, and records the key in ``signed_by``.
+
+Bounds (a hostile file fails fast, naming the field): at most :data:`MAX_FILE_BYTES`, checked
+before the file is read; nesting at most ``MAX_JSON_DEPTH`` deep, checked before anything
+recurses; at most :data:`MAX_STATES` states and :data:`MAX_LOOPS` inputs and outputs, checked
+from list lengths before the document is walked, hashed or turned into arrays.
 
 Bindings follow the DBC's directions: an input is an application signal of an E2E-protected
 message that the runtime does not send (and not an operator command); an output is an
@@ -97,14 +109,14 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Protocol
 
 import numpy as np
 import rfc8785
 
 from protocol.database import E2E_SIGNALS, e2e_data_id
 from protocol.errors import ConfigurationError
-from protocol.strict_json import StrictJsonError, read_strict_json
+from protocol.strict_json import MAX_JSON_DEPTH, StrictJsonError, parse_strict_json, read_bounded
 
 FORMAT_V1 = "fieldloop.coeffs/1"
 FORMAT_V2 = "fieldloop.coeffs/2"
@@ -115,6 +127,19 @@ _TOP_FIELDS = (
     "format", "kind", "Ts", "controller", "operating_point", "limits", "bindings", "metadata",
     "sha256",
 )
+_OPTIONAL_TOP_FIELDS = ("signature",)
+_UNHASHED_FIELDS = ("sha256", "signature")  # what the canonical bytes (hash and signature) leave out
+_SIGNATURE_FIELDS = ("alg", "key_id", "value")
+_SIGNATURE_SHAPES = {  # field -> (pattern, what it must be); bounded, so messages and checks are too
+    "alg": (re.compile(r"[A-Za-z0-9_-]{1,32}"), "an algorithm name (letters, digits, '_' or '-', at most 32)"),
+    "key_id": (re.compile(r"[0-9a-f]{16}"), "16 lowercase hex digits (the signing key's id)"),
+    "value": (re.compile(r"[A-Za-z0-9+/]{1,128}={0,2}"), "base64 text of at most 130 characters"),
+}
+# Limits far above any real controller (the shipped examples: at most 101 KB, 74 states,
+# 15 loops) and far below what makes the loader's time or memory hurt (docs/security.md).
+MAX_FILE_BYTES = 4 * 1024 * 1024  # a dense 400-state controller at full precision is ~3.5 MB
+MAX_STATES = 400  # rows of A (laguerre_mpc: the augmented model); a dense one loads in ~2.5 s
+MAX_LOOPS = 256  # input bindings, and separately output bindings
 _CONTROLLER_FIELDS = ("A", "B", "C", "D", "Kaw", "declared_stable")
 _MPC_FIELDS = ("A", "B", "C", "Kf", "laguerre", "Np", "Omega", "Psi", "K", "instants", "M_du", "M_u")
 _LAGUERRE_FIELDS = ("a", "N")
@@ -232,11 +257,30 @@ class CoefficientSet:
     metadata: Mapping[str, Any]
     sha256: str
     source: str  # where it was loaded from, for messages and logs
+    signed_by: str | None = None  # id of the trusted key whose signature was verified; None: not checked
+
+
+@dataclass(frozen=True)
+class Signature:
+    """A file's ``signature`` object as written: checked for shape, not yet verified."""
+
+    alg: str
+    key_id: str
+    value: str
+
+
+class SignatureVerifier(Protocol):
+    """What the loader asks of trusted keys (:class:`protocol.signing.TrustedKeys`)."""
+
+    def verify(self, document: Mapping[str, Any]) -> str:
+        """The id of the trusted key that signed ``document``; raise a CoefficientError otherwise."""
+        ...
 
 
 def canonical_bytes(document: Mapping[str, Any]) -> bytes:
-    """The RFC 8785 (JCS) serialization of a document, without its ``sha256`` field."""
-    body = {k: v for k, v in document.items() if k != "sha256"}
+    """The RFC 8785 (JCS) serialization of a document without its ``sha256`` and ``signature``
+    fields: the bytes the hash and the signature both cover."""
+    body = {k: v for k, v in document.items() if k not in _UNHASHED_FIELDS}
     try:
         return rfc8785.dumps(body)
     except rfc8785.CanonicalizationError as exc:
@@ -244,7 +288,8 @@ def canonical_bytes(document: Mapping[str, Any]) -> bytes:
 
 
 def seal(document: Mapping[str, Any]) -> dict[str, Any]:
-    """Return a copy of ``document`` with its ``sha256`` computed (for writers in design/)."""
+    """Return a copy of ``document`` with its ``sha256`` computed (for writers in design/). A
+    signature is kept: it stays valid exactly when the content it covers is unchanged."""
     sealed = {k: v for k, v in document.items() if k != "sha256"}
     sealed["sha256"] = hashlib.sha256(canonical_bytes(sealed)).hexdigest()
     return sealed
@@ -272,32 +317,48 @@ def _readable_json(document: Mapping[str, Any]) -> str:
     )
 
 
-def load_coefficients(path: str | Path, db=None, accept_marginal: bool = False) -> CoefficientSet:
+def load_coefficients(path: str | Path, db=None, accept_marginal: bool = False,
+                      trusted: SignatureVerifier | None = None) -> CoefficientSet:
     """Read, verify and validate a coefficient file.
 
     ``db`` is a cantools database; when given, every binding must name a signal it holds and
     the limits and setpoints must lie inside the signals' encodable ranges.
     ``accept_marginal``: the explicit override for a controller declared
     ``"marginal, accepted as is"`` (loaded with a :class:`MarginalControllerWarning`).
+    ``trusted`` (a :class:`protocol.signing.TrustedKeys`): when given, the file must carry a
+    valid signature by one of those keys.
     """
+    return parse_coefficients(read_coefficient_document(path), db=db, source=str(path),
+                              accept_marginal=accept_marginal, trusted=trusted)
+
+
+def read_coefficient_document(path: str | Path) -> Any:
+    """The JSON document of a coefficient file, not yet validated: at most
+    :data:`MAX_FILE_BYTES` (refused before it is read) of strict JSON."""
     try:
-        document = read_strict_json(path)
+        return parse_strict_json(read_bounded(path, MAX_FILE_BYTES))
     except StrictJsonError as exc:
         raise CoefficientError("$", str(exc)) from exc
-    return parse_coefficients(document, db=db, source=str(path), accept_marginal=accept_marginal)
 
 
-def parse_coefficients(document: Any, db=None, source: str = "<memory>",
-                       accept_marginal: bool = False) -> CoefficientSet:
-    """Validate an already-parsed document (see :func:`load_coefficients`)."""
-    _require_object(document, "$")
-    _reject_non_finite(document, "$")
-    fmt = document.get("format")
-    if not isinstance(fmt, str) or fmt not in FORMATS:
-        raise CoefficientError("$.format", f"unknown format {fmt!r}; this runtime reads {' and '.join(map(repr, FORMATS))}")
-    _exact_fields(document, _TOP_FIELDS, "$")
+def parse_coefficient_bytes(data: bytes, db=None, source: str = "<bytes>",
+                            trusted: SignatureVerifier | None = None) -> CoefficientSet:
+    """A coefficient file received as bytes (e.g. a deployment over Zenoh), with the limits of
+    a file on disk; no marginal override (never for a file that arrives over the network)."""
+    if len(data) > MAX_FILE_BYTES:
+        raise CoefficientError("$", f"{len(data)} bytes: larger than {MAX_FILE_BYTES} bytes")
+    try:
+        document = parse_strict_json(bytes(data))
+    except StrictJsonError as exc:
+        raise CoefficientError("$", str(exc)) from exc
+    return parse_coefficients(document, db=db, source=source, trusted=trusted)
 
-    digest = document["sha256"]
+
+def check_seal(document: Mapping[str, Any]) -> str:
+    """The document's ``sha256``, refused unless it is the hash of its canonical bytes."""
+    digest = document.get("sha256")
+    if digest is None:
+        raise CoefficientError("$.sha256", "missing field")
     if not isinstance(digest, str):
         raise CoefficientError("$.sha256", "must be a hex string")
     actual = hashlib.sha256(canonical_bytes(document)).hexdigest()
@@ -305,6 +366,37 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>",
         raise CoefficientError(
             "$.sha256", f"hash mismatch: file says {digest[:12]}..., content hashes to {actual[:12]}..."
         )
+    return digest
+
+
+def document_signature(document: Mapping[str, Any]) -> Signature | None:
+    """The document's ``signature`` object, its shape strictly checked; None when unsigned."""
+    if "signature" not in document:
+        return None
+    signature = document["signature"]
+    _require_object(signature, "$.signature")
+    _exact_fields(signature, _SIGNATURE_FIELDS, "$.signature")
+    for name, (pattern, what) in _SIGNATURE_SHAPES.items():
+        value = signature[name]
+        if not isinstance(value, str) or not pattern.fullmatch(value):
+            raise CoefficientError(f"$.signature.{name}", f"must be {what}")
+    return Signature(alg=signature["alg"], key_id=signature["key_id"], value=signature["value"])
+
+
+def parse_coefficients(document: Any, db=None, source: str = "<memory>", accept_marginal: bool = False,
+                       trusted: SignatureVerifier | None = None) -> CoefficientSet:
+    """Validate an already-parsed document (see :func:`load_coefficients`); with ``trusted``,
+    its signature is verified after the hash and before the expensive checks."""
+    _require_object(document, "$")
+    _check_sizes(document)
+    _reject_non_finite(document, "$")
+    fmt = document.get("format")
+    if not isinstance(fmt, str) or fmt not in FORMATS:
+        raise CoefficientError("$.format", f"unknown format {fmt!r}; this runtime reads {' and '.join(map(repr, FORMATS))}")
+    _exact_fields(document, _TOP_FIELDS, "$", optional=_OPTIONAL_TOP_FIELDS)
+    document_signature(document)  # its shape, even when it is not verified
+    digest = check_seal(document)
+    signed_by = None if trusted is None else trusted.verify(document)
 
     kind = document["kind"]
     if not isinstance(kind, str) or kind not in KINDS:
@@ -380,7 +472,24 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>",
         metadata=_deep_freeze(meta),
         sha256=digest,
         source=source,
+        signed_by=signed_by,
     )
+
+
+def _check_sizes(document: Mapping[str, Any]) -> None:
+    """Refuse more states or loops than the limits from list lengths alone, before anything
+    walks, hashes or converts the document (its shape is checked later, field by field)."""
+    bindings = document.get("bindings")
+    if isinstance(bindings, dict):
+        for side in _BINDING_FIELDS:
+            entries = bindings.get(side)
+            if isinstance(entries, list) and len(entries) > MAX_LOOPS:
+                raise CoefficientError(f"$.bindings.{side}",
+                                       f"{len(entries)} {side}, more than the {MAX_LOOPS} a controller may have")
+    ctrl = document.get("controller")
+    if isinstance(ctrl, dict) and isinstance(ctrl.get("A"), list) and len(ctrl["A"]) > MAX_STATES:
+        raise CoefficientError("$.controller.A",
+                               f"{len(ctrl['A'])} states, more than the {MAX_STATES} a controller may have")
 
 
 # --- controller kinds ----------------------------------------------------------------------
@@ -530,16 +639,20 @@ def _check_against(M_du: np.ndarray, M_u: np.ndarray, expected: tuple[np.ndarray
 
 
 def _laguerre_functions(a: float, N: int, steps: int) -> np.ndarray:
-    """Rows ``L(k)'``, k < steps, by the network recursion (recomputed here, independent of design/)."""
+    """Rows ``L(k)'``, k < steps, of the network recursion ``L(k+1) = Al L(k)`` (recomputed
+    here, independent of design/). Filled by doubling, rows [s, 2s) being rows [0, s) times
+    ``(Al')^s``: a horizon of 10 000 samples costs 14 products, not 10 000 steps."""
     beta = 1.0 - a * a
-    Al = np.diag(np.full(N, a))
-    for i in range(N):
-        for j in range(i):
-            Al[i, j] = (-a) ** (i - j - 1) * beta
+    below = np.subtract.outer(np.arange(N), np.arange(N))  # i - j
+    Al = np.where(below > 0, beta * (-a) ** np.maximum(below - 1, 0), 0.0) + a * np.eye(N)
     out = np.empty((steps, N))
     out[0] = math.sqrt(beta) * (-a) ** np.arange(N)
-    for k in range(1, steps):
-        out[k] = Al @ out[k - 1]
+    filled, power = 1, Al.T
+    while filled < steps:
+        take = min(filled, steps - filled)
+        out[filled:filled + take] = out[:take] @ power
+        power = power @ power
+        filled += take
     return out
 
 
@@ -554,15 +667,15 @@ def _first_move_map(a: np.ndarray, N: tuple[int, ...]) -> np.ndarray:
 
 def _laguerre_constraint_rows(a: np.ndarray, N: tuple[int, ...], instants: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     m, horizon = len(N), instants[-1] + 1
+    at = np.asarray(instants)
     M_du = np.zeros((len(instants) * m, sum(N)))
     M_u = np.zeros_like(M_du)
     start = 0
     for j, (aj, nj) in enumerate(zip(a, N)):
         L = _laguerre_functions(float(aj), nj, horizon)
-        S = np.cumsum(L, axis=0)
-        for k, t in enumerate(instants):
-            M_du[k * m + j, start:start + nj] = L[t]
-            M_u[k * m + j, start:start + nj] = S[t]
+        # Row t_index * m + j is output j at instants[t_index].
+        M_du[j::m, start:start + nj] = L[at]
+        M_u[j::m, start:start + nj] = np.cumsum(L, axis=0)[at]
         start += nj
     return M_du, M_u
 
@@ -571,20 +684,48 @@ def _laguerre_constraint_rows(a: np.ndarray, N: tuple[int, ...], instants: tuple
 
 
 def _reject_non_finite(value: Any, path: str) -> None:
-    """Reject NaN/inf, integers beyond float range and non-string keys, naming the path."""
+    """Reject NaN/inf, integers beyond float range, non-string keys and nesting deeper than
+    ``MAX_JSON_DEPTH``, naming the path. Iterative, so a deep document built in memory is
+    refused here, not by a RecursionError; a path is formatted only for the error (a file of
+    millions of numbers is walked in well under a second)."""
+    _reject_bad_scalar(value, path)
+    stack: list[tuple[Any, str, int]] = [(value, path, 1)] if isinstance(value, (dict, list)) else []
+    while stack:
+        container, where, depth = stack.pop()
+        if depth > MAX_JSON_DEPTH:
+            raise CoefficientError(where, f"nested more than {MAX_JSON_DEPTH} levels deep")
+        if isinstance(container, dict):
+            for key in container:
+                if not isinstance(key, str):
+                    # JSON keys are strings; a non-string key would hash differently once written.
+                    raise CoefficientError(f"{where}.{key}", f"object keys must be strings, got {type(key).__name__}")
+            items, child = container.items(), "{}.{}".format
+        else:
+            items, child = enumerate(container), "{}[{}]".format
+        nested = []
+        for key, item in items:
+            # Exact type tests first: this loop visits every number of the file.
+            kind = type(item)
+            if kind is float:
+                if item - item == 0.0:  # finite: inf - inf and nan - nan are nan
+                    continue
+            elif kind is int:
+                if -_SAFE_INTEGER <= item <= _SAFE_INTEGER:
+                    continue
+            elif kind is str or kind is bool or item is None:
+                continue
+            elif isinstance(item, (dict, list)):
+                nested.append((item, child(where, key), depth + 1))
+                continue
+            _reject_bad_scalar(item, child(where, key))
+        stack.extend(reversed(nested))
+
+
+def _reject_bad_scalar(value: Any, path: str) -> None:
     if isinstance(value, float) and not math.isfinite(value):
         raise CoefficientError(path, f"non-finite number {value!r}")
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > _SAFE_INTEGER:
         raise CoefficientError(path, "integer beyond +/-(2^53 - 1) (not exactly representable, cannot be hashed)")
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if not isinstance(key, str):
-                # JSON keys are strings; a non-string key would hash differently once written.
-                raise CoefficientError(f"{path}.{key}", f"object keys must be strings, got {type(key).__name__}")
-            _reject_non_finite(item, f"{path}.{key}")
-    elif isinstance(value, list):
-        for i, item in enumerate(value):
-            _reject_non_finite(item, f"{path}[{i}]")
 
 
 def _require_object(value: Any, path: str) -> None:
@@ -592,12 +733,13 @@ def _require_object(value: Any, path: str) -> None:
         raise CoefficientError(path, f"must be an object, got {type(value).__name__}")
 
 
-def _exact_fields(obj: Mapping[str, Any], expected: tuple[str, ...], path: str) -> None:
+def _exact_fields(obj: Mapping[str, Any], expected: tuple[str, ...], path: str,
+                  optional: tuple[str, ...] = ()) -> None:
     for key in expected:
         if key not in obj:
             raise CoefficientError(f"{path}.{key}", "missing field")
     for key in obj:
-        if key not in expected:
+        if key not in expected and key not in optional:
             raise CoefficientError(f"{path}.{key}", "unknown field")
 
 
@@ -638,12 +780,13 @@ def _matrix(value: Any, rows: int, cols: int, path: str) -> np.ndarray:
         raise CoefficientError(path, "must be a list of rows (a list of lists of numbers)")
     if len(value) != rows:
         raise CoefficientError(path, f"expected {rows} rows, got {len(value)}")
-    out = np.zeros((rows, cols))
-    for i, row in enumerate(value):
+    for i, row in enumerate(value):  # the whole shape first: no array is allocated for a wrong one
         if not isinstance(row, list):
             raise CoefficientError(f"{path}[{i}]", "must be a list of numbers")
         if len(row) != cols:
             raise CoefficientError(f"{path}[{i}]", f"expected {cols} columns, got {len(row)}")
+    out = np.empty((rows, cols))
+    for i, row in enumerate(value):
         for j, v in enumerate(row):
             out[i, j] = _number(v, f"{path}[{i}][{j}]")
     return out
@@ -746,6 +889,8 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 
 def _deep_freeze(value: Any) -> Any:
+    """Read-only views all the way down; the recursion is bounded, as _reject_non_finite has
+    refused anything nested deeper than MAX_JSON_DEPTH."""
     from types import MappingProxyType
 
     if isinstance(value, dict):

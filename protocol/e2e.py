@@ -1,10 +1,18 @@
-"""End-to-end (E2E) protection in the style of AUTOSAR E2E profile 1/11.
+"""End-to-end (E2E) protection in the style of AUTOSAR E2E profile 1/11, wire format 2.
 
 Frame layout (matches the DBC): byte 0 is the CRC, the low nibble of byte 1 is
-a 4-bit alive counter (0..15, wraps). The CRC is CRC-8 SAE J1850 over the two
-data-ID bytes ``[data_id & 0xFF, data_id >> 8]`` followed by payload bytes
-1..end, i.e. everything except the CRC byte itself. The data ID is never sent;
-it makes a frame from one message fail the CRC of another (masquerade).
+a 4-bit alive counter (0..15, wraps). The CRC is CRC-8H2F (AUTOSAR E2E profile
+2's polynomial 0x2F, :func:`protocol.crc.crc8_h2f`) over the two data-ID bytes
+``[data_id & 0xFF, data_id >> 8]`` followed by payload bytes 1..end, i.e.
+everything except the CRC byte itself. The data ID is never sent; it makes a
+frame from one message fail the CRC of another (masquerade).
+
+Wire format 2 (the DBCs' ``VERSION`` strings end in :data:`WIRE_FORMAT`) differs
+from format 1 in the CRC, whose polynomial 0x1D (CRC-8 SAE J1850) has Hamming
+distance 3 at these lengths and missed 0.48 % of 3-bit errors; 0x2F misses none
+(``python -m bench.e2e_margins``). A format-1 peer fails nearly every CRC, so the
+two never interoperate silently: the receiver times out. Format 2 also adds the
+freshness rules of :class:`E2EChecker` (STALE, EARLY); they change no frame.
 
 Written by hand on purpose: no maintained library implements E2E profile 1 on
 top of cantools-packed bytes, and the logic is small enough to own and test.
@@ -16,9 +24,10 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from protocol.crc import crc8_j1850, crc8_j1850_update
+from protocol.crc import crc8_h2f, crc8_h2f_update
 from protocol.errors import ConfigurationError
 
+WIRE_FORMAT = 2  # the number the DBCs' VERSION strings end in
 CRC_BYTE = 0
 COUNTER_BYTE = 1
 COUNTER_MASK = 0x0F
@@ -38,6 +47,8 @@ class E2EStatus(enum.Enum):
     BAD_CRC = "BAD_CRC"
     BAD_LENGTH = "BAD_LENGTH"
     TIMEOUT = "TIMEOUT"
+    STALE = "STALE"  # the accepted frame's counter with other content: one of the two is old
+    EARLY = "EARLY"  # periodic stream: counter ahead of the cycles elapsed (not an error alone)
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +65,8 @@ class E2ECounters:
     bad_crc: int
     bad_length: int
     timeout: int
+    stale: int = 0
+    early: int = 0
 
     def __getitem__(self, status: E2EStatus) -> int:
         """Count for ``status``, so the snapshot reads like a mapping."""
@@ -73,19 +86,19 @@ def _check_data_id(data_id: int) -> None:
 def data_id_crc(data_id: int) -> int:
     """CRC state after the two data-ID bytes; constant per message, so precompute it."""
     _check_data_id(data_id)
-    return crc8_j1850(bytes((data_id & 0xFF, data_id >> 8)))
+    return crc8_h2f(bytes((data_id & 0xFF, data_id >> 8)))
 
 
 def compute_crc(payload: bytes, data_id: int) -> int:
     """E2E CRC of ``payload`` under ``data_id`` (byte 0 of ``payload`` is ignored)."""
-    return crc8_j1850_update(data_id_crc(data_id), payload[1:])
+    return crc8_h2f_update(data_id_crc(data_id), payload[1:])
 
 
 def protect_with_prefix(payload: bytes, prefix_crc: int, counter: int) -> bytes:
     """``protect`` with the data-ID CRC precomputed by ``data_id_crc`` (hot path)."""
     frame = bytearray(payload)
     frame[COUNTER_BYTE] = (frame[COUNTER_BYTE] & 0xF0) | (counter & COUNTER_MASK)
-    frame[CRC_BYTE] = crc8_j1850_update(prefix_crc, memoryview(frame)[1:])
+    frame[CRC_BYTE] = crc8_h2f_update(prefix_crc, memoryview(frame)[1:])
     return bytes(frame)
 
 
@@ -118,20 +131,45 @@ class E2EChecker:
     cycle, and timeouts are counted in cycles.
 
     ``check`` order: wrong length -> BAD_LENGTH; bad CRC -> BAD_CRC; otherwise
-    delta = (counter - reference) mod 16: 0 -> REPEATED, 1..max_delta_counter
-    -> OK, else WRONG_SEQUENCE. With the default max_delta_counter=1 any lost
-    frame is a WRONG_SEQUENCE.
+    delta = (counter - reference) mod 16: 0 -> REPEATED when the bytes are the
+    reference frame's, STALE when they differ; 1..max_delta_counter -> OK (or
+    EARLY, below), else WRONG_SEQUENCE. With the default max_delta_counter=1 any
+    lost frame is a WRONG_SEQUENCE. The reference frame is the last frame that
+    moved the reference counter (OK, EARLY, WRONG_SEQUENCE or a resync).
+
+    Freshness. A 4-bit counter cannot tell a frame from one 16 or 32 frames
+    older: such a replay lands on the next counter. Two rules make it count:
+
+    - STALE: no sender repeats a counter with other content, so when that
+      happens one of the two frames is old. The checker cannot tell which, so
+      STALE withdraws this cycle's OK (for the timeout) and the owner must drop
+      the value it took from this stream in this cycle (``runtime.can_io`` does).
+    - EARLY (``periodic=True`` only: the sender sends once per receiver cycle
+      and the owner calls ``end_cycle`` every cycle): in a cycle after an OK one
+      the counter may advance by one step, after k cycles without an OK frame
+      by k + 1 steps, at most ``max_delta_counter + 1`` (lost frames, one period
+      of jitter). A frame further ahead is EARLY: not to be used, but the
+      reference follows it, so a burst that piled up while the receiver stalled
+      costs no error, and the genuine frame that an old one ran ahead of is then
+      STALE. WRONG_SEQUENCE and STALE leave no steps for the rest of the cycle.
+
+    So a single old frame injected into a live periodic stream is never the
+    value of a cycle, whatever its age or its place in the cycle, as long as the
+    genuine frames keep coming (tests and ``bench.e2e_margins``); it can still
+    cost the stream a cycle. An old frame that replaces a lost genuine one
+    cannot be told from it: 4 bits say no more.
 
     Resynchronisation (AUTOSAR's INITIAL state): with no reference counter,
     i.e. after construction or after a TIMEOUT, the first frame with a good
-    CRC is OK whatever its counter, and its counter becomes the reference.
+    CRC is OK whatever its counter, and its counter becomes the reference. A
+    frame replayed into that moment cannot be told from a fresh one.
 
     WRONG_SEQUENCE still moves the reference to the received counter, so after
     a burst of lost frames the stream is OK again from the next frame on
     instead of staying out of sequence forever.
 
     BAD_LENGTH and BAD_CRC frames leave the reference untouched: their counter
-    cannot be trusted.
+    cannot be trusted. Payloads are kept by reference: pass ``bytes``.
     """
 
     __slots__ = (
@@ -140,7 +178,11 @@ class E2EChecker:
         "_length",
         "_max_delta",
         "_timeout_cycles",
+        "_periodic",
+        "_max_steps",
+        "_steps",
         "_reference",
+        "_reference_frame",
         "_silent_cycles",
         "_ok_this_cycle",
         "_n_ok",
@@ -149,6 +191,8 @@ class E2EChecker:
         "_n_bad_crc",
         "_n_bad_length",
         "_n_timeout",
+        "_n_stale",
+        "_n_early",
     )
 
     def __init__(
@@ -157,8 +201,10 @@ class E2EChecker:
         length: int = 8,
         max_delta_counter: int = 1,
         timeout_cycles: int = 3,
+        periodic: bool = False,
     ) -> None:
-        """``length`` in bytes; ``timeout_cycles`` in receiver cycles (>= 1)."""
+        """``length`` in bytes; ``timeout_cycles`` in receiver cycles (>= 1);
+        ``periodic``: one frame per receiver cycle, so EARLY applies (class docstring)."""
         if length < MIN_PROTECTED_LENGTH:
             raise ConfigurationError(
                 "length", f"must be at least {MIN_PROTECTED_LENGTH} bytes, got {length}"
@@ -178,7 +224,11 @@ class E2EChecker:
         self._length = length
         self._max_delta = max_delta_counter
         self._timeout_cycles = timeout_cycles
+        self._periodic = periodic
+        self._max_steps = max_delta_counter + 1
+        self._steps = self._max_steps  # counter steps still allowed this cycle
         self._reference = _NO_REFERENCE
+        self._reference_frame = b""
         self._silent_cycles = 0
         self._ok_this_cycle = False
         self._n_ok = 0
@@ -187,6 +237,8 @@ class E2EChecker:
         self._n_bad_crc = 0
         self._n_bad_length = 0
         self._n_timeout = 0
+        self._n_stale = 0
+        self._n_early = 0
 
     @property
     def data_id(self) -> int:
@@ -206,31 +258,49 @@ class E2EChecker:
         """Consecutive cycles without an OK frame that make a TIMEOUT."""
         return self._timeout_cycles
 
+    @property
+    def periodic(self) -> bool:
+        """Whether the EARLY rule applies (one frame per receiver cycle)."""
+        return self._periodic
+
     def check(self, payload: bytes) -> E2EStatus:
         """Status of one received frame; only OK frames should be used."""
         if len(payload) != self._length:
             self._n_bad_length += 1
             return E2EStatus.BAD_LENGTH
-        if payload[CRC_BYTE] != crc8_j1850_update(self._prefix_crc, payload[1:]):
+        if payload[CRC_BYTE] != crc8_h2f_update(self._prefix_crc, payload[1:]):
             self._n_bad_crc += 1
             return E2EStatus.BAD_CRC
         counter = payload[COUNTER_BYTE] & COUNTER_MASK
         reference = self._reference
-        # Every CRC-valid frame becomes the reference (see WRONG_SEQUENCE above).
-        self._reference = counter
         # No reference: resynchronise, i.e. accept as if it were the next counter.
         delta = (
             1 if reference == _NO_REFERENCE else (counter - reference) & COUNTER_MASK
         )
         if delta == 0:
-            self._n_repeated += 1
-            return E2EStatus.REPEATED
-        if delta <= self._max_delta:
-            self._n_ok += 1
-            self._ok_this_cycle = True
-            return E2EStatus.OK
-        self._n_wrong_sequence += 1
-        return E2EStatus.WRONG_SEQUENCE
+            if payload == self._reference_frame:
+                self._n_repeated += 1
+                return E2EStatus.REPEATED
+            self._steps = 0
+            self._ok_this_cycle = False
+            self._n_stale += 1
+            return E2EStatus.STALE
+        # Every other CRC-valid frame becomes the reference (see WRONG_SEQUENCE above).
+        self._reference = counter
+        self._reference_frame = payload
+        if delta > self._max_delta:
+            self._steps = 0
+            self._n_wrong_sequence += 1
+            return E2EStatus.WRONG_SEQUENCE
+        if self._periodic:
+            if delta > self._steps:
+                self._steps = 0
+                self._n_early += 1
+                return E2EStatus.EARLY
+            self._steps -= delta
+        self._n_ok += 1
+        self._ok_this_cycle = True
+        return E2EStatus.OK
 
     def end_cycle(self) -> E2EStatus | None:
         """Close one receiver cycle: TIMEOUT or None.
@@ -242,12 +312,15 @@ class E2EChecker:
         if self._ok_this_cycle:
             self._ok_this_cycle = False
             self._silent_cycles = 0
+            # From the last OK frame, not a running balance: a late frame grants no lasting slack.
+            self._steps = 1
             return None
         # Saturate so a long silence does not grow the int.
         if self._silent_cycles < self._timeout_cycles:
             self._silent_cycles += 1
-            if self._silent_cycles < self._timeout_cycles:
-                return None
+        self._steps = min(self._silent_cycles + 1, self._max_steps)
+        if self._silent_cycles < self._timeout_cycles:
+            return None
         self._reference = _NO_REFERENCE
         self._n_timeout += 1
         return E2EStatus.TIMEOUT
@@ -261,4 +334,6 @@ class E2EChecker:
             bad_crc=self._n_bad_crc,
             bad_length=self._n_bad_length,
             timeout=self._n_timeout,
+            stale=self._n_stale,
+            early=self._n_early,
         )

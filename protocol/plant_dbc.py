@@ -9,9 +9,10 @@ Frames (classic CAN, 8 bytes, E2E protected like ``boiler_header.dbc``: ``E2E_CR
 
 ``SIGNALS_PER_FRAME`` signals of ``SIGNAL_BITS`` bits each per frame, from bit 12 (Intel,
 unsigned), as many frames as the signals need. The runtime's own messages (``Sync``,
-``RuntimeStatus``, ``RuntimeCommand``, ``CommandAck``, ``Heartbeat_Plant``,
-``Heartbeat_Runtime``) are copied from the packaged ``boiler_header.dbc``, frame IDs, data IDs,
-comments and value tables unchanged, so both DBCs speak one runtime protocol.
+``RuntimeStatus``, ``RuntimeCommand``, ``CommandAck``, ``RuntimeCommandAuth``,
+``Heartbeat_Plant``, ``Heartbeat_Runtime``) are copied from the packaged ``boiler_header.dbc``,
+frame IDs, data IDs, comments and value tables unchanged, so both DBCs speak one runtime
+protocol, in one wire format (:data:`protocol.e2e.WIRE_FORMAT`, the last number of VERSION).
 
 **Scaling.** A signal declared ``min..max`` (span ``S``) maps its range onto raw codes
 ``HEADROOM_COUNTS .. 2**SIGNAL_BITS - 1 - HEADROOM_COUNTS``: ``scale = S / (2**16 - 1 - 2 *
@@ -56,6 +57,7 @@ from protocol.database import (
     e2e_data_id,
     load_database,
 )
+from protocol.e2e import WIRE_FORMAT
 from protocol.errors import DatabaseError
 from protocol.plant_file import PlantDescription, PlantSignal, check_plant_description
 
@@ -75,7 +77,8 @@ PLANT_NODE = "Plant"
 HEARTBEAT_MESSAGE = "Heartbeat_Plant"
 # In frame-ID order; the plant's frames go between Sync and RuntimeStatus.
 RUNTIME_MESSAGES_BEFORE = ("Sync",)
-RUNTIME_MESSAGES_AFTER = ("RuntimeStatus", "RuntimeCommand", "CommandAck", "Heartbeat_Plant", "Heartbeat_Runtime")
+RUNTIME_MESSAGES_AFTER = ("RuntimeStatus", "RuntimeCommand", "CommandAck", "RuntimeCommandAuth", "Heartbeat_Plant",
+                          "Heartbeat_Runtime")
 RUNTIME_MESSAGES = RUNTIME_MESSAGES_BEFORE + RUNTIME_MESSAGES_AFTER
 
 _RAW_MAX = (1 << SIGNAL_BITS) - 1
@@ -191,14 +194,14 @@ def _build(desc: PlantDescription) -> Database:
              for node in boiler.nodes]
     return Database(
         messages=messages, nodes=nodes, buses=[Bus("", comment=_database_comment(desc, high))],
-        version=f"fieldloop plant {desc.name} 1", dbc_specifics=specifics, strict=True,
+        version=f"fieldloop plant {desc.name} {WIRE_FORMAT}", dbc_specifics=specifics, strict=True,
     )
 
 
 def _e2e_signals(receiver: str) -> list[Signal]:
     return [
         Signal(E2E_CRC_SIGNAL, 0, 8, minimum=0, maximum=255, receivers=[receiver],
-               comment="E2E CRC-8 SAE J1850 over data ID and bytes 1..7."),
+               comment="E2E CRC-8H2F (polynomial 0x2F) over data ID and bytes 1..7."),
         Signal(E2E_COUNTER_SIGNAL, 8, 4, minimum=0, maximum=15, receivers=[receiver],
                comment="E2E alive counter, +1 per frame, wraps 15 to 0."),
     ]
@@ -248,10 +251,13 @@ def _database_comment(desc: PlantDescription, data_ids_high: int) -> str:
     return (
         f"Plant {desc.name}, generated from its fieldloop.plant/2 description: plant sensors, actuator "
         "feedback, controller actuators, runtime status, operator commands and CANopen-style heartbeats. "
-        "Classic CAN, Intel (little-endian) signals. E2E (AUTOSAR profile 1 style): E2E_CRC is CRC-8 SAE "
-        "J1850 over the two E2E_DataID bytes (low, high) then bytes 1..7; E2E_Counter is a 4-bit alive "
+        f"Classic CAN, Intel (little-endian) signals. Wire format {WIRE_FORMAT} (the last number of VERSION). "
+        "E2E (AUTOSAR profile 1 style with profile 2's CRC): E2E_CRC is CRC-8H2F (polynomial 0x2F, init and "
+        "xor 0xFF) over the two E2E_DataID bytes (low, high) then bytes 1..7; E2E_Counter is a 4-bit alive "
         f"counter. All E2E_DataID values share the high byte 0x{data_ids_high:02X} so any two differ in the "
-        "low byte only, which guarantees a different CRC (masquerade detection) for every payload. Each "
+        "low byte only, which guarantees a different CRC (masquerade detection) for every payload. "
+        "RuntimeCommandAuth authenticates the RuntimeCommand frame it follows (AUTOSAR SecOC style, "
+        "AES-128-CMAC truncated to 32 bits; see boiler_header.dbc). Each "
         f"{SIGNAL_BITS}-bit signal maps its declared range to raw {HEADROOM_COUNTS}..{_RAW_MAX - HEADROOM_COUNTS} "
         f"(headroom of {HEADROOM_COUNTS} codes on each side)."
     )

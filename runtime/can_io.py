@@ -1,27 +1,41 @@
 """The runtime's CAN adapter: DBC signals <-> the runtime's input, feedback and output vectors.
 
 The only runtime module that touches a python-can bus. Each cycle :meth:`CanIO.read` drains
-the receive queue without blocking, checks every protected frame (E2E profile-1 style),
-keeps the latest good value of each input and feedback signal, collects operator command
-frames, and closes the cycle on each receiver so silence becomes TIMEOUT after
-``timeout_cycles`` cycles. :meth:`CanIO.write` sends the actuator frame(s), the
-RuntimeStatus frame, the runtime heartbeat and one CommandAck per command answered.
+the receive queue without blocking, checks every protected frame (E2E, :mod:`protocol.e2e`:
+CRC, alive counter and the freshness rules of a periodic stream), keeps the latest good value
+of each input and feedback signal, collects operator command frames, and closes the cycle on
+each receiver so silence becomes TIMEOUT after ``timeout_cycles`` cycles. :meth:`CanIO.write`
+sends the actuator frame(s), the RuntimeStatus frame, the runtime heartbeat and one CommandAck
+per command answered.
+
+Commands. With a command key (:class:`protocol.secoc.SecOcKey`) a RuntimeCommand frame is
+applied only when the RuntimeCommandAuth frame that follows it, in the same or the next read,
+carries its MAC and a fresh freshness value; forged and replayed commands are dropped without
+an answer and counted (:class:`IoCounters`). Without a key commands are taken on their E2E
+check alone, as anyone on the bus can make them: the adapter says so in one warning.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+import logging
+import os
 import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import can
 import numpy as np
 
 from protocol.codec import MessageCodec, Receiver
-from protocol.e2e import E2EStatus
+from protocol.e2e import E2EStatus, crc_ok
 from protocol.errors import ConfigurationError, ProtocolError
-from runtime.commands import Command, CommandError, Result, from_can
+from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
 from runtime.io_map import ACK_MESSAGE, COMMAND_MESSAGE, RuntimeIo
+
+if TYPE_CHECKING:
+    from protocol.secoc import SecOcKey, SecOcVerifier
+
+_log = logging.getLogger(__name__)
 
 STATUS_MESSAGE = "RuntimeStatus"
 SYNC_MESSAGE = "Sync"
@@ -39,17 +53,20 @@ class IoCounters:
 
     frames_tx: int
     frames_rx: int
-    integrity_errors: int  # received frames that were not OK (CRC, counter, length)
+    integrity_errors: int  # received frames that were not OK (CRC, counter, length, stale)
     timeouts: int  # receiver cycles that ended in TIMEOUT
+    commands_forged: int = 0  # CAN commands refused for a wrong or missing MAC (with a key)
+    commands_replayed: int = 0  # CAN commands refused for a genuine MAC on a used freshness value
 
 
 class _InputMessage:
-    __slots__ = ("receiver", "slots", "values", "fresh", "errors", "timed_out")
+    __slots__ = ("receiver", "slots", "values", "held", "fresh", "errors", "timed_out")
 
     def __init__(self, receiver: Receiver, slots: list[tuple[str, int]]):
         self.receiver = receiver
         self.slots = slots  # (signal name, controller input index)
         self.values: dict[str, float] | None = None  # latest good decode
+        self.held: dict[str, float] | None = None  # values at the start of this cycle's read
         self.fresh = False
         self.errors = 0  # non-OK frames this cycle
         self.timed_out = True  # no good frame yet
@@ -66,12 +83,15 @@ class CanIO:
         timeout_cycles: int = 3,
         max_delta_counter: int = 1,
         max_frames_per_cycle: int = 64,
+        command_key: SecOcKey | str | os.PathLike[str] | None = None,
     ):
         """``timeout_cycles``: cycles without a good frame before an input is invalid.
         ``max_delta_counter``: alive-counter jumps accepted as OK (1: any lost frame makes
         the next one WRONG_SEQUENCE, so one corrupted frame costs two).
         ``max_frames_per_cycle``: bound on the frames one read drains (bounded work per cycle
-        even when a babbling node floods the bus); the rest wait for the next cycle."""
+        even when a babbling node floods the bus); the rest wait for the next cycle.
+        ``command_key``: the key (or its file, :meth:`protocol.secoc.SecOcKey.load`) that CAN
+        commands must be authenticated with; None: unauthenticated commands (a warning)."""
         if max_frames_per_cycle < 1:
             raise ConfigurationError("max_frames_per_cycle", "must be >= 1")
         self._max_frames = max_frames_per_cycle
@@ -88,7 +108,9 @@ class CanIO:
                 raise ConfigurationError(f"inputs[{index}]", f"{signal}: message is not E2E protected")
             entry = self._inputs.get(codec.frame_id)
             if entry is None:
-                receiver = Receiver(codec, max_delta_counter=max_delta_counter, timeout_cycles=timeout_cycles)
+                # Sensors and feedback come once per cycle: the EARLY rule applies (protocol.e2e).
+                receiver = Receiver(codec, max_delta_counter=max_delta_counter, timeout_cycles=timeout_cycles,
+                                    periodic=True)
                 entry = _InputMessage(receiver, [])
                 self._inputs[codec.frame_id] = entry
             entry.slots.append((name, index))
@@ -103,6 +125,12 @@ class CanIO:
                                  timeout_cycles=2**31 - 1)  # sporadic by nature: no timeout
         self._ack = MessageCodec(db, ACK_MESSAGE)
         self._command_id = self._command.codec.frame_id
+        self._verifier, self._auth_id = _command_verifier(db, self._command.codec, command_key)
+        self._pending: bytes | None = None  # a command frame waiting for its authentication
+        self._pending_values: dict[str, float] | None = None
+        self._pending_cycle = 0
+        self._forged = 0
+        self._replayed = 0
         self._sync_id = db.get_message_by_name(SYNC_MESSAGE).frame_id
         # Heartbeats of the other nodes (CANopen 0x700 + node): presence, per cycle seen.
         self._heartbeats = {m.frame_id: m.senders[0] for m in db.messages
@@ -136,6 +164,7 @@ class CanIO:
         ``wait_s`` > 0 (SYNC mode): after draining, wait up to that long (wall) for every
         input message to have arrived fresh this cycle (the plant's answer to the SYNC)."""
         for entry in self._inputs.values():
+            entry.held = entry.values
             entry.fresh = False
             entry.errors = 0
         if self.commands:
@@ -170,6 +199,9 @@ class CanIO:
                 self._valid[index] = not entry.timed_out
                 if not entry.timed_out:
                     values[index] = entry.values[signal]
+        if self._pending is not None and self._pending_cycle < self._cycle:
+            self._forged += 1  # its authentication did not come within a cycle: never applied
+            self._pending = self._pending_values = None
         self._cycle += 1
         p = len(y)
         y[:] = values[:p]
@@ -185,6 +217,9 @@ class CanIO:
         if frame_id == self._command_id:
             self._receive_command(bytes(msg.data))
             return
+        if frame_id == self._auth_id:
+            self._receive_command_auth(bytes(msg.data))
+            return
         if frame_id in self._heartbeats:
             self._heartbeat_seen[frame_id] = self._cycle
             return
@@ -192,10 +227,16 @@ class CanIO:
         if entry is None:
             return
         reception = entry.receiver.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
-        if reception.status is E2EStatus.OK:
+        status = reception.status
+        if status is E2EStatus.OK:
             entry.values = reception.values
             entry.fresh = True
-        else:
+        elif status is E2EStatus.STALE:
+            # Two frames with one counter: one is old, so neither is this cycle's value.
+            entry.values = entry.held
+            entry.fresh = False
+            entry.errors += 1
+        elif status is not E2EStatus.EARLY:  # EARLY alone is a burst after a stall: no error
             entry.errors += 1
 
     def send_sync(self, cycle: int) -> None:
@@ -208,15 +249,52 @@ class CanIO:
                 if self._cycle - self._heartbeat_seen.get(fid, -10**9) > max_cycles]
 
     def _receive_command(self, data: bytes) -> None:
-        reception = self._command.receive(data)
-        if reception.status is not E2EStatus.OK:
-            self._integrity += 1  # a corrupted command is dropped, never guessed at
+        if self._verifier is None:
+            reception = self._command.receive(data)
+            if reception.status is not E2EStatus.OK:
+                self._integrity += 1  # a corrupted command is dropped, never guessed at
+                return
+            self._queue_command(reception.values)
             return
-        seq = int(reception.values["CommandSeq"])
+        # Authenticated: the CRC still screens corruption; the freshness value supersedes the
+        # alive counter, so a replay is refused as one whatever its E2E counter.
+        codec = self._command.codec
+        if len(data) != codec.length or not crc_ok(data, codec.data_id):
+            self._integrity += 1
+            return
+        if self._pending is not None:
+            self._forged += 1  # the previous command's authentication never came
+        self._pending, self._pending_values, self._pending_cycle = data, codec.decode(data), self._cycle
+
+    def _receive_command_auth(self, data: bytes) -> None:
+        # Commands are sporadic, so this import (cached after the first) costs no cycle time.
+        from protocol.secoc import SecOcStatus, parse_auth_frame
+
+        fields = parse_auth_frame(data)
+        pending, values = self._pending, self._pending_values
+        self._pending = self._pending_values = None
+        if pending is None or values is None or fields is None or self._verifier is None:
+            self._forged += 1  # nothing to authenticate, or not an authentication frame
+            return
+        status = self._verifier.verify(pending, fields[0], fields[1], time.time_ns() // 1_000_000)
+        if status is SecOcStatus.OK:
+            self._queue_command(values)
+        elif status is SecOcStatus.REPLAYED:
+            self._replayed += 1
+        else:
+            self._forged += 1
+
+    def _queue_command(self, values: dict[str, float]) -> None:
+        seq = int(values["CommandSeq"])
         try:
-            self.commands.append((seq, from_can(reception.values)))
+            self.commands.append((seq, from_can(values)))
         except (CommandError, ValueError) as exc:
             self.commands.append((seq, CommandError("RuntimeCommand", str(exc))))
+
+    @property
+    def commands_authenticated(self) -> bool:
+        """Whether CAN commands must carry a MAC (a command key is configured)."""
+        return self._verifier is not None
 
     @property
     def input_valid(self) -> np.ndarray:
@@ -277,7 +355,8 @@ class CanIO:
         return self.io.output_grid
 
     def counters(self) -> IoCounters:
-        return IoCounters(self._frames_tx, self._frames_rx, self._integrity, self._timeouts)
+        return IoCounters(self._frames_tx, self._frames_rx, self._integrity, self._timeouts,
+                          self._forged, self._replayed)
 
     @property
     def integrity_count(self) -> int:
@@ -287,6 +366,33 @@ class CanIO:
     @property
     def timeout_count(self) -> int:
         return self._timeouts
+
+
+def _command_verifier(db, command: MessageCodec,
+                      key: SecOcKey | str | os.PathLike[str] | None) -> tuple[SecOcVerifier | None, int | None]:
+    """The verifier of authenticated commands and the authentication frame's ID (None, None
+    without a key: then one warning says commands are unauthenticated)."""
+    if key is None:
+        _log.warning("CAN commands are not authenticated: no command key is configured, so any node on "
+                     "the bus can send RuntimeCommand frames (Runtime(can_command_key=...), docs/security.md)")
+        return None, None
+    # Imported here: cryptography costs start-up time, and only a runtime with a key needs it.
+    from protocol.secoc import AUTH_FRAME_BYTES, SecOcKey, SecOcVerifier
+
+    if not isinstance(key, SecOcKey):
+        key = SecOcKey.load(key)
+    try:
+        auth = db.get_message_by_name(COMMAND_AUTH_MESSAGE)
+    except KeyError:
+        raise ConfigurationError("command_key", f"the DBC has no {COMMAND_AUTH_MESSAGE} message: commands "
+                                 "cannot be authenticated on it") from None
+    if auth.length != AUTH_FRAME_BYTES or command.data_id is None:
+        raise ConfigurationError("command_key", f"{COMMAND_AUTH_MESSAGE} must be {AUTH_FRAME_BYTES} bytes and "
+                                 f"{command.name} E2E protected")
+    # Freshness values start at this adapter's start: nothing recorded before it can be replayed.
+    verifier = SecOcVerifier(key, command.data_id, command.length, not_before=time.time_ns() // 1_000_000 - 1)
+    _log.info("CAN commands authenticated with key %s", key.fingerprint)
+    return verifier, auth.frame_id
 
 
 def _output_messages(db, outputs: tuple[str, ...]) -> list[tuple[MessageCodec, list[tuple[str, int]]]]:

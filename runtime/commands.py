@@ -5,17 +5,30 @@ Transports only translate: :func:`from_can` turns a decoded ``RuntimeCommand`` f
 the next cycle boundary, in arrival order, and answers each with a :class:`Result`.
 Loops are named by their actuator signal (``"BoilerActuators.FiringRate"``), by the
 signal alone (``"FiringRate"``) or by their 1-based number; inputs likewise by sensor signal.
+
+On CAN an operator sends :class:`CanCommandSender` frames: the ``RuntimeCommand`` frame and,
+with a command key, the ``RuntimeCommandAuth`` frame that authenticates it (SecOC style,
+:mod:`protocol.secoc`); :class:`runtime.can_io.CanIO` checks both.
 """
 
 from __future__ import annotations
 
 import enum
 import json
+import os
+import time
 from dataclasses import dataclass
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
 from protocol.errors import ConfigurationError
 from runtime.modes import LoopMode
+
+if TYPE_CHECKING:
+    from cantools.database.can import Database
+
+    from protocol.secoc import SecOcKey
+
+COMMAND_AUTH_MESSAGE = "RuntimeCommandAuth"
 
 
 class Opcode(enum.IntEnum):
@@ -135,6 +148,43 @@ def to_can(command: Command) -> dict[str, float]:
     elif isinstance(command, Acknowledge):
         values.update(Opcode=Opcode.ACKNOWLEDGE, Target=_number(command.loop))
     return {k: int(v) if k != "Value" else float(v) for k, v in values.items()}
+
+
+class CanCommandSender:
+    """Operator side of CAN commands: per command the RuntimeCommand frame (its own E2E alive
+    counter) and, with a key, the RuntimeCommandAuth frame that must follow it."""
+
+    def __init__(self, db: Database, key: SecOcKey | str | os.PathLike[str] | None = None) -> None:
+        """``key``: the runtime's command key (or its file); None: unauthenticated frames only."""
+        # Imported here: cryptography is start-up time the JSON path does not need.
+        from protocol.codec import MessageCodec
+        from protocol.secoc import FreshnessCounter, SecOcKey, auth_frame
+        from runtime.io_map import COMMAND_MESSAGE
+
+        self._codec = MessageCodec(db, COMMAND_MESSAGE)
+        self._counter = 0
+        self._key = key if key is None or isinstance(key, SecOcKey) else SecOcKey.load(key)
+        self._auth_id: int | None = None
+        if self._key is not None:
+            names = {m.name: m.frame_id for m in db.messages}
+            if COMMAND_AUTH_MESSAGE not in names or self._codec.data_id is None:
+                raise ConfigurationError("key", f"the DBC has no {COMMAND_AUTH_MESSAGE} message (or "
+                                         f"{COMMAND_MESSAGE} no E2E_DataID): commands cannot be authenticated")
+            self._auth_id = names[COMMAND_AUTH_MESSAGE]
+        self._freshness = FreshnessCounter()
+        self._auth_frame = auth_frame
+
+    def frames(self, command: Command, seq: int, now_ms: int | None = None) -> list[tuple[int, bytes]]:
+        """``(frame ID, data)`` to send in this order for ``command`` with CommandSeq ``seq``;
+        ``now_ms``: the sender's clock, ms since the epoch (default: the system clock)."""
+        data = self._codec.encode(dict(to_can(command), CommandSeq=seq & 0xFF), self._counter)
+        self._counter = (self._counter + 1) & 0xF
+        frames = [(self._codec.frame_id, data)]
+        if self._key is not None and self._auth_id is not None and self._codec.data_id is not None:
+            fresh = self._freshness.next(time.time_ns() // 1_000_000 if now_ms is None else now_ms)
+            mac = self._key.authenticate(self._codec.data_id, data, fresh)
+            frames.append((self._auth_id, self._auth_frame(fresh, mac)))
+        return frames
 
 
 def _number(target: str | int) -> int:

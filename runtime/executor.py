@@ -122,6 +122,10 @@ class Executor:
                         # The first deadline not yet passed (on time if exactly now).
                         resume = min(math.ceil(self.clock.now() / self.Ts), n_cycles)
                         skipped += resume - next_k
+                        if resume > next_k:  # a stall (the process paused, the machine swapped): say so
+                            self.core.log_event("stall", f"missed {resume - next_k} deadlines "
+                                                f"({self.clock.now() - next_k * self.Ts:.3f} s of loop time "
+                                                f"behind); resuming at cycle {resume}")
                         next_k = resume
                         late_once = False
                 else:

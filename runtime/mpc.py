@@ -10,14 +10,29 @@ Per cycle (:meth:`MpcKernel.step`, which does not advance the state):
    and ``A = [M_du; M_u]`` were handed to the solver at construction (its factorizations too);
 3. solve; the first move ``du(k) = L0 eta`` (the rows of ``M_du`` for instant 0);
 4. if the solver did not return OPTIMAL, or the first move breaks ``|du| <= du_max`` or
-   ``u_min <= u(k-1) + du <= u_max`` by more than ``1e-3 du_max``, the **safe move** of
-   ``QpConfig.fallback``: ``"clamped"`` (default) the unconstrained first move
-   ``-K (xa - [0; r])``, ``"iterate"`` the solver's last iterate's first move, each clamped to
-   the rate and absolute limits, or ``"hold"`` (``du = 0``), which is also what a non-finite
-   move becomes. :attr:`safe_move` says so; it is counted in :attr:`safe_moves` at commit.
-   A clamped unconstrained move is not the constrained optimum: on a multivariable plant
-   whose moves saturate in several channels at once it can destabilize the loop when it is
-   applied cycle after cycle (docs/mpc.md shows it on the 3x3 boiler design).
+   ``u_min <= u(k-1) + du <= u_max`` by more than ``1e-3 du_max``, a fallback. With
+   ``QpConfig.fallback = "clamped"`` (default) it is first the **shifted previous plan**: the
+   plan committed last cycle, ``du_j(k-1+m) = L_j(m)' eta_j``, continues as
+   ``du_j(k+m) = L_j(m+1)' eta_j = L_j(m)' (Al_j' eta_j)`` because ``L(m+1) = Al L(m)``, so the
+   coefficients ``eta(k|k-1) = S eta(k-1)``, ``S = blockdiag(Al_j')``, represent the rest of
+   the old plan exactly. It is applied (its first move ``L0 S eta``, clamped) when it keeps
+   every constraint row ``lo <= [M_du; M_u] eta <= hi`` of this cycle (``u(k-1)`` as applied)
+   to ``1e-3 du_max``, and for at most ``max(1, last instant)`` cycles in a row (as far ahead
+   as the plan's constraints were checked when it was made; it is open loop meanwhile).
+   :attr:`shifted_plan` says so. Otherwise (no plan: the first cycle, after a reset, a repair,
+   a cycle without a step or a safe move; or the plan infeasible or used up) the **safe
+   move**: ``"clamped"`` the unconstrained first move ``-K (xa - [0; r])``, ``"iterate"`` the
+   solver's last iterate's first move (what the thesis does with Hildreth at its sweep cap;
+   closer to the optimum than an open-loop plan, so it is not preempted), each clamped to the
+   rate and absolute limits, or ``"hold"`` (``du = 0``), which is also what a non-finite move
+   becomes. :attr:`safe_move` is set for every fallback and counted in :attr:`safe_moves` at
+   commit (:attr:`shifted_plans` counts the shifted ones). A clamped unconstrained move is not
+   the constrained optimum: on a multivariable plant whose moves saturate in several channels
+   at once it can destabilize the loop when it is applied cycle after cycle (docs/mpc.md).
+
+The augmented model is the file's: ``B``'s output rows are ``Cn Bn + Dn``, the sampled output
+``y(k) = Cn x(k) + Dn u(k-1)`` (read before this cycle's move is applied), so a plant with a
+feedthrough ``Dn`` is predicted exactly; nothing here depends on ``Dn`` separately.
 
 An accepted first move is clamped into the limits exactly (it may exceed them by the
 solver's feasibility tolerance), so ``u_raw`` always satisfies them.
@@ -28,9 +43,10 @@ bumpless by construction whoever drove the plant before.
 
 Cost: three stacked matrix-vector products, ``[f; xa(k|k)] = G [xa(k|k-1); y; r]`` (estimator
 and QP vector at once, ``G`` formed at construction), ``[lo; hi] = b0 + T u(k-1)`` (the
-bounds) and ``xa(k+1|k) = [A, B] [xa(k|k); du]`` (time update), plus the solve. No numpy
-array is allocated after construction except inside the DAQP wrapper (its returned arrays);
-the per-output limit checks run on Python floats of the m outputs. Nothing raises in the loop.
+bounds) and ``xa(k+1|k) = [A, B] [xa(k|k); du]`` (time update), plus the solve; a failed
+solve adds two (the shift and the constraint rows). No numpy array is allocated after
+construction except inside the DAQP wrapper (its returned arrays); the per-output limit
+checks run on Python floats of the m outputs. Nothing raises in the loop.
 """
 
 from __future__ import annotations
@@ -102,6 +118,23 @@ class MpcKernel(ControllerKernel):
         self._f, self._xf = self._w[:n_eta], self._w[n_eta: n_eta + na]
         self._xf_du, self._du_applied = self._w[n_eta:], self._w[n_eta + na:]
         self._u_prev = np.array(coeffs.u0)
+        # The plan: eta of the last committed cycle, its shift S eta, this step's eta.
+        self._S = np.ascontiguousarray(_shift_matrix(c.a, c.N))
+        self._A_qp = np.ascontiguousarray(A_qp)
+        self._eta_plan = np.zeros(n_eta)
+        self._eta_step = np.zeros(n_eta)
+        self._eta_shift = np.zeros(n_eta)
+        self._plan_ok = self._step_plan_ok = False
+        self._shifts = 0  # consecutive committed cycles on the shifted plan
+        self._max_shifts = max(1, int(c.instants[-1])) if self._fallback == "clamped" else 0
+        self._row_tol = np.concatenate([np.tile(tol, s), np.tile(tol, s)])  # [du rows; u rows], per MV
+        self._rows = np.zeros(2 * rows)
+        self._row_lo = np.zeros(2 * rows)
+        self._row_hi = np.zeros(2 * rows)
+        self._row_ok = np.zeros(2 * rows, dtype=bool)
+        self._row_ok2 = np.zeros(2 * rows, dtype=bool)
+        self.shifted_plan = False
+        self.shifted_plans = 0
         self._du = np.zeros(m)
         self._u_raw = np.zeros(m)
         self._tmp_m = np.zeros(m)
@@ -129,11 +162,21 @@ class MpcKernel(ControllerKernel):
         view.setflags(write=False)
         return view
 
+    @property
+    def plan(self) -> np.ndarray | None:
+        """A read-only view of the committed plan's Laguerre coefficients ``eta`` (None: no plan)."""
+        if not self._plan_ok:
+            return None
+        view = self._eta_plan.view()
+        view.setflags(write=False)
+        return view
+
     def reset(self) -> None:
-        """Output ``u0``; the estimator re-initializes from the next measurement."""
+        """Output ``u0``; the estimator re-initializes from the next measurement; no plan."""
         self._xp.fill(0.0)
         np.copyto(self._u_prev, self._u0)
-        self._initialized = self._stepped = self.safe_move = False
+        self._initialized = self._stepped = self.safe_move = self.shifted_plan = False
+        self._plan_ok = self._step_plan_ok = False
 
     def step(self, y: np.ndarray, r: np.ndarray) -> np.ndarray:
         """``u_raw = u(k-1) + du(k)``; returns an internal buffer (module docstring)."""
@@ -155,14 +198,34 @@ class MpcKernel(ControllerKernel):
         if ok:
             np.dot(self._L0, solver.x, out=self._du)
             ok = self._within_limits()
+        shifted = False
         if ok:
+            self._clamp()
+            np.copyto(self._eta_step, solver.x)
+        elif self._plan_ok and self._shifts < self._max_shifts and self._shifted_plan_feasible():
+            shifted = True
+            np.copyto(self._eta_step, self._eta_shift)
+            np.dot(self._L0, self._eta_step, out=self._du)
             self._clamp()
         else:
             self._safe_move()
+        self._step_plan_ok = ok or shifted
         self.safe_move = not ok
+        self.shifted_plan = shifted
         self._stepped = True
         np.add(self._u_prev, self._du, out=self._u_raw)
         return self._u_raw
+
+    def _shifted_plan_feasible(self) -> bool:
+        """``eta_shift = S eta_plan`` keeps every constraint row of this cycle to tolerance (NaN fails)."""
+        np.dot(self._S, self._eta_plan, out=self._eta_shift)
+        np.dot(self._A_qp, self._eta_shift, out=self._rows)
+        np.subtract(self._lo, self._row_tol, out=self._row_lo)
+        np.add(self._hi, self._row_tol, out=self._row_hi)
+        np.greater_equal(self._rows, self._row_lo, out=self._row_ok)
+        np.less_equal(self._rows, self._row_hi, out=self._row_ok2)
+        np.logical_and(self._row_ok, self._row_ok2, out=self._row_ok)
+        return bool(self._row_ok.all())
 
     def _within_limits(self) -> bool:
         """The first move keeps the rate and absolute limits to tolerance (NaN fails)."""
@@ -208,12 +271,20 @@ class MpcKernel(ControllerKernel):
             np.copyto(du, 0.0, where=self._bad_m)
         np.add(self._u_prev, du, out=self._u_prev)
         if not self._stepped:
+            self._plan_ok = False  # a sample passed without a plan for it
             return  # no measurement this cycle: nothing to update the estimate with
         np.dot(self._AB, self._xf_du, out=self._xp)
+        np.copyto(self._eta_plan, self._eta_step)
+        self._plan_ok = self._step_plan_ok
         self._initialized = True
         self._stepped = False
         if self.safe_move:
             self.safe_moves += 1
+        if self.shifted_plan:
+            self.shifted_plans += 1
+            self._shifts += 1
+        else:
+            self._shifts = 0
 
     def align(self, u_target: np.ndarray, y: np.ndarray, r: np.ndarray) -> float:
         """Take ``u_target`` as u(k-1) and step; returns ``max |u_raw - u_target|``.
@@ -238,6 +309,7 @@ class MpcKernel(ControllerKernel):
         bad_u = not math.isfinite(sum(self._u_prev.tolist()))
         if not (bad_state or bad_u):
             return False
+        self._plan_ok = self._step_plan_ok = False
         if bad_state:
             self._xp.fill(0.0)
             self._initialized = False
@@ -248,3 +320,25 @@ class MpcKernel(ControllerKernel):
             np.copyto(self._u_prev, self._u0, where=self._bad_m)
             np.logical_or(poisoned_outputs, self._bad_m, out=poisoned_outputs)
         return True
+
+
+def _shift_matrix(a, N) -> np.ndarray:
+    """``S = blockdiag(Al_j')``: ``eta(k|k-1) = S eta(k-1)`` continues the plan one sample on.
+    ``Al`` (N x N) is lower triangular, ``a`` on the diagonal and ``(-a)^(i-j-1) (1 - a^2)`` at
+    row ``i > j`` (Wang's Laguerre network, ``L(m+1) = Al L(m)``)."""
+    blocks = []
+    for pole, n in zip(a, N):
+        beta = 1.0 - pole * pole
+        Al = np.zeros((n, n))
+        for i in range(n):
+            Al[i, i] = pole
+            for j in range(i):
+                Al[i, j] = (-pole) ** (i - j - 1) * beta
+        blocks.append(Al.T)
+    size = sum(b.shape[0] for b in blocks)
+    S = np.zeros((size, size))
+    at = 0
+    for b in blocks:
+        S[at: at + b.shape[0], at: at + b.shape[0]] = b
+        at += b.shape[0]
+    return S

@@ -9,16 +9,30 @@ from pathlib import Path
 
 import numpy as np
 
+from protocol.errors import ConfigurationError
 from runtime.modes import Fault, LoopMode
+
+
+MAX_LOG_BYTES = 2 * 2**30  # a run's cycle log is preallocated: refuse one that would not fit
+
+
+def row_bytes(p: int, m: int) -> int:
+    """Bytes of one logged cycle with ``p`` inputs and ``m`` outputs (the columns below)."""
+    return 8 + 8 + 8 + 8 + 8 + 1 + p * (8 + 8 + 1 + 1) + m * (8 + 1 + 2 + 2 + 4 + 8)
 
 
 class CycleLog:
     """Fixed-capacity columns; one row per executed cycle. No allocation per row."""
 
     def __init__(self, capacity: int, input_names: list[str], output_names: list[str]):
+        p, m = len(input_names), len(output_names)
+        need = capacity * row_bytes(p, m)
+        if need > MAX_LOG_BYTES:
+            raise ConfigurationError("cycles", f"{capacity} cycles need a {need / 2**30:.1f} GiB cycle log, more than "
+                                               f"{MAX_LOG_BYTES / 2**30:.0f} GiB; run shorter (the log is kept in "
+                                               "memory for the run)")
         self.capacity = capacity
         self.input_names, self.output_names = list(input_names), list(output_names)
-        p, m = len(input_names), len(output_names)
         self.k = np.zeros(capacity, dtype=np.int64)
         self.t = np.zeros(capacity)  # loop time of the deadline, s
         self.lateness = np.zeros(capacity)  # wall s

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import can
 
-from protocol.coefficients import CoefficientSet
+from protocol.coefficients import CoefficientSet, SignatureVerifier
 from runtime.can_io import CanIO
 from runtime.clock import Clock
 from runtime.config import SupervisorConfig
@@ -31,8 +31,13 @@ from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # zenoh loads only with a link
+    import os
+
     import zenoh
+
+    from protocol.secoc import SecOcKey
+    from runtime.zenoh_link import ZenohSettings
 
 BusOpener = Callable[["zenoh.Session | None"], can.BusABC]
 """Opens the runtime's bus given the link's Zenoh session (None without a link)."""
@@ -45,13 +50,20 @@ class LinkOpenError(RuntimeError):
 @dataclass(frozen=True)
 class LinkOptions:
     """The runtime's Zenoh peer: ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``),
-    the bench name in its key expressions, and a hook called with every accepted deployment's
-    bytes (e.g. to persist it)."""
+    the bench name in its key expressions, a hook called with every accepted deployment's
+    bytes, how long a query waits for a cycle boundary (give it several wall periods),
+    ``durable()``, which an applied request's reply waits for (True once it is persisted), and
+    the keys a deployment must be signed by (None: signatures are not checked), and the
+    session's settings (runtime.zenoh_link.ZenohSettings)."""
 
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     bench: str = "default"
     on_accepted: Callable[[bytes], None] | None = None
+    reply_timeout_s: float = 5.0
+    durable: Callable[[], bool] | None = None
+    trusted: SignatureVerifier | None = None
+    settings: ZenohSettings | None = None  # TLS identity, ACL, allowed operators (None: a plain peer)
 
 
 class Runtime:
@@ -60,13 +72,15 @@ class Runtime:
 
     def __init__(self, bus: can.BusABC | BusOpener, db, controllers: dict[str, CoefficientSet], cycles: int,
                  supervision: SupervisorConfig = SupervisorConfig(), active: Sequence[str] | None = None,
-                 tracking: bool = True, link: LinkOptions | None = None, timeout_cycles: int | None = None):
+                 tracking: bool = True, link: LinkOptions | None = None, timeout_cycles: int | None = None,
+                 can_command_key: SecOcKey | str | os.PathLike[str] | None = None):
         """``bus``: a python-can bus, or a :data:`BusOpener` (anything callable) called once the
         link is open (plant I/O on the link's own session, :class:`runtime.zenoh_bus.ZenohBus`);
         a bus opened so is the runtime's, shut down by :meth:`close` before the link.
         ``cycles``: the cycle log's capacity (the run's length). ``timeout_cycles``: the CAN
         adapter's input timeout, cycles (default: the supervision's detection timeout; a
-        replay sets the recorded adapter's)."""
+        replay sets the recorded adapter's). ``can_command_key``: the key, or its file, that CAN
+        commands must be authenticated with (:class:`runtime.can_io.CanIO`; None: unauthenticated)."""
         self.db = db
         self.io_map: RuntimeIo = runtime_io(db)
         self.supervisor = Supervisor(self.io_map, controllers, supervision,
@@ -83,7 +97,7 @@ class Runtime:
                 bus = self._opened_bus = bus(self.link.session if self.link is not None else None)
             self.bus = bus
             timeout = supervision.detection.timeout_cycles if timeout_cycles is None else timeout_cycles
-            self.io = CanIO(bus, db, rio, timeout_cycles=timeout)
+            self.io = CanIO(bus, db, rio, timeout_cycles=timeout, command_key=can_command_key)
         except BaseException:
             self.close()  # what is open so far: the link, the bus it opened
             raise
@@ -94,7 +108,9 @@ class Runtime:
 
         try:
             self.link = ZenohLink(self.supervisor, self.db, options.bench, listen=options.listen,
-                                  connect=options.connect, on_accepted=options.on_accepted)
+                                  connect=options.connect, on_accepted=options.on_accepted,
+                                  reply_timeout_s=options.reply_timeout_s, durable=options.durable,
+                                  trusted=options.trusted, settings=options.settings)
         except Exception as exc:  # zenoh.ZError: the endpoint is taken or malformed
             raise LinkOpenError(zenoh_failure(exc, [*options.listen, *options.connect])) from exc
         self.supervisor.set_event_sink(self.link.publish_event)

@@ -5,7 +5,8 @@ actuator feedback in, the applied outputs out (``h11`` style: the executor and t
 adapters stay outside). In order, at each cycle boundary:
 
 1. commands queued since the last cycle (CAN frames, Zenoh, deployments) are applied, each
-   through the transition table of :mod:`runtime.transitions`, and answered;
+   through the transition table of :mod:`runtime.transitions`, and answered (after the
+   persistent state they changed has been handed to the state sink);
 2. faults are detected (:mod:`runtime.detection`) and mapped onto loops through the
    dependency pattern of each loop's controller; a faulty loop in AUTO goes to FALLBACK,
    a FALLBACK loop with automatic recovery returns after its clean interval;
@@ -24,15 +25,25 @@ the switch (docs/supervisor.md says what each kind does when it cannot).
 Groups: the outputs of one controller that share an input or a state form a group (a MIMO
 controller's loops, one loop each for a decentralized one). Mode requests and faults act on
 the whole group of the loop's controller; a selection that would split a group is refused.
+
+Deployments are prepared where they arrive (:meth:`Supervisor.prepare_deployment`: checks,
+kernel, dependency pattern, the slot itself); at the boundary the cycle thread only swaps the
+prepared slot in and selects it, O(loops). What a restart must take over (the loaded
+controllers and the loops they drive, the rollback history, modes, setpoints, manual values)
+is :class:`SupervisorState`, handed to the state sink after every cycle that changed it.
+Bounded: at most :data:`MAX_SLOTS` loaded controllers, :data:`MAX_HISTORY` deployments to
+roll back, :data:`MAX_EVENTS` events kept (the oldest dropped, and counted).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import itertools
 import math
 import queue
-from dataclasses import dataclass, field
-from typing import Callable
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -64,6 +75,12 @@ _INPUT_BITS_U8 = _INPUT_BITS.astype(np.uint8)
 _BLOCKING = ~(int(Fault.SAFE_MOVE) | int(Fault.STALE))
 _NUMERICAL, _MISMATCH, _SAFE_MOVE = int(Fault.NUMERICAL), int(Fault.ACTUATOR_MISMATCH), int(Fault.SAFE_MOVE)
 
+MAX_SLOTS = 16  # loaded controllers: every one steps every cycle, so each costs cycle time
+MAX_HISTORY = 32  # deployments that can be rolled back, newest first
+MAX_EVENTS = 10_000  # events kept in memory (the event sink sees them all)
+# Event kinds that mean the persistent state (SupervisorState) changed.
+_PERSISTENT_KINDS = frozenset({"mode", "switch", "deploy", "rollback", "command"})
+
 
 @dataclass(frozen=True)
 class Event:
@@ -80,12 +97,56 @@ class Event:
 
 @dataclass(frozen=True)
 class Deployment:
-    """A validated coefficient set, ready to be installed at a cycle boundary."""
+    """A validated coefficient set and its kernel, to be prepared by the submitter
+    (:meth:`Supervisor.prepare_deployment`). ``document``: the file's bytes, for persistence."""
 
     name: str
     coeffs: CoefficientSet
     kernel: ControllerKernel = field(compare=False)
     activate: bool = True
+    document: bytes | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class PreparedDeployment:
+    """A deployment whose slot is built (off the cycle thread); the cycle only swaps it in."""
+
+    name: str
+    slot: ControllerSlot = field(compare=False)
+    activate: bool = True
+
+
+@dataclass(frozen=True)
+class ControllerRecord:
+    """One loaded controller in a :class:`SupervisorState`: its file (by hash) and the loops it
+    drives (qualified output signals; none: staged, on standby)."""
+
+    name: str
+    sha256: str
+    source: str
+    drives: tuple[str, ...] = ()
+    document: bytes | None = field(default=None, compare=False, repr=False)  # None: given at start
+
+
+@dataclass(frozen=True)
+class HistoryRecord:
+    """One deployment that can be rolled back: the controller it replaced (None: it added the
+    name, and a rollback unloads it)."""
+
+    name: str
+    previous: ControllerRecord | None
+
+
+@dataclass(frozen=True)
+class SupervisorState:
+    """What a restarted runtime must take over; loops and inputs by qualified signal name."""
+
+    cycle: int
+    controllers: tuple[ControllerRecord, ...]  # in slot order
+    modes: tuple[tuple[str, str], ...]  # (loop, LoopMode name), every loop
+    manual: tuple[tuple[str, float], ...]  # (loop, the operator's value), the MANUAL loops
+    setpoints: tuple[tuple[str, float], ...]  # (input, value), the inputs that have one
+    history: tuple[HistoryRecord, ...]  # oldest first
 
 
 @dataclass(frozen=True)
@@ -116,9 +177,12 @@ class Supervisor:
         self.io, self.config = io, config
         self._tracking = tracking
         m, p = len(io.outputs), len(io.inputs)
-        self._uid = 0
+        if len(controllers) > MAX_SLOTS:
+            raise ValueError(f"{len(controllers)} controllers: more than the {MAX_SLOTS} a runtime loads")
+        self._uids = itertools.count()  # next() is atomic: submitters number their slots themselves
         self._slots: list[ControllerSlot] = []
-        self._history: list[tuple[str, ControllerSlot | None]] = []  # deployments, for rollback
+        # Deployments, for rollback: (name, the slot it replaced or None if it added the name).
+        self._history: deque[tuple[str, ControllerSlot | None]] = deque(maxlen=MAX_HISTORY)
         self.setpoints = np.full(p, np.nan)
         self.Ts = None
         for name, coeffs in controllers.items():
@@ -128,19 +192,9 @@ class Supervisor:
         for name in active or [next(iter(controllers))]:
             s = self._slot_index(name)
             self.active[self._slots[s].out_idx] = s
-        for j in np.flatnonzero(self.active < 0):
-            # A loop nobody drives is OFF; its command must still be something safe.
-            if io.feedback[j] is None and config.policy(io.outputs[j]).safe_value is None:
-                raise ValueError(f"{io.outputs[j]}: no active controller drives it, it has no actuator feedback "
-                                 "to start from and no safe_value: the runtime would command it blindly")
+        self._check_undriven(self.active)
         self.u = np.zeros(m)
-        for j in range(m):
-            s = self.active[j]
-            if s >= 0:
-                slot = self._slots[s]
-                self.u[j] = slot.coeffs.u0[slot.row[j]]
-            else:
-                self.u[j] = io.output_range[j, 0]
+        self._initial_outputs()
         self.modes = np.full(m, int(initial_mode), dtype=np.int8)
         self.modes[self.active < 0] = int(LoopMode.OFF)
         self.faults = np.zeros(m, dtype=np.int64)
@@ -179,8 +233,11 @@ class Supervisor:
         self._lo, self._hi = np.zeros(m), np.zeros(m)
         self._quantum, self._offset = io.output_grid
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
-        self.events: list[Event] = []
+        self.events: deque[Event] = deque(maxlen=MAX_EVENTS)  # the newest; the sink sees every one
+        self.events_dropped = 0  # the oldest, no longer in ``events``
         self._sink = event_sink
+        self._state_sink: Callable[[SupervisorState], None] | None = None
+        self._dirty = False  # the persistent state changed since it was last handed over
         self.cycle = 0
         self.safe_moves = 0
         self._started = False
@@ -207,12 +264,32 @@ class Supervisor:
                     raise ValueError(f"$.bindings.{where}[{i}]: {exc.args[0]}") from None
 
     def _new_slot(self, name: str, coeffs: CoefficientSet, kernel: ControllerKernel) -> ControllerSlot:
-        slot = ControllerSlot(self._uid, name, coeffs, kernel, self.io)
-        self._uid += 1
+        slot = ControllerSlot(next(self._uids), name, coeffs, kernel, self.io)
+        self._adopt_setpoints(slot)
+        return slot
+
+    def _adopt_setpoints(self, slot: ControllerSlot) -> None:
         for local, i in enumerate(slot.in_idx):
             if np.isnan(self.setpoints[i]):  # the operator's setpoints persist across files
-                self.setpoints[i] = coeffs.setpoints[local]
-        return slot
+                self.setpoints[i] = slot.coeffs.setpoints[local]
+
+    def _check_undriven(self, active: np.ndarray) -> None:
+        for j in np.flatnonzero(active < 0):
+            # A loop nobody drives is OFF; its command must still be something safe.
+            if self.io.feedback[j] is None and self.config.policy(self.io.outputs[j]).safe_value is None:
+                raise ValueError(f"{self.io.outputs[j]}: no active controller drives it, it has no actuator "
+                                 "feedback to start from and no safe_value: the runtime would command it blindly")
+
+    def _initial_outputs(self) -> None:
+        """Before a first feedback: each driven loop at its controller's u0, the others at the
+        bottom of their range."""
+        for j in range(len(self.io.outputs)):
+            s = self.active[j]
+            if s >= 0:
+                slot = self._slots[s]
+                self.u[j] = slot.coeffs.u0[slot.row[j]]
+            else:
+                self.u[j] = self.io.output_range[j, 0]
 
     def _slot_index(self, name: str | int) -> int:
         if isinstance(name, int) and not isinstance(name, bool):
@@ -256,6 +333,7 @@ class Supervisor:
         self._report_faults(k)
         np.copyto(self._source, self._source_now)
         det.record_applied(self.u)
+        self._emit_state()  # what detection changed (modes) this cycle
         return self.u
 
     def _start_from_feedback(self, fb: np.ndarray, fb_valid: np.ndarray) -> None:
@@ -538,10 +616,27 @@ class Supervisor:
                 self._event(k, "mode", self.io.loop_label(i), f"{old.name} -> {d.next_mode.name} ({request.value}, {origin})")
         return Result(True, k, "", Refusal.NONE, tuple(self.io.loop_label(i) for i in loops))
 
+    def prepare_deployment(self, dep: Deployment) -> PreparedDeployment:
+        """Everything costly about a deployment, on the caller's thread (never the cycle's):
+        the runtime's checks (ValueError) and the slot with its dependency pattern and groups.
+        Reads only what never changes after construction."""
+        self.check_deployable(dep.name, dep.coeffs)
+        slot = ControllerSlot(next(self._uids), dep.name, dep.coeffs, dep.kernel, self.io, dep.document)
+        return PreparedDeployment(dep.name, slot, dep.activate)
+
     def submit(self, item, origin: str = "zenoh") -> concurrent.futures.Future:
-        """Queue a command, a :class:`Deployment` or a :class:`StatusQuery` from any thread;
-        the future resolves at the next cycle boundary. ``origin`` is for the event log."""
+        """Queue a command, a :class:`PreparedDeployment` or a :class:`StatusQuery` from any
+        thread; the future resolves at the next cycle boundary. A plain :class:`Deployment` is
+        prepared here, on the caller's thread (a refused one resolves at once). A future the
+        caller cancels before the boundary takes it is withdrawn: never applied. ``origin`` is
+        for the event log."""
         future: concurrent.futures.Future = concurrent.futures.Future()
+        if isinstance(item, Deployment):
+            try:
+                item = self.prepare_deployment(item)
+            except ValueError as exc:
+                future.set_result(Result(False, self.cycle, str(exc), Refusal.REJECTED_FILE))
+                return future
         self._inbox.put((item, origin, future))
         return future
 
@@ -549,17 +644,29 @@ class Supervisor:
         return self._inbox.qsize()
 
     def _drain_inbox(self, k: int) -> None:
+        answered = None  # allocated only on a cycle with requests
         while True:
             try:
                 item, origin, future = self._inbox.get_nowait()
             except queue.Empty:
-                return
-            if isinstance(item, StatusQuery):
-                future.set_result(self.snapshot())
-            elif isinstance(item, Deployment):
-                future.set_result(self._install(item, k))
-            else:
-                future.set_result(self.handle(item, k, origin=origin))
+                break
+            if not future.set_running_or_notify_cancel():
+                continue  # withdrawn by a submitter that stopped waiting
+            if answered is None:
+                answered = []
+            answered.append((future, self._apply(item, k, origin)))
+        # The state sink sees a change before anyone is told about it, so a reply can wait
+        # until what it reports is persisted.
+        self._emit_state()
+        for future, result in answered or ():
+            future.set_result(result)
+
+    def _apply(self, item, k: int, origin: str):
+        if isinstance(item, StatusQuery):
+            return self.snapshot()
+        if isinstance(item, PreparedDeployment):
+            return self._install(item, k)
+        return self.handle(item, k, origin=origin)
 
     def handle(self, command: Command, k: int, origin: str = "can") -> Result:
         """Apply one operator command now (the cycle thread calls this at a boundary)."""
@@ -632,35 +739,40 @@ class Supervisor:
         self._event(k, "switch", None, f"{slot.name} drives {', '.join(self.io.loop_label(int(j)) for j in slot.out_idx)}")
         return Result(True, k, "", Refusal.NONE, tuple(self.io.loop_label(int(j)) for j in slot.out_idx))
 
-    def _install(self, dep: Deployment, k: int) -> Result:
-        try:
-            self._check_compatible(dep.name, dep.coeffs)
-        except (KeyError, ValueError) as exc:
-            self._event(k, "rejected", None, f"{dep.name}: {exc}")
-            return Result(False, k, str(exc), Refusal.REJECTED_FILE)
+    def _install(self, dep: PreparedDeployment, k: int) -> Result:
+        """Swap in a prepared slot (O(loops): the costly part was done by the submitter)."""
+        slot = dep.slot
         try:
             s = self._slot_index(dep.name)
         except KeyError:
             s = -1
         if s >= 0:
             old = self._slots[s]
-            if sorted(old.out_idx.tolist()) != sorted(self.io.output_index(b.signal) for b in dep.coeffs.outputs):
-                reason = f"{dep.name}: outputs differ from the controller it replaces; deploy it under a new name"
-                self._event(k, "rejected", None, reason)
-                return Result(False, k, reason, Refusal.REJECTED_FILE)
-            self._slots[s] = self._new_slot(dep.name, dep.coeffs, dep.kernel)
+            if sorted(old.out_idx.tolist()) != sorted(slot.out_idx.tolist()):
+                return self._reject(k, f"{dep.name}: outputs differ from the controller it replaces; "
+                                       "deploy it under a new name")
+            self._slots[s] = slot
             self._history.append((dep.name, old))
+        elif len(self._slots) >= MAX_SLOTS:
+            return self._reject(k, f"{dep.name}: {MAX_SLOTS} controllers are loaded, the runtime's limit "
+                                   f"(MAX_SLOTS); roll back a deployment, or deploy under a loaded name to "
+                                   f"replace it ({', '.join(self.controller_names)})")
         else:
-            self._slots.append(self._new_slot(dep.name, dep.coeffs, dep.kernel))
+            self._slots.append(slot)
             self._history.append((dep.name, None))
             s = len(self._slots) - 1
-        self._event(k, "deploy", None, f"{dep.name} sha256 {dep.coeffs.sha256[:12]} installed")
+        self._adopt_setpoints(slot)
+        self._event(k, "deploy", None, f"{dep.name} sha256 {slot.coeffs.sha256[:12]} installed")
         if dep.activate:
             result = self._select(s, k)
             if not result.accepted:  # installed, on standby: a later select can still take it
                 return Result(False, k, f"installed on standby, not selected: {result.reason}", result.refusal)
         self._update_limits()
-        return Result(True, k, "", Refusal.NONE, (dep.coeffs.sha256,))
+        return Result(True, k, "", Refusal.NONE, (slot.coeffs.sha256,))
+
+    def _reject(self, k: int, reason: str) -> Result:
+        self._event(k, "rejected", None, reason)
+        return Result(False, k, reason, Refusal.REJECTED_FILE)
 
     def _rollback(self, k: int) -> Result:
         if not self._history:
@@ -674,8 +786,7 @@ class Supervisor:
             del self._slots[s]
             self.active[self.active > s] -= 1
         else:
-            self._slots[s] = ControllerSlot(self._uid, previous.name, previous.coeffs, previous.kernel, self.io)
-            self._uid += 1
+            self._slots[s] = previous.renumbered(next(self._uids))
         self._update_limits()
         self._event(k, "rollback", None, f"{name} back to {previous.coeffs.sha256[:12] if previous else 'not loaded'}")
         return Result(True, k)
@@ -686,6 +797,12 @@ class Supervisor:
         """Also send every event to ``sink`` (e.g. a Zenoh publisher), on the cycle thread."""
         self._sink = sink
 
+    def set_state_sink(self, sink: Callable[[SupervisorState], None] | None) -> None:
+        """Hand every change of :meth:`state` to ``sink``, on the cycle thread, once per cycle
+        that changed it and before the requests that changed it are answered. The sink must
+        not block (queue it; write it elsewhere)."""
+        self._state_sink = sink
+
     def log_event(self, kind: str, detail: str, loop: str | None = None) -> None:
         """Record something the supervisor did not see itself (e.g. a file the loader refused
         before it could be submitted)."""
@@ -693,12 +810,23 @@ class Supervisor:
 
     def _event(self, k: int, kind: str, loop: str | None, detail: str) -> None:
         event = Event(k, kind, loop, detail)
+        if len(self.events) == self.events.maxlen:
+            self.events_dropped += 1
         self.events.append(event)
+        if kind in _PERSISTENT_KINDS:
+            self._dirty = True
         if self._sink is not None:
             self._sink(event)
 
+    def _emit_state(self) -> None:
+        if self._dirty:
+            self._dirty = False
+            if self._state_sink is not None:
+                self._state_sink(self.state())
+
     def snapshot(self) -> dict:
-        """Active configuration: controllers with hashes, loop modes, faults, setpoints."""
+        """Active configuration: controllers with hashes, loop modes, faults, setpoints, the
+        rollback history (oldest first) and how many events the ring has dropped."""
         return {
             "cycle": self.cycle,
             "controllers": [{"name": s.name, "sha256": s.coeffs.sha256, "kind": s.coeffs.kind,
@@ -710,5 +838,96 @@ class Supervisor:
                 for j in range(len(self.modes))
             ],
             "setpoints": {self.io.inputs[i]: float(v) for i, v in enumerate(self.setpoints) if np.isfinite(v)},
+            "history": [{"name": name, "previous": previous.coeffs.sha256 if previous is not None else None}
+                        for name, previous in self._history],
+            "events_dropped": self.events_dropped,
         }
 
+    # --- persistence -----------------------------------------------------------------------
+
+    def state(self) -> SupervisorState:
+        """The persistent state now (O(controllers + loops + history); rare: on a change)."""
+        io = self.io
+        modes = tuple((io.outputs[j], LoopMode(int(mode)).name) for j, mode in enumerate(self.modes))
+        return SupervisorState(
+            cycle=self.cycle,
+            controllers=tuple(_record(slot, tuple(io.outputs[j] for j in np.flatnonzero(self.active == s)))
+                              for s, slot in enumerate(self._slots)),
+            modes=modes,
+            manual=tuple((io.outputs[j], float(self.manual[j]))
+                         for j in np.flatnonzero(self.modes == int(LoopMode.MANUAL))),
+            setpoints=tuple((io.inputs[i], float(v)) for i, v in enumerate(self.setpoints) if np.isfinite(v)),
+            history=tuple(HistoryRecord(name, None if previous is None else _record(previous, ()))
+                          for name, previous in self._history),
+        )
+
+    def restore(self, state: SupervisorState, files: Mapping[str, CoefficientSet]) -> None:
+        """Take over ``state`` before the first cycle. The loaded controllers must already be
+        those of ``state``, in order (construct with them); ``files`` holds the coefficient set
+        of every history entry by sha256. ValueError, with nothing changed, if the state does
+        not fit this runtime."""
+        if self._started or self.cycle:
+            raise ValueError("a supervisor's state is restored before its first cycle")
+        loaded = [(s.name, s.coeffs.sha256) for s in self._slots]
+        if loaded != [(c.name, c.sha256) for c in state.controllers]:
+            raise ValueError(f"the loaded controllers {loaded} are not the state's")
+        try:
+            active, modes = self._restored_assignment(state), self._restored_modes(state)
+            history = [(h.name, None if h.previous is None else self._restored_slot(h.previous, files))
+                       for h in state.history]
+            setpoints = [(self.io.input_index(name), value) for name, value in state.setpoints]
+            manual = [(self.io.output_index(name), value) for name, value in state.manual]
+        except KeyError as exc:  # a loop, input or file this runtime does not have
+            raise ValueError(str(exc).strip("'\"")) from None
+        self._check_undriven(active)
+        np.copyto(self.active, active)
+        self._initial_outputs()
+        self.modes[:] = modes
+        np.copyto(self.manual, self.u)
+        for j, value in manual:
+            self.manual[j] = value  # the operator's value: a restart does not move a MANUAL loop
+        for i, value in setpoints:
+            self.setpoints[i] = value
+        self._history.clear()
+        self._history.extend(history)
+        self._restart_bookkeeping()
+
+    def _restart_bookkeeping(self) -> None:
+        """Detection, limits and sources for the assignment just restored."""
+        self._detector = FaultDetector(self.io, self.config, self.u)
+        self._update_limits()
+        self._refresh_sources()
+        np.copyto(self._source, self._source_now)
+        self._plan_sources.fill(-99)  # forces the next plan
+
+    def _restored_assignment(self, state: SupervisorState) -> np.ndarray:
+        active = np.full(len(self.io.outputs), -1, dtype=np.intp)
+        for s, record in enumerate(state.controllers):
+            for loop in record.drives:
+                j = self.io.output_index(loop)
+                if j not in self._slots[s].row or active[j] >= 0:
+                    raise ValueError(f"{record.name} cannot drive {loop}: it does not bind it, or another does")
+                active[j] = s
+        return active
+
+    def _restored_modes(self, state: SupervisorState) -> np.ndarray:
+        modes = self.modes.copy()
+        for loop, name in state.modes:
+            if name not in LoopMode.__members__:
+                raise ValueError(f"{loop}: unknown mode {name!r}")
+            modes[self.io.output_index(loop)] = int(LoopMode[name])
+        return modes
+
+    def _restored_slot(self, record: ControllerRecord, files: Mapping[str, CoefficientSet]) -> ControllerSlot:
+        coeffs = with_source(files[record.sha256], record.source)
+        self.check_deployable(record.name, coeffs)
+        return ControllerSlot(next(self._uids), record.name, coeffs, make_kernel(coeffs), self.io)
+
+
+def with_source(coeffs: CoefficientSet, source: str) -> CoefficientSet:
+    """``coeffs`` as loaded from ``source`` (one file deployed under two names has two)."""
+    return coeffs if coeffs.source == source else replace(coeffs, source=source)
+
+
+def _record(slot: ControllerSlot, drives: tuple[str, ...]) -> ControllerRecord:
+    return ControllerRecord(slot.name, slot.coeffs.sha256, slot.coeffs.source, drives, slot.document)

@@ -10,7 +10,10 @@ sequence number as its E2E alive counter and a fresh E2E CRC, so the receiver's 
 becomes a frame that fails its E2E CRC, so it is counted and its loop's INTEGRITY detection
 sees it exactly as on CAN.
 
-Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.peer_config).
+Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
+peer, or mutual TLS with access control). The access control admits plant I/O by these keys:
+the plant's samples under ``fieldloop/<bench>/plant/``, the runtime's under
+``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.zenoh_link.SENDS).
 """
 
 from __future__ import annotations

@@ -8,39 +8,67 @@ Every request is a Zenoh query answered with JSON (key expressions in protocol/k
 - ``deploy``: the coefficient file's bytes, parameters ``name`` (default: the file's
   metadata.method), ``activate`` (default true) and optionally ``sha256`` (the hash the
   sender expects). The file is parsed and validated *here*, on Zenoh's thread, with the
-  same loader as a file on disk, and its kernel is built here too; only a valid, ready
-  controller is handed to the cycle thread, which installs it at the next boundary. A
-  rejected file never reaches the loop, so it cannot disturb it;
+  same loader and limits as a file on disk (with trusted keys: its signature too), and its
+  kernel and slot are built here too
+  (:meth:`~runtime.supervisor.Supervisor.prepare_deployment`); only a ready slot is handed to
+  the cycle thread, which swaps it in at the next boundary. A rejected file never reaches
+  the loop, so it cannot disturb it;
 - ``status``: the supervisor's snapshot, taken at a cycle boundary (consistent).
 
 Queries wait for the cycle thread (at most ``reply_timeout_s``); a loop that is not running
-answers "timeout", never blocks a caller forever.
+answers "timeout", never blocks a caller forever. A request that timed out is withdrawn before
+it is answered: "TIMEOUT" always means it was never applied (a request the cycle had already
+taken is waited for: its answer is bounded work away). With a ``durable`` hook, a command or
+deployment is answered once the persisted state includes its effect (``"persisted"``).
 
 Whoever opens a session or declares on one turns a failure into one line for the user with
 :func:`zenoh_failure` (Zenoh's own text carries Rust source paths and debug wrappers).
+
+A session's configuration comes from :class:`ZenohSettings`: fieldloop's plain peer
+(:func:`peer_config`), a bench's certificates (:func:`secure_config`: mutual TLS and Zenoh's
+access control, which drops what a role may not send before any application sees it) or a
+Zenoh configuration file (:func:`load_config`). With settings that name operators, the link
+also checks who sent each request itself (:meth:`ZenohLink._admit`): the certificate of the
+querier's TLS link, or the operator name its attachment claims; others are refused, counted
+(``refused``) and logged as ``refused`` events.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import re
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import zenoh
 
 from protocol import keys
-from protocol.coefficients import CoefficientError, parse_coefficients
-from protocol.strict_json import StrictJsonError, parse_strict_json
+from protocol.bench_certs import ROLES, common_name, existing_role_files
+from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
+from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
 from runtime.commands import CommandError, Refusal, Result, from_json
 from runtime.kernels import make_kernel
 from runtime.supervisor import Deployment, Event, StatusQuery, Supervisor
+from runtime.telemetry import telemetry_key
+
+# A request the cycle thread took just as its submitter gave up: its answer comes within the
+# same boundary (bounded work), so this is only ever reached if the cycle thread died.
+_TAKEN_WAIT_S = 10.0
 
 
 _HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
 _MALFORMED = "malformed Zenoh endpoint '{endpoint}': expected tcp/HOST:PORT, PORT 1..65535 (e.g. tcp/127.0.0.1:7447)"
 
 
-class EndpointError(ValueError):
+class ZenohConfigError(ValueError):
+    """A Zenoh configuration refused before Zenoh opens a session (its text is the user's one line)."""
+
+
+class EndpointError(ZenohConfigError):
     """A malformed endpoint, refused before Zenoh sees it (its text is the user's one line)."""
 
 
@@ -59,13 +87,17 @@ def check_endpoint(endpoint: str, listen: bool) -> None:
         raise EndpointError(_MALFORMED.format(endpoint=endpoint))
 
 
-def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
-    """A peer with scouting off and only the given endpoints (``tcp/host:port``); raises
-    :class:`EndpointError` on a malformed one."""
+def _check_endpoints(listen: Sequence[str], connect: Sequence[str]) -> None:
     for endpoint in listen:
         check_endpoint(endpoint, listen=True)
     for endpoint in connect:
         check_endpoint(endpoint, listen=False)
+
+
+def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
+    """A peer with scouting off and only the given endpoints (``tcp/host:port``); raises
+    :class:`EndpointError` on a malformed one."""
+    _check_endpoints(listen, connect)
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -75,10 +107,197 @@ def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
     return config
 
 
+# --- configuration files ------------------------------------------------------------------
+
+MAX_CONFIG_BYTES = 256 * 1024  # a Zenoh configuration with a large ACL is a few KiB
+MAX_CONFIG_DEPTH = 32  # arrays and objects; Zenoh's own configuration nests about 8 deep
+_JSON5_AT = re.compile(r"-->\s*(\d+):(\d+)")
+_JSON5_WHY = re.compile(r"^\s*=\s*(.+)$", re.M)
+
+
+def load_config(path: str | Path) -> zenoh.Config:
+    """The Zenoh configuration (JSON5 or JSON) in the file at ``path``, bounded in size and
+    nesting before Zenoh parses it; :class:`ZenohConfigError` in one line if it is refused."""
+    try:
+        text = read_bounded(path, MAX_CONFIG_BYTES).decode("utf-8")
+    except (StrictJsonError, UnicodeDecodeError) as exc:
+        raise ZenohConfigError(f"{path}: not a Zenoh configuration: {exc}") from exc
+    depth = nesting_depth(text)  # brackets in JSON5 comments count too: a bound, not a parse
+    if depth > MAX_CONFIG_DEPTH:
+        raise ZenohConfigError(f"{path}: not a Zenoh configuration: nested {depth} levels deep, more than "
+                               f"{MAX_CONFIG_DEPTH}")
+    try:
+        return zenoh.Config.from_json5(text)
+    except zenoh.ZError as exc:
+        raise ZenohConfigError(f"{path}: not a Zenoh configuration: {_json5_reason(str(exc))}") from exc
+
+
+def _json5_reason(text: str) -> str:
+    """Zenoh's parse error in one line: ``line L column C: why`` for a syntax error (its text is
+    a multi-line caret picture), else its first line without Rust noise."""
+    at, why = _JSON5_AT.search(text), _JSON5_WHY.search(text)
+    if at and why:
+        return f"line {at.group(1)} column {at.group(2)}: {why.group(1).strip()}"
+    return _plain(text)
+
+
+# --- mutual TLS and access control --------------------------------------------------------
+
+def _any_bench(key: str) -> str:
+    """``fieldloop/<bench>/...`` -> ``fieldloop/*/...``: a rule for every bench."""
+    root, _, rest = key.partition("/")
+    return f"{root}/*/{rest.partition('/')[2]}"
+
+
+_PLANT_NODE = "plant"  # the key chunk runtime.zenoh_bus gives the DBC's Plant node
+_REQUESTS = tuple(_any_bench(f("b")) for f in (keys.command_key, keys.deploy_key, keys.status_key))
+_FEEDS = (_any_bench(keys.events_key("b")), _any_bench(telemetry_key("b")))
+_RUNTIME_SIGNALS = _any_bench(keys.node_signals("b", keys.RUNTIME_NODE))  # events, telemetry, actuators
+_PLANT_SIGNALS = _any_bench(keys.node_signals("b", _PLANT_NODE))  # sensors, feedback
+_ALIVE = f"{keys.ROOT}/*/*/alive"
+
+# What each role may send, as Zenoh's ACL names messages (zenoh 1.x access_control): a
+# request is a ``query`` and its answer a ``reply``; a subscriber or queryable exists for the
+# other side only once its declaration arrives. Everything else is denied.
+SENDS: dict[str, tuple[tuple[tuple[str, ...], tuple[str, ...]], ...]] = {
+    "operator": (
+        (("query",), _REQUESTS),
+        (("declare_subscriber",), _FEEDS),  # fieldloop monitor
+        (("liveliness_query", "declare_liveliness_subscriber"), (_ALIVE,)),
+    ),
+    "runtime": (
+        (("declare_queryable", "reply"), _REQUESTS),
+        (("put",), (_RUNTIME_SIGNALS,)),
+        (("declare_subscriber",), (_PLANT_SIGNALS,)),
+        (("liveliness_token",), (_any_bench(keys.alive_key("b", keys.RUNTIME_NODE)),)),
+    ),
+    "plant": (
+        (("put",), (_PLANT_SIGNALS,)),
+        (("declare_subscriber",), (_RUNTIME_SIGNALS,)),
+        (("liveliness_token",), (_any_bench(keys.alive_key("b", _PLANT_NODE)),)),
+    ),
+}
+DEFAULT_OPERATORS = (common_name("operator"),)
+
+
+def access_control(role: str, operators: Sequence[str] = DEFAULT_OPERATORS) -> dict[str, Any]:
+    """Zenoh's ``access_control`` section for a ``role`` peer, default deny: from each peer it
+    admits what that peer's role may send (:data:`SENDS`; a peer is known by its certificate's
+    common name, an operator by one of ``operators``), and it sends that peer what ``role`` may."""
+    if not operators:
+        raise ZenohConfigError("no operator may send requests: give at least one operator name")
+    common_name(role)  # an unknown role is refused here, naming the roles
+    egress = [_rule(f"{role}-out-{i}", "egress", entry) for i, entry in enumerate(SENDS[role])]
+    rules, subjects, policies = list(egress), [], []
+    for peer in ROLES:
+        ingress = [_rule(f"{peer}-in-{i}", "ingress", entry) for i, entry in enumerate(SENDS[peer])]
+        names = list(dict.fromkeys(operators)) if peer == "operator" else [common_name(peer)]
+        rules += ingress
+        subjects.append({"id": peer, "cert_common_names": names})
+        policies.append({"id": peer, "rules": [r["id"] for r in ingress + egress], "subjects": [peer]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def _rule(rule_id: str, flow: str, entry: tuple[tuple[str, ...], tuple[str, ...]]) -> dict[str, Any]:
+    messages, key_exprs = entry
+    return {"id": rule_id, "messages": list(messages), "flows": [flow], "permission": "allow",
+            "key_exprs": list(key_exprs)}
+
+
+def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), connect: Sequence[str] = (),
+                  acl: bool = True, operators: Sequence[str] = DEFAULT_OPERATORS) -> zenoh.Config:
+    """A peer (:func:`peer_config`) on ``tls/`` endpoints only, with mutual TLS as ``role``
+    (its certificate and key in ``cert_dir``, peers checked against the bench CA and the name
+    they are dialled by), no shared memory and, with ``acl``, :func:`access_control`. Raises
+    :class:`ZenohConfigError` for a missing file or a non-TLS endpoint."""
+    for endpoint in (*listen, *connect):
+        if not endpoint.startswith("tls/"):
+            raise EndpointError(f"cannot secure Zenoh endpoint '{endpoint}': with certificates every endpoint "
+                                f"is tls/HOST:PORT (e.g. tls/127.0.0.1:7447)")
+    try:
+        files = existing_role_files(cert_dir, role)
+    except ValueError as exc:  # CertificateError: a missing file, or an unknown role
+        raise ZenohConfigError(str(exc)) from exc
+    config = peer_config(listen, connect)
+    identity = {"certificate": str(files.certificate.resolve()), "private_key": str(files.key.resolve())}
+    config.insert_json5("transport/link/tls", json.dumps({
+        "root_ca_certificate": str(files.ca.resolve()), "enable_mtls": True, "verify_name_on_connect": True,
+        # A peer both listens and connects: the same identity on either side of a link.
+        **{f"{side}_{what}": path for side in ("listen", "connect") for what, path in identity.items()},
+    }))
+    # Payloads go through the authenticated link only, not through shared memory segments that
+    # other processes of the host might map.
+    config.insert_json5("transport/shared_memory/enabled", "false")
+    if acl:
+        config.insert_json5("access_control", json.dumps(access_control(role, operators)))
+    return config
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """Where a session's configuration comes from: fieldloop's plain peer (neither field), a
+    bench's certificates (``certs``: :func:`secure_config` for the session's role; ``tcp/``
+    endpoints are taken as ``tls/``) or a Zenoh configuration file (``config_file``: all of it
+    but the endpoints, which the command gives). ``operators``: the names allowed to send
+    requests to a runtime (None: :data:`DEFAULT_OPERATORS` with certificates or a file, and no
+    check of its own on a plain peer)."""
+
+    certs: Path | None = None
+    config_file: Path | None = None
+    operators: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        if self.certs is not None and self.config_file is not None:
+            raise ZenohConfigError("give certificates or a Zenoh configuration file, not both")
+        if self.operators is not None and not self.operators:
+            raise ZenohConfigError("no operator may send requests: give at least one operator name")
+
+    @property
+    def secure(self) -> bool:
+        """Mutual TLS with the bench's certificates: every peer is known by its certificate."""
+        return self.certs is not None
+
+    def allowed_operators(self) -> frozenset[str] | None:
+        """Whom a runtime serves (None: whoever reaches it)."""
+        if self.operators is not None:
+            return frozenset(self.operators)
+        return frozenset(DEFAULT_OPERATORS) if self.certs is not None or self.config_file is not None else None
+
+    def endpoints(self, endpoints: Sequence[str]) -> list[str]:
+        """``endpoints`` as the session uses them (``tcp/`` -> ``tls/`` with certificates)."""
+        if not self.secure:
+            return list(endpoints)
+        return [f"tls/{e[4:]}" if e.startswith("tcp/") else e for e in endpoints]
+
+    def config(self, role: str, listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
+        """The configuration of a ``role`` session on these endpoints; raises :class:`ZenohConfigError`."""
+        listen, connect = self.endpoints(listen), self.endpoints(connect)
+        if self.certs is not None:
+            operators = self.operators or DEFAULT_OPERATORS
+            return secure_config(role, self.certs, listen, connect, operators=operators)
+        if self.config_file is None:
+            return peer_config(listen, connect)
+        _check_endpoints(listen, connect)
+        config = load_config(self.config_file)
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        return config
+
+    def open(self, role: str, listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Session:
+        """A ``role`` session on these endpoints; raises :class:`ZenohConfigError` or ``zenoh.ZError``
+        (:func:`zenoh_failure` says either in one line)."""
+        return zenoh.open(self.config(role, listen, connect))
+
+
+PLAIN = ZenohSettings()
 # Zenoh's messages (zenoh 1.x, as raised by zenoh.open and config.insert_json5) -> one line.
 # {endpoint}: the endpoint the message names, else the suspects among those given; {host}:
 # its PROTOCOL/HOST part; {address}: its HOST.
 _LISTENER = r"listener bound to (?P<endpoint>\S+?):\s.*"
+_TLS_LISTENER = r"(?:Can not|Cannot) create a new TLS listener on (?P<tls_at>\S+?:\d+)[.:]\s+"
+_NO_CERTIFICATES = ("cannot use {endpoint}: TLS needs certificates: pass --certs DIR (made by fieldloop certs new) "
+                    "or a --zenoh-config that sets transport.link.tls")
 _KNOWN = tuple((re.compile(pattern), line) for pattern, line in (
     (_LISTENER + "Address already in use",
      "cannot listen on {endpoint}: the port is in use (another runtime or bench?); pick another with "
@@ -92,8 +311,12 @@ _KNOWN = tuple((re.compile(pattern), line) for pattern, line in (
     ("invalid socket address|invalid port value|Endpoints must be of the form", _MALFORMED),
     (r"Unicast not supported for (?P<protocol>\S+) protocol",
      "unsupported Zenoh protocol '{protocol}' in {endpoint}: expected tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447)"),
-    ("(?P<protocol>TLS)", "cannot use {endpoint}: TLS needs certificates in the Zenoh configuration, which fieldloop does "
-            "not set; use tcp/HOST:PORT"),
+    (_TLS_LISTENER + r".*Address already in use",
+     "cannot listen on {endpoint}: the port is in use (another runtime or bench?); pick another with "
+     "--zenoh {host}:PORT"),
+    (_TLS_LISTENER + "Missing (?:TLS private key|TLS certificate|root certificates)", _NO_CERTIFICATES),
+    (_TLS_LISTENER + "(?P<reason>.+)", "cannot listen on {endpoint}: {reason}"),
+    ("(?P<protocol>TLS)", _NO_CERTIFICATES),
     ("failed to lookup address information",
      "cannot resolve the host of {endpoint}: check its spelling, or give an IP address (tcp/127.0.0.1:PORT)"),
 ))
@@ -107,17 +330,18 @@ def zenoh_failure(exc: BaseException, endpoints: Sequence[str]) -> str:
     what to do, e.g. ``cannot listen on tcp/127.0.0.1:7447: the port is in use (another
     runtime or bench?); pick another with --zenoh tcp/127.0.0.1:PORT``. An unknown failure
     gives Zenoh's first line, without source paths and Rust debug wrappers."""
-    if isinstance(exc, EndpointError):
+    if isinstance(exc, ZenohConfigError):
         return str(exc)
     text = _plain(str(exc))
     for pattern, line in _KNOWN:
         match = pattern.search(text)
         if match:
             fields = match.groupdict()
-            endpoint = fields.get("endpoint") or ", ".join(_suspects(endpoints, fields.get("protocol")))
+            endpoint = fields.get("endpoint") or (f"tls/{fields['tls_at']}" if fields.get("tls_at") else
+                                                  ", ".join(_suspects(endpoints, fields.get("protocol"))))
             host = endpoint.rpartition(":")[0]
             return line.format(endpoint=endpoint, host=host, address=host.partition("/")[2],
-                               protocol=fields.get("protocol"))
+                               protocol=fields.get("protocol"), reason=fields.get("reason"))
     return f"Zenoh failed on {', '.join(endpoints) or 'no endpoint'}: {text}"
 
 
@@ -150,13 +374,25 @@ class ZenohLink:
 
     def __init__(self, supervisor: Supervisor, db, bench: str, listen: Sequence[str] = (),
                  connect: Sequence[str] = (), reply_timeout_s: float = 5.0,
-                 on_accepted: Callable[[bytes], None] | None = None):
-        """``on_accepted(data)``: called with the bytes of every deployment the loop accepted
-        (e.g. to persist it for a restart)."""
+                 on_accepted: Callable[[bytes], None] | None = None,
+                 durable: Callable[[], bool] | None = None, trusted: SignatureVerifier | None = None,
+                 settings: ZenohSettings | None = None):
+        """``on_accepted(data)``: called with the bytes of every deployment the loop accepted.
+        ``durable()``: called before answering a command or deployment; True once the
+        persisted state includes its effect (the reply carries ``"persisted"``). ``trusted``
+        (:class:`protocol.signing.TrustedKeys`): a deployment must be signed by one of them.
+        ``settings``: the session's configuration and whom it serves (default: a plain peer
+        serving whoever reaches it)."""
         self._sup, self._db, self._bench = supervisor, db, bench
+        self._trusted = trusted
         self._on_accepted = on_accepted
+        self._durable = durable
         self._timeout = reply_timeout_s
-        self.session = zenoh.open(peer_config(listen, connect))
+        settings = settings if settings is not None else PLAIN
+        self._operators = settings.allowed_operators()
+        self._claims = not settings.secure  # with certificates, a name the querier claims proves nothing
+        self._refusals = _RefusalLog(supervisor)
+        self.session = settings.open("runtime", listen, connect)
         try:
             self._declared = [
                 self.session.declare_queryable(keys.command_key(bench), self._on_command),
@@ -169,6 +405,11 @@ class ZenohLink:
             self.session.close()  # its listener would hold the port until the process exits
             raise
         self.rejected = 0  # deployments refused before reaching the loop
+
+    @property
+    def refused(self) -> int:
+        """Requests refused because their sender is not an allowed operator."""
+        return self._refusals.count
 
     def publish_event(self, event: Event) -> None:
         """An event sink for the supervisor (called on the cycle thread: events are rare)."""
@@ -184,53 +425,103 @@ class ZenohLink:
     # --- handlers (Zenoh's threads) -------------------------------------------------------
 
     def _on_command(self, query: zenoh.Query) -> None:
+        origin = self._admit(query, "command")
+        if origin is None:
+            return
         try:
             command = from_json(_payload(query))
         except CommandError as exc:
             self._reply(query, Result(False, self._sup.cycle, str(exc), Refusal.MALFORMED).as_dict())
             return
-        self._reply(query, self._wait(self._sup.submit(command, origin="zenoh")))
+        self._reply(query, self._settled(self._wait(self._sup.submit(command, origin=origin))))
 
     def _on_status(self, query: zenoh.Query) -> None:
-        self._reply(query, self._wait(self._sup.submit(StatusQuery(), origin="zenoh")))
+        origin = self._admit(query, "status")
+        if origin is not None:
+            self._reply(query, self._wait(self._sup.submit(StatusQuery(), origin=origin)))
 
     def _on_deploy(self, query: zenoh.Query) -> None:
+        origin = self._admit(query, "deploy")
+        if origin is None:
+            return
         params = query.parameters
         name = params.get("name")
         activate = params.get("activate", "true").lower() != "false"
         expected = params.get("sha256")
+        data = _payload(query)
         try:
-            document = parse_strict_json(_payload(query))
-            coeffs = parse_coefficients(document, db=self._db, source=f"zenoh deploy {name or ''}".strip())
+            coeffs = parse_coefficient_bytes(data, db=self._db, source=f"zenoh deploy {name or ''}".strip(),
+                                             trusted=self._trusted)
             if expected and expected != coeffs.sha256:
                 raise CoefficientError("$.sha256", f"file hashes to {coeffs.sha256[:12]}..., sender expected "
                                                    f"{expected[:12]}...")
-            self._sup.check_deployable(name or "deployment", coeffs)
-            kernel = make_kernel(coeffs)
-        except StrictJsonError as exc:
-            self._reject(query, name, CoefficientError("$", str(exc)))
-            return
+            name = name or str(coeffs.metadata["method"])
+            self._sup.check_deployable(name, coeffs)  # before the kernel: a wrong Ts costs nothing
+            prepared = self._sup.prepare_deployment(Deployment(name, coeffs, make_kernel(coeffs), activate, data))
         except (CoefficientError, ValueError) as exc:
             self._reject(query, name, exc)
             return
-        deployment = Deployment(name or str(coeffs.metadata["method"]), coeffs, kernel, activate)
-        answer = self._wait(self._sup.submit(deployment, origin="zenoh"))
+        answer = self._settled(self._wait(self._sup.submit(prepared, origin=origin)))
         if answer.get("accepted") and self._on_accepted is not None:
-            self._on_accepted(_payload(query))
+            self._on_accepted(data)
         self._reply(query, answer)
+
+    def _admit(self, query: zenoh.Query, request: str) -> str | None:
+        """The request's origin for the event log (``zenoh NAME``: who sent it) if the querier
+        is an allowed operator, or plain ``zenoh`` if no operators are named; else None, once
+        the request is answered UNAUTHORIZED, counted and logged. Zenoh's access control
+        decides first: this is the runtime's own second check."""
+        if self._operators is None:
+            return "zenoh"
+        name, how = self._querier(query)
+        if name in self._operators:
+            return f"zenoh {name}"
+        reason = (f"{request} refused: {how} {name!r} is not an allowed operator" if name else
+                  f"{request} refused: {how}") + f" (allowed: {', '.join(sorted(self._operators))})"
+        self._refusals.add(reason)
+        self._reply(query, {"accepted": False, "cycle": self._sup.cycle, "refusal": "UNAUTHORIZED", "reason": reason})
+        return None
+
+    def _querier(self, query: zenoh.Query) -> tuple[str | None, str]:
+        """Who sent ``query`` and how that is known: the common name of the certificate on the
+        TLS link to the session its source info names, else (without certificates) the
+        operator name its attachment claims."""
+        zid = _source_zid(query)
+        if zid is not None:
+            for link in self.session.info.links():
+                if str(link.zid) == zid and link.auth_identifier:
+                    return link.auth_identifier, "certificate"
+        if not self._claims:
+            return None, "no certificate identifies its sender"
+        claimed = claimed_operator(query.attachment)
+        return (claimed, "claimed operator") if claimed else (None, "it names no operator")
 
     def _reject(self, query: zenoh.Query, name: str | None, exc: Exception) -> None:
         self.rejected += 1
         result = Result(False, self._sup.cycle, str(exc), Refusal.REJECTED_FILE)
         self._reply(query, result.as_dict())
 
-    def _wait(self, future) -> dict[str, Any]:
+    def _wait(self, future: concurrent.futures.Future) -> dict[str, Any]:
+        """The definite outcome: the cycle's answer, or TIMEOUT for a request withdrawn unapplied."""
         try:
             answer = future.result(timeout=self._timeout)
         except TimeoutError:
-            return {"accepted": False, "reason": f"timeout: no cycle boundary within {self._timeout} s",
-                    "refusal": "TIMEOUT"}
+            if future.cancel():
+                return {"accepted": False, "cycle": self._sup.cycle, "refusal": "TIMEOUT",
+                        "reason": f"timeout: no cycle boundary within {self._timeout} s; withdrawn, not applied"}
+            try:
+                answer = future.result(timeout=_TAKEN_WAIT_S)
+            except TimeoutError:
+                return {"accepted": None, "cycle": self._sup.cycle, "refusal": "PENDING",
+                        "reason": "taken by the cycle thread, which gave no answer: see its events"}
         return answer.as_dict() if isinstance(answer, Result) else answer
+
+    def _settled(self, answer: dict[str, Any]) -> dict[str, Any]:
+        """``answer``, once the state it leaves is persisted (with the ``durable`` hook): a
+        refusal can change state too (a deployment installed on standby, not selected)."""
+        if self._durable is None or answer.get("refusal") in ("TIMEOUT", "PENDING"):
+            return answer
+        return {**answer, "persisted": bool(self._durable())}
 
     def _reply(self, query: zenoh.Query, body: dict[str, Any]) -> None:
         query.reply(query.key_expr, json.dumps(body))
@@ -238,3 +529,59 @@ class ZenohLink:
 
 def _payload(query: zenoh.Query) -> bytes:
     return query.payload.to_bytes() if query.payload is not None else b""
+
+
+# --- who sent a request -------------------------------------------------------------------
+
+MAX_ATTACHMENT_BYTES = 256
+_OPERATOR_NAME = re.compile(r"[A-Za-z0-9_.@-]{1,64}")
+_REFUSAL_EVENT_INTERVAL_S = 1.0  # a flood of refused requests must not push real events out of the ring
+
+
+def operator_attachment(name: str) -> bytes:
+    """The attachment a client sends with each request: the operator it speaks for."""
+    if not _OPERATOR_NAME.fullmatch(name):
+        raise ValueError(f"operator name {name!r}: 1 to 64 letters, digits, '_', '.', '@', '-'")
+    return json.dumps({"operator": name}).encode()
+
+
+def claimed_operator(attachment: zenoh.ZBytes | None) -> str | None:
+    """The operator name an attachment from :func:`operator_attachment` claims, else None."""
+    data = attachment.to_bytes() if attachment is not None else b""
+    if not data or len(data) > MAX_ATTACHMENT_BYTES:
+        return None
+    try:
+        name = json.loads(data).get("operator")
+    except (ValueError, AttributeError):  # not JSON, or not an object
+        return None
+    return name if isinstance(name, str) and _OPERATOR_NAME.fullmatch(name) else None
+
+
+def _source_zid(query: zenoh.Query) -> str | None:
+    """The Zenoh session the querier says it is (source info is set by the sender, unchecked)."""
+    info = query.source_info
+    return str(info.source_id.zid) if info is not None else None
+
+
+class _RefusalLog:
+    """Counts refused requests and logs them as ``refused`` events, at most one event a second
+    (the next one says how many were refused in between)."""
+
+    def __init__(self, supervisor: Supervisor):
+        self._sup = supervisor
+        self._lock = threading.Lock()  # Zenoh calls the handlers on several threads
+        self.count = 0
+        self._unlogged = 0
+        self._logged_at = float("-inf")
+
+    def add(self, reason: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.count += 1
+            self._unlogged += 1
+            if now - self._logged_at < _REFUSAL_EVENT_INTERVAL_S:
+                return
+            refused, self._unlogged, self._logged_at = self._unlogged, 0, now
+        more = f"; {refused - 1} more refused since the last such event" if refused > 1 else ""
+        # From Zenoh's thread: the event ring and the event publisher take appends from any thread.
+        self._sup.log_event("refused", reason + more)

@@ -52,7 +52,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import root
 
 from simplant.model import ContinuousModel, OperatingPoint, Signal
 
@@ -167,6 +166,31 @@ def _outputs(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.array((level, header, x8))
 
 
+# The root of the default operating point (firing 0.4; 1 m, 6.306 MPa, 500 degC) as the solver
+# finds it, so that a plant starts without importing scipy.optimize (half a second): it is used
+# only when it solves the equations to the solver's own tolerance here, else the solver runs.
+_DEFAULT_ROOT = ((0.4, 1.0, 6.306, 500.0), np.array((
+    6.553536844087485, 55.269146533377956, -1.1893668347677913, 0.016069178137389516, 2.778173486088381,
+    -0.07032000000000001, 771.5064090816095, 500.0, -6.175886484084323, 4.100158366291069, -3.168921186495676,
+    55.269146533377956, 2.142557084985269, 0.12086851974832714)))
+ROOT_TOLERANCE = 1e-9  # max |residual| of an accepted operating point (model units)
+
+
+def _root(residual, guess: np.ndarray, key: tuple[float, ...]) -> np.ndarray:
+    """A root of ``residual``: the stored default one if it is this problem's and still solves
+    it, else scipy's hybrid Powell method from ``guess``; RuntimeError if neither converges."""
+    stored_key, stored = _DEFAULT_ROOT
+    if key == stored_key and float(np.max(np.abs(residual(stored)))) <= ROOT_TOLERANCE:
+        return stored.copy()
+    from scipy.optimize import root  # here: only a non-default operating point needs the solver
+
+    sol = root(residual, guess, method="hybr", options={"xtol": 1e-14})
+    res = float(np.max(np.abs(residual(sol.x))))
+    if not sol.success or res > ROOT_TOLERANCE:
+        raise RuntimeError(f"boiler_header operating point not found: {sol.message} (residual {res:g})")
+    return sol.x
+
+
 def _solve_operating_point(model: BoilerHeader) -> tuple[OperatingPoint, LoadCalibration]:
     """Root-find x (11), u1, u3 and the bias c with f = 0, y = targets, u2 fixed, L = L0.
 
@@ -185,11 +209,7 @@ def _solve_operating_point(model: BoilerHeader) -> tuple[OperatingPoint, LoadCal
     guess = np.array(
         (6.55, 50.0, -1.0, 0.015, x5, -0.1758 * u2, 775.0, 500.0, 0.0, 0.0, 0.0, 50.0, 2.0, 0.1)
     )
-    sol = root(residual, guess, method="hybr", options={"xtol": 1e-14})
-    res = float(np.max(np.abs(residual(sol.x))))
-    if not sol.success or res > 1e-9:
-        raise RuntimeError(f"boiler_header operating point not found: {sol.message} (residual {res:g})")
-    z = sol.x
+    z = _root(residual, guess, (u2, *targets.tolist()))
     x, u, bias = z[:11], np.array((z[11], u2, z[12])), float(z[13])
     load0 = float(x[1])  # the header consumes the nominal steam flow
 

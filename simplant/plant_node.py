@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike
 from protocol.codec import MessageCodec
 from protocol.e2e import E2EStatus
 from simplant.faults import FaultSchedule
+from simplant.history import History
 from simplant.node_wiring import NodeWiring, message_plan
 
 NODE_OPERATIONAL = 5  # CANopen NMT state in the heartbeat
@@ -108,9 +109,7 @@ class PlantBusNode(ABC):
         self._tx = self._rx = self._bad = self._saturated = self._corrupted = 0
         # Truth, for reports: plant time, the model outputs (before sensor quantization) and
         # the inputs actually applied, at every sensor exchange.
-        self.history_t: list[float] = []
-        self.history_y: list[np.ndarray] = []
-        self.history_u: list[np.ndarray] = []
+        self.history = History()
 
     # --- the model, from the subclass ----------------------------------------------------
 
@@ -132,9 +131,22 @@ class PlantBusNode(ABC):
         self.u[:] = self.command
 
     def _record_truth(self, y: np.ndarray) -> None:
-        self.history_t.append(self.t)
-        self.history_y.append(y)
-        self.history_u.append(self.u.copy())
+        self.history.append(self.t, y, self.u)
+
+    @property
+    def history_t(self) -> np.ndarray:
+        """Plant time of every exchange kept, s (the newest ``History.max_rows``)."""
+        return self.history.t
+
+    @property
+    def history_y(self) -> np.ndarray:
+        """True model outputs at those exchanges, rows x outputs."""
+        return self.history.y
+
+    @property
+    def history_u(self) -> np.ndarray:
+        """Inputs applied at those exchanges, rows x inputs."""
+        return self.history.u
 
     # --- running -------------------------------------------------------------------------
 

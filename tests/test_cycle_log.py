@@ -4,6 +4,8 @@ outcomes by name, every float the shortest text that reads back as the same floa
 import csv
 import math
 
+import pytest
+
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -102,3 +104,12 @@ def test_every_float_written_parses_back_to_the_same_float(tmp_path_factory, val
     written = [float(cells[c]) for c in cells]
     # repr distinguishes what == does not: -0.0 from 0.0, and makes nan equal to nan.
     assert [repr(v) for v in written] == [repr(v) for v in values]
+
+
+def test_a_log_too_large_for_memory_is_refused_naming_the_cycles():
+    from protocol.errors import ConfigurationError
+    from runtime.record import CycleLog
+
+    with pytest.raises(ConfigurationError, match="cycles: 10000000001 cycles need a") as info:
+        CycleLog(10_000_000_001, ["DrumLevel"], ["FeedwaterFlow"])
+    assert info.value.field == "cycles"

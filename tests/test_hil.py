@@ -79,7 +79,7 @@ def test_hil_json_output_has_the_documented_keys(tmp_path):
               "--zenoh", f"tcp/127.0.0.1:{_free_port()}"]
     )
     assert result.exit_code == 0, result.output
-    report = json.loads(result.output)
+    report = json.loads(result.stdout)  # stderr carries the warning that signatures are not enforced
     for key in ("cycles", "overruns", "integrity_errors", "frames_tx", "frames_rx", "plant_time_s",
                 "wall_time_s", "coeffs_sha256", "loops"):
         assert key in report

@@ -6,8 +6,6 @@ import dataclasses
 import json
 import re
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -18,7 +16,8 @@ from fieldloop.hil import BusConfig
 from fieldloop.nodes import (PlantProcessConfig, PlantSummary, RuntimeProcessConfig, RuntimeSummary, run_plant,
                              run_runtime)
 from fieldloop_cli.main import cli
-from tests.conftest import BASELINE, REPO
+from tests.conftest import BASELINE
+from tests.runtime_process import running_runtime
 
 FAST = ["--minutes", "1", "--rate", "50"]  # 11 cycles of 6 s in about a quarter of a wall second
 LOOPS = ("FeedwaterFlow", "FiringRate", "SprayFlow")
@@ -96,24 +95,10 @@ def test_the_plant_summary_is_frozen_and_agrees_with_the_report(db, request):
 
 
 def test_run_stopped_by_sigterm_still_prints_its_summary(tmp_path):
-    ready = tmp_path / "rendezvous"
-    ready.mkdir()
-    proc = subprocess.Popen([sys.executable, "-m", "fieldloop_cli.main", "run", str(BASELINE), "--zenoh", "off",
-                             "--channel", "sigterm-summary", "--minutes", "600", "--rate", "20",
-                             "--rendezvous", str(ready)], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 60.0
-        while not (ready / "runtime.ready").exists():
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
-        (ready / "epoch").write_text(str(time.monotonic_ns()))
+    with running_runtime(tmp_path, "sigterm-summary") as proc:
         time.sleep(0.5)  # a few cycles at 20 Hz
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=30.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 0, err
     lines = out.splitlines()
     assert re.fullmatch(RUNTIME_LINES[0], lines[0]) and re.fullmatch(RUNTIME_LINES[1], lines[1]), out

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from fieldloop import node_drills
-from fieldloop.process_bench import BenchSpec, load_bench_file, run_process_bench
+from fieldloop.bench_file import load_bench_file
+from fieldloop.process_bench import BenchSpec, run_process_bench
 from protocol.coefficients import load_coefficients
 
 REPO = Path(__file__).resolve().parents[1]

@@ -112,11 +112,11 @@ def test_an_unknown_protocol_is_named_with_the_expected_form():
     assert message.startswith("unsupported Zenoh protocol 'xyz'") and "expected tcp/HOST:PORT" in message
 
 
-def test_a_tls_listener_says_fieldloop_sets_no_certificates():
+def test_a_tls_listener_without_certificates_says_how_to_give_them():
     bad = f"tls/127.0.0.1:{_free_port()}"
     message = _open_failure(listen=[bad])
     _assert_one_clean_line(message, bad)
-    assert "TLS needs certificates" in message and "use tcp/HOST:PORT" in message
+    assert "TLS needs certificates" in message and "--certs DIR" in message and "--zenoh-config" in message
 
 
 # Raw texts of failures these tests cannot provoke on loopback (another host's address, a DNS

@@ -54,6 +54,22 @@ def plant_loop_checks(plant: MpcPlant, K, Kf, Ca, Aa, Ba) -> dict:
     return checks
 
 
+def operating_point_checks(points, K, Kf, Ca, Aa, Ba) -> list[dict]:
+    """The plant loop of the design's controller with the plant linearized elsewhere:
+    ``points`` are ``(label, MpcPlant)`` with the design plant's states, MVs and CVs (e.g. the
+    equilibria after load steps). Unconstrained and in velocity form, the MPC is LTI near an
+    equilibrium of the nonlinear closed loop, so a stable loop here is local stability of the
+    nonlinear loop at that point. Per point: ``label``, ``spectral_radius``, ``refused``."""
+    out = []
+    for label, plant in points:
+        Acl, _, _ = plant_loop(plant, K, Kf, Ca, Aa, Ba)
+        rho = float(np.max(np.abs(np.linalg.eigvals(Acl))))
+        refused = None if schur_stable(rho) else schur_refusal(
+            f"the plant loop linearized at operating point {label}", rho)
+        out.append({"label": str(label), "spectral_radius": rho, "refused": refused})
+    return out
+
+
 def _pairs(eig: np.ndarray) -> list[list[float]]:
     eig = eig[np.argsort(-np.abs(eig))]
     return [[float(z.real), float(z.imag)] for z in eig]

@@ -21,7 +21,7 @@ def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict
         "a": list(t.a), "N": list(t.N), "Np": t.Np, "R": list(t.R), "q_weights": list(t.q_weights),
         "Q": "C' diag(q_weights) C on the augmented state", "RL": "blockdiag(R_j I_Nj)",
         "instants": list(t.instants),
-        "kalman_noise": {"w_x": t.noise.w_x, "w_y": t.noise.w_y, "v": t.noise.v},
+        "kalman_noise": t.noise.record(),
         "checks": _plain(design.checks),
         **(design_record or {}),
     }

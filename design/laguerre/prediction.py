@@ -4,11 +4,12 @@ Augmented model (integral action, Wang's augmented form): state ``xa = [dx(k); y
 ``dx(k) = x(k) - x(k-1)``, input ``du(k) = u(k) - u(k-1)``::
 
     xa(k+1) = A xa(k) + B du(k),   y(k) = C xa(k),
-    A = [[An, 0], [Cn An, I]],   B = [Bn; Cn Bn],   C = [0, I].
+    A = [[An, 0], [Cn An, I]],   B = [Bn; Cn Bn + Dn],   C = [0, I].
 
-The plant's feedthrough ``Dn`` is not part of it (Wang's formulation is strictly proper);
-the design records how large the ignored ``Dn`` is and the closed-loop check runs on the
-plant with it.
+``y(k)`` is the output as it is sampled, before the move of cycle ``k`` is applied:
+``y(k) = Cn x(k) + Dn u(k-1)`` (the runtime's exchange order). Then
+``y(k+1) - y(k) = Cn An dx(k) + (Cn Bn + Dn) du(k)`` exactly, so a plant feedthrough ``Dn``
+enters only the output row of ``B``; with ``Dn = 0`` this is Wang's strictly proper form.
 
 Moves ``du_j(k+m) = L_j(m)' eta_j``, one Laguerre network per input, ``eta`` the stacked
 coefficients (``n_eta = sum N_j``). Prediction ``xa(k+m|k) = A^m xa(k) + Phi(m)' eta`` with
@@ -58,11 +59,12 @@ class AugmentedModel:
         return self.C.shape[0]
 
 
-def augment(An: np.ndarray, Bn: np.ndarray, Cn: np.ndarray) -> AugmentedModel:
-    """The integral-action augmentation of ``(An, Bn, Cn)`` (module docstring)."""
+def augment(An: np.ndarray, Bn: np.ndarray, Cn: np.ndarray, Dn: np.ndarray | None = None) -> AugmentedModel:
+    """The integral-action augmentation of ``(An, Bn, Cn, Dn)`` (module docstring; ``Dn``
+    None: zero)."""
     n, q = An.shape[0], Cn.shape[0]
     A = np.block([[An, np.zeros((n, q))], [Cn @ An, np.eye(q)]])
-    B = np.vstack([Bn, Cn @ Bn])
+    B = np.vstack([Bn, Cn @ Bn + (0.0 if Dn is None else Dn)])
     C = np.hstack([np.zeros((q, n)), np.eye(q)])
     return AugmentedModel(A=A, B=B, C=C, n_plant_states=n)
 

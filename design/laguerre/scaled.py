@@ -40,15 +40,22 @@ def scaled_plant(plant: MpcPlant, output_scale: Sequence[float]) -> MpcPlant:
     return dataclasses.replace(plant, C=s[:, None] * plant.C, D=s[:, None] * plant.D)
 
 
-def design_scaled_mpc(plant: MpcPlant, tuning: MpcTuning, output_scale: Sequence[float]) -> MpcDesign:
+def design_scaled_mpc(plant: MpcPlant, tuning: MpcTuning, output_scale: Sequence[float],
+                      operating_points: Sequence = ()) -> MpcDesign:
     """The design of :func:`~design.laguerre.synthesis.design_laguerre_mpc` on the scaled
-    outputs (``tuning``'s weights and noise per scaled unit), in ``plant``'s units."""
-    scaled = design_laguerre_mpc(scaled_plant(plant, output_scale), tuning)
+    outputs (``tuning``'s weights and noise per scaled unit; a ``noise_bound``'s ``sigma`` in
+    signal units, scaled here), in ``plant``'s units."""
     s = np.asarray(output_scale, dtype=float)
+    scaled_plant_ = scaled_plant(plant, output_scale)
+    if tuning.noise_bound is not None and len(tuning.noise_bound.sigma) == s.size:
+        tuning = dataclasses.replace(tuning, noise_bound=dataclasses.replace(
+            tuning.noise_bound, sigma=tuple(s * np.asarray(tuning.noise_bound.sigma))))
+    points = [(label, scaled_plant(other, output_scale)) for label, other in operating_points]
+    scaled = design_laguerre_mpc(scaled_plant_, tuning, points)
     n = plant.n_states
     T = np.diag(np.concatenate([np.ones(n), s]))
     T_inv = np.diag(1.0 / np.diag(T))
-    model = augment(plant.A, plant.B, plant.C)
+    model = augment(plant.A, plant.B, plant.C, plant.D)
     A_back, B_back = T_inv @ scaled.model.A @ T, T_inv @ scaled.model.B
     model_error = max(float(np.max(np.abs(A_back - model.A))), float(np.max(np.abs(B_back - model.B))))
     K = scaled.K @ T

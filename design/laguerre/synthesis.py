@@ -5,8 +5,13 @@ all 1, i.e. ``Q = C'C`` as the thesis intends), ``RL = blockdiag(R_j I_{N_j})``.
 Checks (every one must pass, else :class:`MpcCheckError`): each network's orthonormality
 identity to 1e-12, ``Omega`` positive definite with ``cond(Omega) <= 1e12``, the
 unconstrained closed loop ``A - B K`` and the estimator ``A (I - Kf C)`` inside the unit
-circle, and the plant loop of :mod:`design.laguerre.checks` stable with unit steady-state
-gain (to 1e-6).
+circle, the plant loop of :mod:`design.laguerre.checks` stable with unit steady-state gain
+(to 1e-6), and stable too with the plant linearized at every other operating point given.
+With ``MpcTuning.noise_bound`` (the sensors' resolution and the rate limits), also the moves
+the sensor noise causes (:mod:`design.laguerre.noise`), the estimator's process noise fitted
+to it unless the bound says only check. Both exist because a check on the noise-free linear
+model at one point passed a boiler MPC that the nonlinear plant over a quantizing bus shook
+into a relay oscillation (docs/mpc.md, diagnosis).
 """
 
 from __future__ import annotations
@@ -18,10 +23,11 @@ from typing import Sequence
 import numpy as np
 
 from design.closed_loop import schur_refusal, schur_stable
-from design.laguerre.checks import plant_loop_checks, spectral
+from design.laguerre.checks import operating_point_checks, plant_loop_checks, spectral
 from design.laguerre.constraints import constraint_matrices
 from design.laguerre.estimator import EstimatorError, NoiseModel, kalman_gain
 from design.laguerre.network import LaguerreError, LaguerreNetwork
+from design.laguerre.noise import NoiseBound, NoiseMoveError, fit_process_noise
 from design.laguerre.plant import MpcPlant
 from design.laguerre.prediction import AugmentedModel, augment, prediction_matrices, unconstrained_gain
 from protocol.errors import ConfigurationError
@@ -47,7 +53,9 @@ class MpcCheckError(ValueError):
 @dataclass(frozen=True)
 class MpcTuning:
     """Per-MV ``a``, ``N``, ``R``; per-CV ``q_weights`` (None: all 1); horizon ``Np`` samples;
-    constraint ``instants`` (samples ahead, 0 = the move applied now)."""
+    constraint ``instants`` (samples ahead, 0 = the move applied now); the estimator's
+    ``noise``; ``noise_bound``: the sensors' noise and the rate limits, checked (and the
+    process noise fitted) when given, None: not checked (recorded as such)."""
 
     a: tuple[float, ...]
     N: tuple[int, ...]
@@ -56,6 +64,7 @@ class MpcTuning:
     instants: tuple[int, ...] = tuple(range(10))
     q_weights: tuple[float, ...] | None = None
     noise: NoiseModel = field(default_factory=NoiseModel)
+    noise_bound: NoiseBound | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,19 +121,27 @@ def _check_tuning(plant: MpcPlant, t: MpcTuning) -> MpcTuning:
         raise MpcDesignError("instants", "must include 0: the limits must hold for the move applied now")
     return MpcTuning(a=tuple(float(v) for v in a), N=tuple(int(v) for v in N), Np=int(t.Np),
                      R=tuple(float(v) for v in R), instants=tuple(int(i) for i in inst),
-                     q_weights=tuple(float(v) for v in w), noise=t.noise)
+                     q_weights=tuple(float(v) for v in w), noise=t.noise, noise_bound=t.noise_bound)
 
 
-def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
-    """The Laguerre MPC of ``plant`` with ``tuning``; raises on bad input or a failed check."""
+def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning, operating_points: Sequence = ()) -> MpcDesign:
+    """The Laguerre MPC of ``plant`` with ``tuning``; raises on bad input or a failed check.
+
+    ``operating_points``: ``(label, MpcPlant)`` linearizations of the same plant elsewhere (same
+    states, MVs, CVs, Ts), on which the plant loop must be stable too
+    (:func:`design.laguerre.checks.operating_point_checks`)."""
     tuning = _check_tuning(plant, tuning)
+    for label, other in operating_points:
+        if (other.state_names, other.mv_names, other.cv_names) != (plant.state_names, plant.mv_names, plant.cv_names) \
+                or abs(other.Ts - plant.Ts) > 1e-12 * plant.Ts:
+            raise MpcDesignError("operating_points", f"{label}: not the design plant's states, MVs, CVs and Ts")
     networks = []
     for j, (a, N) in enumerate(zip(tuning.a, tuning.N)):
         try:
             networks.append(LaguerreNetwork(a, N))
         except LaguerreError as exc:
             raise MpcDesignError(exc.field, f"MV {j} ({plant.mv_names[j]}): {exc.reason}") from exc
-    model = augment(plant.A, plant.B, plant.C)
+    model = augment(plant.A, plant.B, plant.C, plant.D)
     Q = model.C.T @ np.diag(tuning.q_weights) @ model.C
     RL = np.diag(np.concatenate([np.full(net.N, r) for net, r in zip(networks, tuning.R)]))
     with np.errstate(over="ignore", invalid="ignore"):
@@ -142,7 +159,7 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
             for net in networks
         ],
         "dropped_states": list(plant.dropped_states),
-        "feedthrough_ignored_max_abs": float(np.max(np.abs(plant.D))) if plant.D.size else 0.0,
+        "feedthrough_max_abs": float(np.max(np.abs(plant.D))) if plant.D.size else 0.0,  # in the model's B
     }
     worst = max(c["orthonormality_residual"] for c in checks["laguerre"])
     if worst > ORTHONORMALITY_TOL:
@@ -161,7 +178,16 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
     if not schur_stable(rho):
         raise MpcCheckError(schur_refusal("the unconstrained closed loop A - B K", rho), checks)
     try:
-        Kf, rho_est = kalman_gain(model, tuning.noise)
+        if tuning.noise_bound is None:
+            Kf, rho_est = kalman_gain(model, tuning.noise)
+            checks["sensor_noise"] = "not checked: no sensor resolution and rate limits given"
+        else:
+            Kf, rho_est, used, checks["sensor_noise"] = fit_process_noise(
+                plant, K, model, tuning.noise, tuning.noise_bound)
+            checks["kalman_noise_used"] = used.record()
+    except NoiseMoveError as exc:
+        checks["sensor_noise"] = exc.record
+        raise MpcCheckError(str(exc), checks) from exc
     except EstimatorError as exc:
         raise MpcCheckError(str(exc), checks) from exc
     checks["estimator_spectral_radius"] = rho_est
@@ -175,6 +201,14 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning) -> MpcDesign:
         raise MpcCheckError(
             f"the plant loop does not track: steady-state gain from setpoint to output differs from I by "
             f"{loop['dc_gain_error']:.3g} (> {DC_GAIN_TOL:g})", checks)
+    if operating_points:
+        checks["operating_points"] = operating_point_checks(operating_points, K, Kf, model.C, model.A, model.B)
+        for point in checks["operating_points"]:
+            if point["refused"] is not None:
+                raise MpcCheckError(point["refused"] + ": raise R on the MV that exploits a coupling the plant "
+                                    "does not keep there", checks)
+    else:
+        checks["operating_points"] = "not checked: no other operating point given"
 
     M_du, M_u = constraint_matrices(networks, tuning.instants)
     return MpcDesign(plant=plant, tuning=tuning, networks=tuple(networks), model=model, Q=Q, RL=RL,

@@ -5,7 +5,7 @@ poles (closed right half plane, integrators included: the Nyquist contour is ind
 the left of imaginary-axis poles). Steps:
 
 1. When the plain diagonal part ``diag(G_11, ..., G_pp)`` already has as many unstable poles
-   as ``G`` (McMillan degrees of the unstable parts), it is ``Gtilde`` and ``gamma = 0``.
+   as ``G`` (McMillan degrees of the unstable parts), it is ``Gtilde`` and the fit error is 0.
 2. Otherwise ``G = G_s + G_u`` (stable and anti-stable parts, :func:`split_unstable`). The
    stable diagonal ``(G_s)_ii`` is kept exactly (the best fit of the stable part: error 0).
    Each unstable mode (a cluster of equal or conjugate eigenvalues) is assigned to the one
@@ -16,13 +16,19 @@ the left of imaginary-axis poles). Steps:
    ``e = (G_u)_ii - gtilde_u,i`` anti-stable, so ``|e(-jw)| = |e(jw)|``:
    ``min gamma`` s.t. ``||e||_inf < gamma`` and, per assigned real pole or pair, the residue
    kept away from zero (``Re(conj(phi) r) >= delta``, ``phi`` the plant's residue direction)
-   so the pole cannot cancel. ``gamma_i`` is reported absolute and scaled by
-   ``D_r = 1 / ||(G_u)_ii||_inf`` (relative; the fit itself does not depend on the scale).
+   so the pole cannot cancel. The achieved error ``antistable_error[i]`` is reported absolute
+   and scaled by ``D_r = 1 / ||(G_u)_ii||_inf`` (relative; the fit does not depend on the scale).
 3. The result's unstable poles are counted again; a different count is an error, and every
-   ``gamma_i`` is re-checked by the Hamiltonian test of the error system.
+   fit error is re-checked by the Hamiltonian test of the error system.
 
-Continuous time only. Loops are SISO (1 x 1 blocks); for multi-loop blocks only step 1 is
-available.
+Continuous time only. With multi-loop blocks (:class:`~design.mu.blocks.LoopBlocks`) only
+step 1 is available: ``Gtilde`` is the block-diagonal part, and a block-diagonal part that
+changes the unstable-pole count is an error (the fit of step 2 is SISO).
+
+Names: ``antistable_error`` is this fit's per-loop error (step 2, reported as
+``antistable_fit_error``). The thesis's ``gamma``, the
+L-infinity norm of the relative approximation error ``E = (G - Gtilde) Gtilde^-1``, needs a
+frequency grid and is computed by :func:`design.mu.interaction.relative_error_norm`.
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
-from design.mu.frequency import StateSpace, minimal, split_unstable, unstable_count
+from design.mu.blocks import LoopBlocks
+from design.mu.frequency import StateSpace, minimal, split_unstable, structural_trim, unstable_count
 from design.sdp import solve
 
 AXIS_TOL = 1e-9
@@ -47,44 +54,58 @@ class ApproximationError(ValueError):
 
 @dataclass(frozen=True, eq=False)
 class DiagonalApproximation:
-    """``Gtilde`` as one SISO system per loop, with the fit's figures.
+    """``Gtilde`` as one system per block (one SISO system per loop by default), with the fit's figures.
 
-    ``gamma[i]`` is ``||(G_u)_ii - gtilde_u,i||_inf`` (absolute, the element's units) and
-    ``gamma_relative[i]`` the same times ``D_r``; ``assignment[k]`` is the loop of unstable
-    mode k (its eigenvalues in ``modes[k]``).
+    ``antistable_error[i]`` is ``||(G_u)_ii - gtilde_u,i||_inf`` (absolute, the element's
+    units) and ``antistable_error_relative[i]`` the same times ``D_r``; ``assignment[k]`` is
+    the loop of unstable mode k (its eigenvalues in ``modes[k]``). ``blocks``: the loop
+    partition (None: one loop per element).
     """
 
     elements: tuple[StateSpace, ...]
     method: str
     unstable_plant: int
     unstable_approximation: int
-    gamma: tuple[float, ...]
-    gamma_relative: tuple[float | None, ...]
+    antistable_error: tuple[float, ...]
+    antistable_error_relative: tuple[float | None, ...]
     modes: tuple[tuple[complex, ...], ...] = ()
     assignment: tuple[int, ...] = ()
+    blocks: LoopBlocks | None = None
+
+    @property
+    def loop_blocks(self) -> LoopBlocks:
+        return self.blocks or LoopBlocks.singletons(len(self.elements))
 
     def report(self) -> dict:
         return {
             "method": self.method,
             "unstable_poles_plant": self.unstable_plant,
             "unstable_poles_approximation": self.unstable_approximation,
-            "gamma": list(self.gamma),
-            "gamma_max": max(self.gamma) if self.gamma else 0.0,
-            "gamma_relative": list(self.gamma_relative),
+            "antistable_fit_error": list(self.antistable_error),
+            "antistable_fit_error_max": max(self.antistable_error) if self.antistable_error else 0.0,
+            "antistable_fit_error_relative": list(self.antistable_error_relative),
             "modes": [[[z.real, z.imag] for z in mode] for mode in self.modes],
             "assignment": list(self.assignment),
             "orders": [e.n for e in self.elements],
+            "blocks": self.loop_blocks.as_list(),
         }
 
 
-def diagonal_approximation(G: StateSpace, axis_tol: float = AXIS_TOL) -> DiagonalApproximation:
-    """Gtilde for the square, paired plant ``G`` (loop i: output i, input i); module docstring."""
+def diagonal_approximation(G: StateSpace, axis_tol: float = AXIS_TOL,
+                           blocks: LoopBlocks | None = None) -> DiagonalApproximation:
+    """Gtilde for the square, paired plant ``G`` (loop i: output i, input i); module docstring.
+
+    ``blocks``: multi-loop blocks (default: one loop per block)."""
     p, m = G.D.shape
     if p != m:
         raise ApproximationError(f"the paired plant must be square, got {p} outputs x {m} inputs")
     if G.Ts is not None:
         raise ApproximationError("the diagonal approximation is implemented for continuous plants only")
     n_g = unstable_count(G, axis_tol)
+    if blocks is not None and blocks.p != p:
+        raise ApproximationError(f"blocks: the plant has {p} loops, the blocks name {blocks.p}")
+    if blocks is not None and not blocks.is_diagonal:
+        return _block_part(G, blocks, n_g, axis_tol)
     diagonal = tuple(minimal(G.sub([i], [i])) for i in range(p))
     n_d = sum(unstable_count(e, axis_tol) for e in diagonal)
     if n_d == n_g:
@@ -113,6 +134,21 @@ def diagonal_approximation(G: StateSpace, axis_tol: float = AXIS_TOL) -> Diagona
         tuple(elements), "stable diagonal kept, anti-stable part fitted by the H-infinity LMI", n_g, n_a,
         tuple(gammas), tuple(relative), tuple(tuple(complex(z) for z in m.poles) for m in modes), assignment,
     )
+
+
+def _block_part(G: StateSpace, blocks: LoopBlocks, n_g: int, axis_tol: float) -> DiagonalApproximation:
+    """Step 1 for multi-loop blocks: the block-diagonal part, if it keeps G's unstable-pole count."""
+    # Trimmed first: a block's own realization keeps near-cancelled modes otherwise. (The SISO
+    # path is left as it was: trimming there changes the boiler's elements and its design.)
+    elements = tuple(minimal(structural_trim(G.sub(g, g))) for g in blocks.groups)
+    n_b = sum(unstable_count(e, axis_tol) for e in elements)
+    if n_b != n_g:
+        raise ApproximationError(
+            f"the block-diagonal part {blocks.as_list()} has {n_b} unstable poles, G has {n_g}: the anti-stable "
+            "fit that would restore the count is implemented for SISO loops only")
+    zeros = (0.0,) * len(elements)
+    return DiagonalApproximation(elements, "block-diagonal part (keeps the unstable-pole count)", n_g, n_b,
+                                 zeros, zeros, blocks=blocks)
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,6 +18,13 @@ the object that proves it, so every reported number is recomputed in numpy:
   spectral radius of ``Q M`` recomputed from it, and ``Delta = Q / lambda`` (``lambda`` the
   eigenvalue of largest modulus) makes ``I - M Delta`` singular.
 
+**Independent checks** of a returned bound (:func:`check_upper`): the D-scaling inequality
+``beta^2 D - M^H D M >= 0`` with ``D = S^H S`` by a Hermitian eigenvalue decomposition (not the
+SVD that produced ``beta``), and the Perron bound ``rho(N)``, ``N_ij = ||M_ij||_2`` over the
+blocks (Safonov 1982): ``mu <= rho(QM) <= rho(N(QM)) <= rho(N(M))`` for every structured
+``Q``, a closed-form upper bound that no iteration produces; when ``N`` is irreducible the
+Perron scaling ``d_i = sqrt(y_i / x_i)`` attains it, so the D-scaling bound should not exceed it.
+
 Both bounds are exact for one full block (``sigma_max``) and for one repeated scalar
 (``rho``); the upper bound equals mu when ``2 S + F <= 3`` (S scalar, F full blocks).
 
@@ -134,6 +141,48 @@ def lower_from_q(M: np.ndarray, structure: Structure, Q: np.ndarray) -> float:
     if np.any(np.abs(off) > 1e-12) or _sigma_max(Q) > 1 + 1e-9:
         raise ArithmeticError("Q is not block diagonal with sigma_max <= 1")
     return float(np.max(np.abs(np.linalg.eigvals(Q @ M))))
+
+
+def perron_upper(M: np.ndarray, structure: Structure) -> float:
+    """``rho(N)`` with ``N_ij = sigma_max(M_ij)`` over the structure's blocks (module docstring)."""
+    sl = structure.slices()
+    N = np.array([[_sigma_max(M[a, b]) for b in sl] for a in sl])
+    return float(np.max(np.abs(np.linalg.eigvals(N))))
+
+
+def scaling_residual(M: np.ndarray, structure: Structure, S: np.ndarray, beta: float) -> float:
+    """Smallest eigenvalue of ``I - A^H A / beta^2``, ``A = S M S^-1``: ``>= 0`` (up to rounding)
+    is ``beta^2 D - M^H D M >= 0`` with ``D = S^H S`` congruent to it, and proves ``mu <= beta``.
+    A Hermitian eigenvalue decomposition, not the SVD that produced the bound."""
+    _check_commutes(S, structure)
+    A = S @ M @ np.linalg.inv(S) / beta
+    X = np.eye(M.shape[0]) - A.conj().T @ A
+    return float(np.linalg.eigvalsh((X + X.conj().T) / 2).min())
+
+
+SCALING_RESIDUAL_TOL = 1e-9  # rounding of I - A^H A / beta^2 (entries of order 1): a few 1e-16
+
+
+@dataclass(frozen=True)
+class UpperCheck:
+    """The independent checks of one upper bound (module docstring)."""
+
+    residual: float  # scaling_residual at the reported bound, relative
+    perron: float  # rho(N), an upper bound of mu by itself
+
+    @property
+    def holds(self) -> bool:
+        return self.residual >= -SCALING_RESIDUAL_TOL
+
+
+def check_upper(M: np.ndarray, structure: Structure, bounds: "MuBounds") -> UpperCheck:
+    """The checks of ``bounds.upper`` for ``M``; raises when the lower bound exceeds the Perron bound."""
+    M = check_matrix(M, structure)
+    perron = perron_upper(M, structure)
+    if bounds.lower > perron * (1 + 1e-9) + 1e-300:
+        raise ArithmeticError(f"mu lower bound {bounds.lower!r} exceeds the Perron upper bound {perron!r}")
+    residual = scaling_residual(M, structure, bounds.S, bounds.upper) if bounds.upper > 0 else 0.0
+    return UpperCheck(residual, perron)
 
 
 def _check_commutes(S: np.ndarray, structure: Structure) -> None:

@@ -230,3 +230,54 @@ def hinf_norm_grid(sys: StateSpace, w: np.ndarray) -> float:
     """Largest singular value of the response over a grid (a lower bound of the peak)."""
     G = sys.response(w)
     return float(max(np.linalg.norm(Gk, 2) for Gk in G)) if len(w) else 0.0
+
+
+def setpoint_loop(plant: StateSpace, controller: StateSpace) -> StateSpace:
+    """The closed loop from setpoints ``r`` to outputs ``y`` of ``plant`` with the error-form
+    ``controller`` (``u = K (r - y)``, deviation variables), states ``(x, xk)``.
+
+    The plant's feedthrough closes an algebraic loop, solved exactly:
+    ``u = F (Ck xk + Dk (r - C x))`` with ``F = (I + Dk D)^-1``.
+    """
+    A, B, C, D = plant.A, plant.B, plant.C, plant.D
+    Ak, Bk, Ck, Dk = controller.A, controller.B, controller.C, controller.D
+    F = np.linalg.inv(np.eye(B.shape[1]) + Dk @ D)
+    Cx = C - D @ F @ Dk @ C  # y = Cx x + D F Ck xk + D F Dk r
+    Acl = np.block([[A - B @ F @ Dk @ C, B @ F @ Ck], [-Bk @ Cx, Ak - Bk @ D @ F @ Ck]])
+    Bcl = np.vstack([B @ F @ Dk, Bk @ (np.eye(C.shape[0]) - D @ F @ Dk)])
+    Ccl = np.hstack([Cx, D @ F @ Ck])
+    return StateSpace(Acl, Bcl, Ccl, D @ F @ Dk, plant.Ts)
+
+
+def dc_gain(sys: StateSpace) -> np.ndarray:
+    """``G(0)`` (continuous) or ``G(1)`` (discrete) of a system with no pole there."""
+    if sys.n == 0:
+        return sys.D.copy()
+    M = -sys.A if sys.Ts is None else np.eye(sys.n) - sys.A
+    return sys.C @ np.linalg.solve(M, sys.B) + sys.D
+
+
+def structural_trim(sys: StateSpace) -> StateSpace:
+    """``sys`` without the states that no input reaches or that reach no output through the
+    sparsity graph of ``A`` (exact zeros): the transfer function is unchanged, with no rounding.
+
+    Balanced truncation (:func:`minimal`) removes such states only up to the rounding of its
+    Schur and Sylvester steps, which can leave near-cancelled modes above its threshold.
+    """
+    if sys.n == 0:
+        return sys
+    edges = sys.A != 0  # edges[i, j]: state j drives state i
+    reached = _closure(edges, np.any(sys.B != 0, axis=1))
+    observed = _closure(edges.T, np.any(sys.C != 0, axis=0))
+    keep = np.nonzero(reached & observed)[0]
+    return StateSpace(sys.A[np.ix_(keep, keep)], sys.B[keep], sys.C[:, keep], sys.D, sys.Ts)
+
+
+def _closure(edges: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """States reachable from ``start`` along ``edges[i, j]`` (from j to i)."""
+    seen = start.copy()
+    while True:
+        grown = seen | np.any(edges[:, seen], axis=1)
+        if np.array_equal(grown, seen):
+            return seen
+        seen = grown

@@ -21,6 +21,15 @@ diagonal approximation (:mod:`design.mu.approximation`):
 - RGA ``Lambda = G o (G^-1)'``, at steady state and over frequency; DIC ``mu(E(0)) < 1``;
   the RHP zero-crossing bound ``1 / mu(G12 G22^-1 G21 G11^-1)`` of a two-block split.
 
+``gamma``, the thesis's size of the approximation error, is the L-infinity norm of the relative
+error, ``sup_w sigma_max(E(jw))`` (:func:`relative_error_norm`): evaluated on a log grid of
+``GAMMA_POINTS_PER_DECADE`` points per decade and refined at the grid's peak by a bounded
+scalar search; unbounded (None) when ``E`` is improper or has a pole at steady state.
+
+Multi-loop blocks (:class:`~design.mu.blocks.LoopBlocks`): ``Gtilde`` is block diagonal,
+``Htilde`` has one full block per group, and every mu is taken over that structure after the
+loops are reordered to the block order.
+
 Plants with poles at the origin make ``G(0)`` infinite; every measure here is invariant
 under diagonal scaling of G's rows and columns, so the steady-state values are taken as the
 limit ``w -> 0+`` (evaluated at ``W0`` times the slowest nonzero pole rate) after
@@ -29,13 +38,16 @@ equilibrating rows and columns, and reported with the frequency used.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from design.mu.approximation import DiagonalApproximation, diagonal_approximation
+from design.mu.blocks import LoopBlocks
 from design.mu.bounds import MuBounds, mu_bounds, mu_bounds_grid
-from design.mu.frequency import StateSpace, default_grid, relative_degree
+from design.mu.frequency import StateSpace, default_grid, log_grid, relative_degree
 from design.mu.structure import Structure
 from design.plant_model import LinearPlant
 from design.progress import Progress
@@ -43,6 +55,8 @@ from design.progress import Progress
 W0 = 1e-6  # steady-state limit: this fraction of the slowest nonzero pole rate
 CHECK_EVERY = 10
 CHECK_TOL = 1e-2  # the doubled problem's scaling search stops up to ~0.2 % high
+GAMMA_POINTS_PER_DECADE = 50
+_IMPROPER_GROWTH = 10.0  # sigma_max(E) growing by this over decades where it should level off: unbounded
 
 
 class InteractionError(ValueError):
@@ -90,6 +104,75 @@ def paired_system(plant: LinearPlant, pairing: Pairing | None = None) -> StateSp
 def relative_error(G: np.ndarray, Gt: np.ndarray) -> np.ndarray:
     """``E = (G - Gt) Gt^-1`` for stacks ``(K, p, p)`` of responses (Gt diagonal or not)."""
     return np.swapaxes(np.linalg.solve(np.swapaxes(Gt, 1, 2), np.swapaxes(G - Gt, 1, 2)), 1, 2)
+
+
+@dataclass(frozen=True)
+class ErrorNorm:
+    """``gamma = sup_w sigma_max(E(jw))`` (``E`` dimensionless), with the grid it was found on.
+
+    ``grid_peak`` is the largest value found (grid, refinement, steady state); ``value`` equals
+    it, or is None when ``E`` is unbounded: ``improper`` (it grows without bound as
+    ``w -> infinity``, continuous time) or ``pole_at_steady_state`` (it grows as ``w -> 0``: an
+    integrating output seen through an off-diagonal element; mu(E) stays finite, being
+    invariant under diagonal scaling, but the norm does not). ``peak_at_grid_end``: the peak is
+    the grid's first or last point, so the supremum may lie outside the grid.
+    """
+
+    value: float | None
+    grid_peak: float
+    w_peak: float
+    w_min: float
+    w_max: float
+    points: int
+    time: str
+    improper: bool
+    pole_at_steady_state: bool
+    peak_at_grid_end: bool
+
+    def report(self) -> dict:
+        return {"value": self.value, "definition": "sup_w sigma_max(E(jw)), E = (G - Gtilde) Gtilde^-1",
+                "grid_peak_refined": self.grid_peak, "w_at_peak": self.w_peak,
+                "grid": {"w_min": self.w_min, "w_max": self.w_max, "points": self.points, "spacing": "log",
+                         "points_per_decade": GAMMA_POINTS_PER_DECADE, "time": self.time,
+                         "steady_state": "also evaluated at w = 0 (or its stand-in for poles at the origin)",
+                         "peak": "refined by a bounded scalar search between the grid neighbours of the grid peak"},
+                "E_improper": self.improper, "E_pole_at_steady_state": self.pole_at_steady_state,
+                "peak_at_grid_end": self.peak_at_grid_end}
+
+
+def relative_error_at(G: StateSpace, elements, blocks: LoopBlocks, w: np.ndarray) -> np.ndarray:
+    """``E(jw)`` (or ``E(e^jwTs)``) on ``w`` for ``Gtilde`` from ``elements`` (same time base as ``G``)."""
+    return relative_error(G.response(w), blocks.response(elements, w))
+
+
+def relative_error_norm(G: StateSpace, elements, blocks: LoopBlocks, w_min: float, w_max: float,
+                        improper: bool = False) -> ErrorNorm:
+    """The thesis's ``gamma`` (module docstring) on ``[w_min, w_max]`` rad/s, and at steady
+    state (:func:`steady_state_frequency`: ``w = 0``, or its stand-in when ``G(0)`` is infinite)."""
+    points = max(2, int(math.ceil(GAMMA_POINTS_PER_DECADE * math.log10(w_max / w_min))) + 1)
+    w = log_grid(w_min, w_max, points)
+
+    def sigma(x: float) -> float:
+        return float(np.linalg.norm(relative_error_at(G, elements, blocks, np.array([10.0**x]))[0], 2))
+
+    values = np.array([np.linalg.norm(Ek, 2) for Ek in relative_error_at(G, elements, blocks, w)])
+    k = int(np.argmax(values))
+    lo, hi = math.log10(w[max(k - 1, 0)]), math.log10(w[min(k + 1, len(w) - 1)])
+    refined = minimize_scalar(lambda x: -sigma(x), bounds=(lo, hi), method="bounded", options={"xatol": 1e-6})
+    peak, w_peak = float(values[k]), float(w[k])
+    if -refined.fun > peak:
+        peak, w_peak = float(-refined.fun), float(10.0**refined.x)
+    w0 = steady_state_frequency(G)
+    at_dc = sigma(math.log10(w0)) if w0 > 0 else float(
+        np.linalg.norm(relative_error_at(G, elements, blocks, np.array([0.0]))[0], 2))
+    # G(0) infinite: E has a pole there when it grows over the two decades above the stand-in.
+    dc_pole = w0 > 0 and at_dc > _IMPROPER_GROWTH * sigma(math.log10(100.0 * w0))
+    at_end = k in (0, len(w) - 1)
+    if at_dc >= peak:  # the supremum of a low-pass interaction is its steady state
+        peak, w_peak, at_end = at_dc, w0, False
+    time = "continuous" if G.Ts is None else f"discrete, Ts = {G.Ts:g} s"
+    return ErrorNorm(None if improper or dc_pole else peak, peak, w_peak, float(w[0]), float(w[-1]), len(w), time,
+                     improper, dc_pole, at_end)
 
 
 def rga(G: np.ndarray) -> np.ndarray:
@@ -186,6 +269,7 @@ class Interaction:
     approximation: DiagonalApproximation
     structure: Structure
     Ts: float | None
+    gamma: ErrorNorm
 
     def report(self) -> dict:
         lam0 = self.rga0
@@ -202,7 +286,9 @@ class Interaction:
             "rga_steady_state": np.real_if_close(lam0).real.tolist(),
             "rga_steady_state_diagonal": np.real(np.diag(lam0)).tolist(),
             "dic": self.dic.report(),
-            "approximation": self.approximation.report(),
+            # gamma_max: the grid peak under the key the per-loop fit error used to have (always a number).
+            "approximation": {**self.approximation.report(), "gamma": self.gamma.value,
+                              "gamma_max": self.gamma.grid_peak, "gamma_details": self.gamma.report()},
         }
 
 
@@ -218,36 +304,39 @@ def analyze(
 ) -> Interaction:
     """The interaction measures of the paired plant ``G`` (continuous or discrete).
 
-    ``approximation``: Gtilde (default: :func:`diagonal_approximation`, continuous ``G``).
+    ``approximation``: Gtilde (default: :func:`diagonal_approximation`, continuous ``G``); its
+    blocks set the structure. ``structure``: that of ``Htilde`` in block order (default: one
+    scalar per SISO loop, one full block per multi-loop block).
     """
-    p = G.D.shape[0]
-    structure = structure or Structure.diagonal(p)
     approximation = approximation or diagonal_approximation(G)
+    blocks = approximation.loop_blocks
+    structure = structure or blocks.structure()
     w = default_grid(G.A, G.Ts) if w is None else np.asarray(w, float)
     if np.any(w <= 0):
         raise InteractionError("grid: frequencies must be > 0 (w = 0 is handled by the DIC test)")
     elements = approximation.elements
     Gr = G.response(w)
-    Gt = np.zeros_like(Gr)
-    for i, e in enumerate(elements):
-        Gt[:, i, i] = e.response(w)[:, 0, 0]
-    improper = G.Ts is None and _improper(G, elements)
+    Gt = blocks.response(elements, w)
+    improper = G.Ts is None and is_improper(G, elements, blocks)
     E = relative_error(Gr, Gt)
-    upper, lower = _mu_arrays(E, structure)
+    Ec = blocks.contiguous(E)
+    upper, lower = _mu_arrays(Ec, structure)
     check = _inverse(upper)
     bound = check
-    doubled = c_h_doubled(E[::CHECK_EVERY], structure)
+    doubled = c_h_doubled(Ec[::CHECK_EVERY], structure)
     difference = float(np.max(np.abs(doubled - bound[::CHECK_EVERY]) / bound[::CHECK_EVERY]))
     if difference > CHECK_TOL:
         raise ArithmeticError(f"c_H from the doubled mu problem differs from 1/mu(E) by {difference:.3g} (relative)")
-    control = _inverse(_mu_arrays(Gr - Gt, structure)[0]) if improper else None
+    control = _inverse(_mu_arrays(blocks.contiguous(Gr - Gt), structure)[0]) if improper else None
     w0 = steady_state_frequency(G)
-    dic = steady_state_dic(G, elements, structure, w0)
+    dic = steady_state_dic(G, elements, structure, w0, blocks)
     G0 = G.response(np.array([w0]))
+    gamma = relative_error_norm(G, elements, blocks, float(w[0]), float(w[-1]), improper)
     return Interaction(
         w=w, G=Gr, Gt=Gt, E=E, mu_upper=upper, mu_lower=lower, bound=bound, bound_difference=difference, improper=improper,
         control_bound=control,
         rga=rga(Gr), rga0=rga(G0)[0], dic=dic, approximation=approximation, structure=structure, Ts=G.Ts,
+        gamma=gamma,
     )
 
 
@@ -261,22 +350,32 @@ def _inverse(mu: np.ndarray) -> np.ndarray:
     return np.where(mu > 0, 1.0 / np.where(mu > 0, mu, 1.0), np.inf)
 
 
-def steady_state_dic(G: StateSpace, elements, structure: Structure, w0: float) -> Dic:
-    """``mu(E(0))`` at ``w0`` (0: exactly at steady state)."""
+def steady_state_dic(G: StateSpace, elements, structure: Structure, w0: float,
+                     blocks: LoopBlocks | None = None) -> Dic:
+    """``mu(E(0))`` at ``w0`` (0: exactly at steady state); ``structure`` in block order."""
+    blocks = blocks or LoopBlocks.singletons(G.D.shape[0])
     wv = np.array([w0])
     Gr = G.response(wv)
-    Gt = np.zeros_like(Gr)
-    for i, e in enumerate(elements):
-        Gt[:, i, i] = e.response(wv)[:, 0, 0]
-    if np.any(np.abs(np.diagonal(Gt[0])) == 0):
+    Gt = blocks.response(elements, wv)
+    if any(abs(np.linalg.det(Gt[0][np.ix_(g, g)])) == 0 for g in blocks.groups):
         raise InteractionError("a paired element has zero steady-state gain: no integral action is possible (DIC fails)")
-    E0 = relative_error(Gr, Gt)[0]
+    E0 = blocks.contiguous(relative_error(Gr, Gt)[0])
     b = mu_bounds(E0, structure)
     return Dic(b.upper, b.lower, w0)
 
 
-def _improper(G: StateSpace, elements) -> bool:
-    """True when some ``G_ij / gtilde_jj`` grows without bound as ``w -> infinity``."""
+def is_improper(G: StateSpace, elements, blocks: LoopBlocks | None = None) -> bool:
+    """True when ``E = (G - Gtilde) Gtilde^-1`` grows without bound as ``w -> infinity`` (continuous).
+
+    SISO loops: some ``G_ij / gtilde_jj`` has a negative relative degree. Blocks: ``sigma_max(E)``
+    grows by more than ``_IMPROPER_GROWTH`` from 1e2 to 1e6 times the fastest pole rate.
+    """
+    blocks = blocks or LoopBlocks.singletons(G.D.shape[0])
+    if not blocks.is_diagonal:
+        fast = max(1.0, float(np.max(np.abs(np.linalg.eigvals(G.A))))) if G.n else 1.0
+        E = relative_error_at(G, elements, blocks, np.array([1e2 * fast, 1e6 * fast]))
+        low, high = (float(np.linalg.norm(Ek, 2)) for Ek in E)
+        return high > _IMPROPER_GROWTH * max(low, 1e-300)
     p = G.D.shape[0]
     degrees = [relative_degree(e) for e in elements]
     for i in range(p):
@@ -315,14 +414,17 @@ def c_h_doubled(E: np.ndarray, structure: Structure) -> np.ndarray:
     return np.array([c_h_from_bounds(b) for b in aug])
 
 
-def loop_failure_bound(E: np.ndarray, failed: int, *,
+def loop_failure_bound(E: np.ndarray, failed: int, *, blocks: LoopBlocks | None = None,
                        progress: Progress | None = None) -> tuple[np.ndarray, Structure]:
-    """``c_H`` of the remaining loops when loop ``failed`` is opened, and their structure.
+    """``c_H`` of the remaining loops when block ``failed`` (a loop, by default) is opened, and
+    their structure (in block order).
 
-    With a diagonal Gtilde the remaining loops' relative error is E without row and column
-    ``failed``. ``progress(done, total)``: frequencies done of ``E.shape[0]``.
+    With a (block) diagonal Gtilde the remaining loops' relative error is E without the failed
+    block's rows and columns (``Gtilde^-1`` is block diagonal). ``progress(done, total)``:
+    frequencies done of ``E.shape[0]``.
     """
-    keep = [k for k in range(E.shape[1]) if k != failed]
+    blocks = blocks or LoopBlocks.singletons(E.shape[1])
+    keep, rest = blocks.without(failed)
     sub = E[:, keep][:, :, keep]
-    structure = Structure.diagonal(len(keep))
-    return _inverse(_mu_arrays(sub, structure, progress=progress)[0]), structure
+    structure = rest.structure()
+    return _inverse(_mu_arrays(rest.contiguous(sub), structure, progress=progress)[0]), structure

@@ -19,6 +19,10 @@ integrating and unstable elements and non-minimum-phase zeros alike):
 Because ``c_H`` depends on the plant only, the loops are independent: the iteration is a
 search per loop, and detuning one loop never invalidates another.
 
+Used when the interaction bound allows integral action (``mu(E(0)) <= 1 - margin``, see
+:mod:`design.mu.independent`); loops without it and multi-loop blocks are designed by
+:mod:`design.mu.block_design`.
+
 Controllers are returned as ``du = K(s) dy`` (``Ak, Bk, Ck, Dk``, deviation variables), the
 input convention of :func:`design.lti_emit.lti_document`; the error-form controller is
 ``K_e = -K``.
@@ -34,6 +38,7 @@ import scipy.linalg
 
 from design.closed_loop import closed_loop_matrix, schur_stable
 from design.discretize import discretize
+from design.mu.blocks import LoopBlocks
 from design.mu.frequency import StateSpace
 from design.progress import Progress, counting
 
@@ -61,7 +66,8 @@ class LoopDesign:
     feasible: int
 
     def report(self) -> dict:
-        return {"q": self.q, "w_I": self.w_I, "bandwidth_rad_s": self.bandwidth, "ms": self.ms,
+        return {"size": 1, "integral_action": True, "q": self.q, "w_I": self.w_I,
+                "bandwidth_rad_s": self.bandwidth, "ms": self.ms,
                 "min_cH_minus_abs_htilde": self.margin, "order": self.controller.n,
                 "candidates": self.candidates, "feasible": self.feasible}
 
@@ -171,23 +177,23 @@ def _discrete_figures(k: StateSpace, g_d: StateSpace, gd_resp: np.ndarray, w: np
     return bandwidth, ms, slack
 
 
-def block_diagonal(loops: list[StateSpace]) -> dict:
-    """``Ak, Bk, Ck, Dk`` of the decentralized controller (loop i: input i, output i)."""
-    p = len(loops)
+def block_diagonal(loops: list[StateSpace], blocks: LoopBlocks | None = None) -> dict:
+    """``Ak, Bk, Ck, Dk`` of the decentralized controller: block b reads and drives the loops
+    ``blocks.groups[b]`` (default: loop i alone, input i and output i)."""
+    blocks = blocks or LoopBlocks.singletons(len(loops))
+    p = blocks.p
     Ak = scipy.linalg.block_diag(*[k.A for k in loops])
     n = Ak.shape[0]
     Bk, Ck, Dk = np.zeros((n, p)), np.zeros((p, n)), np.zeros((p, p))
-    start = 0
-    for i, k in enumerate(loops):
-        Bk[start:start + k.n, i] = k.B[:, 0]
-        Ck[i, start:start + k.n] = k.C[0]
-        Dk[i, i] = k.D[0, 0]
-        start += k.n
+    for (a, b), k, g in zip(loop_states(loops), loops, blocks.groups):
+        Bk[a:b, list(g)] = k.B
+        Ck[list(g), a:b] = k.C
+        Dk[np.ix_(g, g)] = k.D
     return {"Ak": Ak, "Bk": Bk, "Ck": Ck, "Dk": Dk}
 
 
 def loop_states(loops: list[StateSpace]) -> list[tuple[int, int]]:
-    """Half-open state ranges of each loop in :func:`block_diagonal`."""
+    """Half-open state ranges of each loop (or block) in :func:`block_diagonal`."""
     out, start = [], 0
     for k in loops:
         out.append((start, start + k.n))

@@ -52,6 +52,12 @@ def test_analyze_interaction_prints_the_measures_and_writes_the_plot(tmp_path):
     assert json.loads((tmp_path / "interaction.json").read_text())["dic"]["passed"] is True
 
 
+def test_design_mu_asks_for_the_sample_period_of_a_format_1_plant_file(tmp_path):
+    result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(PLANTS / "unstable_2x2.json"),
+                                      "--report", str(tmp_path / "r.json")])
+    assert result.exit_code == 2 and "--ts" in result.output and "Traceback" not in result.output
+
+
 def test_design_mu_needs_exactly_one_plant(tmp_path):
     result = CliRunner().invoke(cli, ["design", "mu", "--report", str(tmp_path / "r.json")])
     assert result.exit_code != 0 and "exactly one" in result.output
@@ -77,3 +83,49 @@ def test_design_mu_centralized_writes_the_comparison_controller(tmp_path, db):
                                       "-o", str(out), "--report", str(tmp_path / "r.json")])
     assert result.exit_code == 0, result.output
     assert load_coefficients(out, db=db).metadata["method"] == "lqg-centralized"
+
+
+UNSTABLE = REPO / "tests" / "design" / "plants"
+
+
+def test_design_mu_writes_a_loadable_file_for_an_unstable_plant_without_integral_action(tmp_path):
+    from design.plant_model import load_plant
+    from fieldloop.plant import wire
+    from protocol.coefficients import CoefficientError, MarginalControllerWarning, load_coefficients
+
+    plant = UNSTABLE / "unstable_3x3_first_order.json"
+    out, report = tmp_path / "out.json", tmp_path / "r.json"
+    result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(plant), "--ts", "1", "--points", "30",
+                                      "-o", str(out), "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    assert "no integral action" in result.output and "--accept-marginal" in result.output
+    db = wire(load_plant(plant)[1])[0]
+    with pytest.raises(CoefficientError, match="accept_marginal"):
+        load_coefficients(out, db=db)  # unstable by design: only with the explicit override
+    with pytest.warns(MarginalControllerWarning):
+        coeffs = load_coefficients(out, db=db, accept_marginal=True)
+    assert coeffs.Ts == 1.0 and coeffs.metadata["design"]["certificate"]["holds"]
+    data = json.loads(report.read_text())
+    assert data["emit"]["sha256"] == coeffs.sha256 and not data["integral_action"]["allowed"]
+    for row in data["steady_state_offsets"]:
+        units = row["for_a_setpoint_step_of_10_percent_of_range"]
+        assert units["unit"] == "degC" and units["step"] == pytest.approx(16.0)
+        assert units["offset_design_loop"] == pytest.approx(16.0 * row["offset_design_loop"])
+
+
+def test_design_mu_takes_blocks_on_the_command_line(tmp_path):
+    report = tmp_path / "r.json"
+    result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(UNSTABLE / "unstable_3x3_second_order.json"),
+                                      "--ts", "1", "--points", "30", "--blocks", "1,2;3", "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(report.read_text())
+    assert data["blocks"] == [[0, 1], [2]] and data["certificate"]["structure"] == [[2, "full"], [1, "full"]]
+    assert data["certificate"]["holds"] and data["certificate"]["mu_upper_check"]["holds"]
+
+
+def test_design_mu_names_a_bad_blocks_option(tmp_path):
+    report = tmp_path / "r.json"
+    result = CliRunner().invoke(cli, ["design", "mu", "--plant-file", str(UNSTABLE / "unstable_3x3_second_order.json"),
+                                      "--ts", "1", "--blocks", "1,2", "--report", str(report)])
+    assert result.exit_code != 0 and "blocks" in result.output
+    assert json.loads(report.read_text())["status"] == "error"

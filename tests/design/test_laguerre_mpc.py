@@ -1,5 +1,6 @@
 """design.laguerre: prediction, cost, constraints, estimator and the checks of a Laguerre MPC design."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -281,17 +282,138 @@ def test_cli_check_failure_exits_nonzero_and_reports(tmp_path):
     assert json.loads(report.read_text())["status"] == "error"
 
 
-def test_the_shipped_example_is_what_the_documented_command_produces(tmp_path):
-    """docs/mpc.md: fieldloop design mpc --plant boiler_header --q-weight 100,1e4,0.1 --R 1e-3,0.3,1 ..."""
+DOCUMENTED = {  # docs/mpc.md: the commands the shipped files come from
+    "boiler_mpc.json": ["--q-weight", "100,1e4,0.1", "--R", "1,0.3,1"],
+    "boiler_mpc_firing.json": ["--mv", "firing_rate", "--cv", "header_pressure", "--a", "0.7", "--N", "6", "--Np", "100",
+                               "--R", "0.3", "--u-min", "0.25", "--u-max", "1", "--du-max", "0.016", "--ts", "6"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_the_shipped_example_is_what_the_documented_command_produces(tmp_path, name):
     out = tmp_path / "mpc.json"
-    result = CliRunner().invoke(cli, ["design", "mpc", "--plant", "boiler_header", "--q-weight", "100,1e4,0.1",
-                                      "--R", "1e-3,0.3,1", "-o", str(out), "--report", str(tmp_path / "r.json")])
+    result = CliRunner().invoke(cli, ["design", "mpc", "--plant", "boiler_header", *DOCUMENTED[name],
+                                      "-o", str(out), "--report", str(tmp_path / "r.json")])
     assert result.exit_code == 0, result.output
-    shipped = json.loads((REPO / "examples" / "boiler_mpc.json").read_text(encoding="utf-8"))
+    shipped = json.loads((REPO / "examples" / name).read_text(encoding="utf-8"))
     made = json.loads(out.read_text())
     for key in ("format", "kind", "Ts", "operating_point", "limits", "bindings"):
         assert made[key] == shipped[key], key
     assert made["controller"].keys() == shipped["controller"].keys()
-    # Normwise, with bounds from each matrix's conditioning (tests/numerics.py): Omega has a
-    # condition number near 2e9 here, so an elementwise comparison would test the BLAS kernels.
+    design = shipped["metadata"]["design"]
+    # The estimator fitted to the sensors' noise on the same grid point (a discrete choice).
+    assert design["checks"]["sensor_noise"]["process_noise_scale"] == pytest.approx(
+        made["metadata"]["design"]["checks"]["sensor_noise"]["process_noise_scale"], rel=1e-12)
+    # Normwise, with bounds from each matrix's conditioning (tests/numerics.py): Omega is
+    # ill-conditioned here, so an elementwise comparison would test the BLAS kernels.
+    assert_mpc_controller_reproduced(made["controller"], shipped["controller"], design["checks"])
+
+
+def test_the_boiler_recipe_in_python_gives_the_documented_commands_design():
+    """design.plants.boiler_mpc.boiler_noise and boiler_load_points: the library path of the CLI's defaults."""
+    from design.laguerre.emit import mpc_document
+    from design.plants.boiler_mpc import boiler_load_points, boiler_mpc_fields, boiler_noise
+
+    noise, bound = boiler_noise(MVS, CVS, TS)
+    tuning = MpcTuning(a=(0.7,), N=(6,), Np=100, R=(1.0, 0.3, 1.0), q_weights=(100.0, 1e4, 0.1),
+                       noise=noise, noise_bound=bound)
+    d = design_laguerre_mpc(boiler_mpc_plant(MVS, CVS, TS), tuning, boiler_load_points(MVS, CVS, TS))
+    made = mpc_document(d, TS, boiler_mpc_fields(BoilerHeader(), MVS, CVS, TS))
+    shipped = json.loads((REPO / "examples" / "boiler_mpc.json").read_text(encoding="utf-8"))
     assert_mpc_controller_reproduced(made["controller"], shipped["controller"], shipped["metadata"]["design"]["checks"])
+
+
+@pytest.mark.parametrize("name", sorted(DOCUMENTED))
+def test_the_shipped_examples_pass_the_sensor_noise_and_load_point_checks(name):
+    """Guarantees recomputed from the file: the unconstrained loop is stable at the equilibria
+    after -100..+100 kpph load steps, and the sensors' rounding noise moves each MV by at most
+    the bound's share of its rate limit."""
+    from design.laguerre.noise import noise_moves
+    from design.laguerre.prediction import augment
+    from design.plants.boiler_mpc import LOAD_POINTS_KPPH, boiler_load_points, boiler_sensor_resolution
+
+    doc = json.loads((REPO / "examples" / name).read_text(encoding="utf-8"))
+    c, rec = doc["controller"], doc["metadata"]["design"]
+    K, Kf = np.array(c["K"]), np.array(c["Kf"])
+    plant = boiler_mpc_plant(rec["mvs"], rec["cvs"], doc["Ts"])
+    model = augment(plant.A, plant.B, plant.C, plant.D)
+    assert np.allclose(model.B, c["B"], rtol=1e-9, atol=1e-12 * np.max(np.abs(model.B)))
+    for label, other in boiler_load_points(rec["mvs"], rec["cvs"], doc["Ts"], loads_kpph=LOAD_POINTS_KPPH):
+        Acl, _, _ = plant_loop(other, K, Kf, model.C, model.A, model.B)
+        assert np.max(np.abs(np.linalg.eigvals(Acl))) < 0.999, label
+    sigma = np.array(boiler_sensor_resolution(rec["cvs"])) / np.sqrt(12.0)
+    moves = noise_moves(plant, K, Kf, model, sigma) / np.array(doc["limits"]["du_max"])
+    assert np.all(moves <= rec["checks"]["sensor_noise"]["fraction"] * (1 + 1e-6)), moves
+
+
+# --- the sensor-noise bound, the feedthrough, other operating points -----------------------------
+
+
+def test_the_noise_moves_are_the_closed_loops_by_simulation():
+    """noise_moves (a Lyapunov equation) against a Monte-Carlo run of the plant loop."""
+    from design.laguerre.noise import noise_moves
+
+    d = design_laguerre_mpc(boiler_mpc_plant(MVS, CVS, TS), MpcTuning(a=(0.7,), N=(4,), Np=60, R=(1.0, 0.3, 1.0),
+                                                                       q_weights=(100.0, 1e4, 0.1)))
+    sigma = np.array([1e-3, 1e-4, 0.1]) / np.sqrt(12.0)
+    rms = noise_moves(d.plant, d.K, d.Kf, d.model, sigma)
+    P, m = d.plant, d.model
+    rng = np.random.default_rng(3)
+    x, u_prev, xp, moves = np.zeros(P.n_states), np.zeros(3), np.zeros(m.n_states), []
+    for k in range(30000):
+        y = P.C @ x + P.D @ u_prev + sigma * rng.standard_normal(3)
+        xf = xp + d.Kf @ (y - m.C @ xp)
+        du = -d.K @ xf
+        xp, u_prev = m.A @ xf + m.B @ du, u_prev + du
+        x = P.A @ x + P.B @ u_prev
+        if k >= 2000:
+            moves.append(du)
+    assert np.allclose(np.std(moves, axis=0), rms, rtol=0.05)
+
+
+def test_the_fit_scales_the_process_noise_down_until_the_bound_holds():
+    from design.laguerre import NoiseBound, NoiseModel
+
+    plant = boiler_mpc_plant(MVS, CVS, TS)
+    base = dict(a=(0.7,), N=(6,), Np=100, R=(1.0, 0.3, 1.0), q_weights=(100.0, 1e4, 0.1))
+    sigma = tuple(np.array([1e-3, 1e-4, 0.1]) / np.sqrt(12.0))
+    noise = NoiseModel(1.0, tuple(s * s for s in sigma), tuple(s * s for s in sigma))
+    bound = NoiseBound(sigma=sigma, du_max=(5.0, 0.02, 0.2), fraction=0.25)
+    d = design_laguerre_mpc(plant, MpcTuning(**base, noise=noise, noise_bound=bound))
+    rec = d.checks["sensor_noise"]
+    assert max(rec["rms_move_over_du_max"]) <= 0.25 and rec["process_noise_scale"] < 1
+    # One grid step (an eighth of a decade) more process noise breaks the bound.
+    up = dataclasses.replace(noise, w_x=noise.w_x * rec["process_noise_scale"] * 10 ** (1 / 8),
+                             w_y=tuple(w * rec["process_noise_scale"] * 10 ** (1 / 8) for w in noise.w_y))
+    with pytest.raises(MpcCheckError, match="sensor noise"):
+        design_laguerre_mpc(plant, MpcTuning(**base, noise=up, noise_bound=dataclasses.replace(bound, fit=False)))
+
+
+def test_with_a_feedthrough_the_plant_loop_separates_into_controller_and_estimator():
+    """With Dn in the augmented model the estimator's model is the plant: the plant loop's
+    eigenvalues are those of A - B K and A (I - Kf C) (the boiler's level has a feedthrough)."""
+    d = design_laguerre_mpc(boiler_mpc_plant(MVS, CVS, TS), MpcTuning(a=(0.7,), N=(6,), Np=100, R=(1.0, 0.3, 1.0),
+                                                                       q_weights=(100.0, 1e4, 0.1)))
+    assert d.checks["feedthrough_max_abs"] > 1e-5
+    m = d.model
+    Acl, _, _ = plant_loop(d.plant, d.K, d.Kf, m.C, m.A, m.B)
+    loop = list(np.linalg.eigvals(Acl))
+    parts = np.concatenate([np.linalg.eigvals(m.A - m.B @ d.K), np.linalg.eigvals(m.A @ (np.eye(m.n_states) - d.Kf @ m.C))])
+    assert len(loop) == len(parts)
+    for z in parts:  # matched one to one (repeated eigenvalues near 0.95: a loose tolerance)
+        i = int(np.argmin(np.abs(np.array(loop) - z)))
+        assert abs(loop[i] - z) < 1e-6
+        loop.pop(i)
+
+
+def test_a_design_unstable_at_another_load_is_refused_naming_it():
+    """The first shipped weights (cheap feedwater, R 1e-3): stable at the design point, not at +100 kpph."""
+    from design.plants.boiler_mpc import boiler_load_points
+
+    plant = boiler_mpc_plant(MVS, CVS, TS)
+    tuning = MpcTuning(a=(0.7,), N=(6,), Np=100, R=(1e-3, 0.3, 1.0), q_weights=(100.0, 1e4, 0.1))
+    assert design_laguerre_mpc(plant, tuning).checks["plant_loop_spectral_radius"] < 1
+    with pytest.raises(MpcCheckError, match=r"\+100 kpph") as info:
+        design_laguerre_mpc(plant, tuning, boiler_load_points(MVS, CVS, TS, loads_kpph=(30.0, 100.0)))
+    rho = {p["label"]: p["spectral_radius"] for p in info.value.checks["operating_points"]}
+    assert rho["+30 kpph"] < 1 < rho["+100 kpph"]

@@ -20,21 +20,21 @@ def test_the_unstable_example_has_one_rhp_pole_but_its_plain_diagonal_has_two():
     assert sum(unstable_count(minimal(G.sub([i], [i]))) for i in range(2)) == 2
 
 
-def test_the_approximation_keeps_the_rhp_pole_count_and_reports_gamma():
+def test_the_approximation_keeps_the_rhp_pole_count_and_reports_the_antistable_fit_error():
     G = _plant("unstable_2x2")
     approx = diagonal_approximation(G)
     assert approx.unstable_plant == approx.unstable_approximation == 1
     assert sum(unstable_count(e) for e in approx.elements) == 1
     assert approx.assignment == (0,)  # the pole dominates G_11 (residue 1 against 0.09)
     # Loop 2 loses the pole: its error is the whole unstable part 0.09 / (s - 0.05), norm 1.8.
-    assert approx.gamma[1] == pytest.approx(1.8, rel=1e-4)
-    assert approx.gamma[0] < 1e-3
+    assert approx.antistable_error[1] == pytest.approx(1.8, rel=1e-4)
+    assert approx.antistable_error[0] < 1e-3
 
 
 def test_a_stable_plant_keeps_its_plain_diagonal():
     approx = diagonal_approximation(_plant("stable_3x3"))
     assert approx.method.startswith("diagonal part")
-    assert approx.gamma == (0.0, 0.0, 0.0)
+    assert approx.antistable_error == (0.0, 0.0, 0.0)
 
 
 def test_a_pole_cancelled_by_a_zero_is_not_counted():

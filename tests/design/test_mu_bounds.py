@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from design.mu.bounds import lower_from_q, mu_bounds, upper_from_scaling
+from design.mu.bounds import check_upper, lower_from_q, mu_bounds, scaling_residual, upper_from_scaling
 from design.mu.structure import Block, Structure, StructureError
 
 RNG = np.random.default_rng(7)
@@ -96,3 +96,29 @@ def test_non_finite_entries_are_rejected():
 def test_a_block_of_unknown_kind_is_rejected():
     with pytest.raises(StructureError, match="kind"):
         Block(2, "real")
+
+
+def test_the_perron_bound_lies_above_both_bounds_on_a_full_block_structure():
+    # Irreducible block norms: the Perron scaling attains rho(N), so the D-scaling bound is below it.
+    M = _complex(4)
+    s = Structure((Block(2, "full"), Block(1), Block(1)))
+    b = mu_bounds(M, s)
+    check = check_upper(M, s, b)
+    assert b.lower <= b.upper <= check.perron * (1 + 1e-4)
+
+
+def test_the_scaling_inequality_certifies_the_upper_bound_and_refutes_a_smaller_one():
+    M = _complex(3)
+    s = Structure((Block(2, "full"), Block(1)))
+    b = mu_bounds(M, s)
+    assert check_upper(M, s, b).holds
+    assert scaling_residual(M, s, b.S, b.upper) >= -1e-9
+    assert scaling_residual(M, s, b.S, 0.99 * b.upper) < 0
+
+
+def test_a_full_block_bound_agrees_with_the_lmi():
+    M = _complex(3)
+    s = Structure((Block(2, "full"), Block(1)))
+    fast, lmi = mu_bounds(M, s), mu_bounds(M, s, method="lmi")
+    assert lmi.upper == pytest.approx(fast.upper, rel=1e-3)
+    assert fast.gap < 1e-3  # 2S + F <= 3: the upper bound is mu

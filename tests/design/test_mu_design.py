@@ -69,3 +69,13 @@ def test_unstable_2x2_failure_of_the_stabilizing_loop_is_not_certified(unstable)
     _, design = unstable
     failure = {f["failed_loop"]: f for f in design.certificate.failure}
     assert not failure["y1"]["holds"] and not failure["y1"]["unstable_pole_counts_equal"]
+
+
+@pytest.mark.parametrize("fixture", ["stable", "unstable"])
+def test_the_examples_keep_integral_action_in_every_loop_and_no_offset(fixture, request):
+    _, design = request.getfixturevalue(fixture)
+    assert design.integral.allowed
+    assert all(design.certificate.integral)
+    offsets = design.report(tuple(f"y{i + 1}" for i in range(len(design.loops))))["steady_state_offsets"]
+    # An integrator makes the offset exactly 0; DC solves round near 1e-13 (cond(I - A_cl) < 1e3).
+    assert all(abs(row["offset_design_loop"]) < 1e-9 and abs(row["offset_full_loop"]) < 1e-9 for row in offsets)

@@ -1,10 +1,11 @@
-"""CRC-8 SAE J1850 as used by AUTOSAR E2E profile 1."""
+"""CRC-8H2F (AUTOSAR E2E profile 2, the CAN E2E CRC) and CRC-8 SAE J1850 (profile 1, the Zenoh
+samples' CRC)."""
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.crc import crc8_j1850, crc8_j1850_update
+from protocol.crc import crc8_h2f, crc8_h2f_update, crc8_j1850, crc8_j1850_update
 
 DETERMINISTIC = settings(derandomize=True, database=None, deadline=None)
 
@@ -34,3 +35,30 @@ def test_matches_autosar_crc8_test_vectors(data, crc):
 @given(st.binary(max_size=16), st.binary(max_size=16))
 def test_update_continues_a_crc_over_concatenated_data(head, tail):
     assert crc8_j1850_update(crc8_j1850(head), tail) == crc8_j1850(head + tail)
+
+
+def test_h2f_check_value_of_123456789_is_0xdf():
+    assert crc8_h2f(b"123456789") == 0xDF
+
+
+# Test vectors of the AUTOSAR CRC library specification (Crc_CalculateCRC8H2F).
+@pytest.mark.parametrize(
+    ("data", "crc"),
+    [
+        ("00000000", 0x12),
+        ("F20183", 0xC2),
+        ("0FAA0055", 0xC6),
+        ("00FF5511", 0x77),
+        ("332255AABBCCDDEEFF", 0x11),
+        ("926B55", 0x33),
+        ("FFFFFFFF", 0x6C),
+    ],
+)
+def test_h2f_matches_autosar_crc8h2f_test_vectors(data, crc):
+    assert crc8_h2f(bytes.fromhex(data)) == crc
+
+
+@DETERMINISTIC
+@given(st.binary(max_size=16), st.binary(max_size=16))
+def test_h2f_update_continues_a_crc_over_concatenated_data(head, tail):
+    assert crc8_h2f_update(crc8_h2f(head), tail) == crc8_h2f(head + tail)

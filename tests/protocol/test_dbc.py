@@ -17,6 +17,7 @@ MESSAGES = [
     ("RuntimeStatus", 0x300, 8, "Runtime", "Plant"),
     ("RuntimeCommand", 0x310, 8, "Operator", "Runtime"),
     ("CommandAck", 0x311, 8, "Runtime", "Operator"),
+    ("RuntimeCommandAuth", 0x312, 8, "Operator", "Runtime"),
     ("Heartbeat_Plant", 0x701, 1, "Plant", "Runtime"),
     ("Heartbeat_Runtime", 0x702, 1, "Runtime", "Plant"),
 ]
@@ -53,6 +54,8 @@ SIGNALS = [
     ("CommandAck", "Result", 20, 2, 1, 0, 0, 3, None),
     ("CommandAck", "Reason", 24, 8, 1, 0, 0, 255, None),
     ("CommandAck", "Cycle", 32, 16, 1, 0, 0, 65535, "cycle"),
+    ("RuntimeCommandAuth", "SecOC_Freshness", 0, 32, 1, 0, 0, 4294967295, None),
+    ("RuntimeCommandAuth", "SecOC_MAC", 32, 32, 1, 0, 0, 4294967295, None),
     ("RuntimeStatus", "E2E_CRC", 0, 8, 1, 0, 0, 255, None),
     ("RuntimeStatus", "E2E_Counter", 8, 4, 1, 0, 0, 15, None),
     ("RuntimeStatus", "Loop1Mode", 12, 3, 1, 0, 0, 3, None),
@@ -235,3 +238,14 @@ def test_every_message_and_signal_has_a_comment():
         assert message.comment
         for signal in message.signals:
             assert signal.comment, f"{message.name}.{signal.name}"
+
+
+def test_the_version_names_the_wire_format_the_e2e_code_speaks():
+    from protocol.e2e import WIRE_FORMAT
+
+    assert DB.version == f"fieldloop boiler_header {WIRE_FORMAT}"
+
+
+def test_the_command_authentication_frame_carries_no_e2e_fields():
+    # Its MAC covers it; an E2E_DataID would make the runtime read it as a sensor message.
+    assert _data_id("RuntimeCommandAuth") is None

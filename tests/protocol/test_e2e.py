@@ -1,4 +1,4 @@
-"""E2E protection (AUTOSAR profile 1 style) and the receiver-side checker."""
+"""E2E protection (AUTOSAR profile 1 style, profile 2's CRC) and the receiver-side checker."""
 
 import dataclasses
 
@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.crc import crc8_j1850
+from protocol.crc import crc8_h2f
 from protocol.e2e import E2EChecker, E2ECounters, E2EStatus, crc_ok, protect
 from protocol.errors import ConfigurationError, ProtocolError
 
@@ -46,7 +46,7 @@ def test_protect_leaves_the_high_nibble_and_the_data_bytes_alone():
 
 def test_protect_crc_covers_data_id_low_then_high_byte_then_bytes_1_on():
     protected = frame(3)
-    assert protected[0] == crc8_j1850(bytes([0x01, 0x0A]) + protected[1:])
+    assert protected[0] == crc8_h2f(bytes([0x01, 0x0A]) + protected[1:])
 
 
 @pytest.mark.parametrize(("counter", "nibble"), [(15, 15), (16, 0), (17, 1), (255, 15)])

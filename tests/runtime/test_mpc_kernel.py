@@ -92,8 +92,12 @@ def test_the_3x3_example_keeps_every_actuator_within_limits_and_tracks(example):
     u, y = simulate(example, kernel, steps=300)
     _assert_within_limits(example, u)
     assert kernel.safe_moves == 0
-    assert np.all(np.abs(y[-1] - example.setpoints) < [1e-4, 1e-6, 1e-3])
-    assert np.max(np.abs(y[:, 1] - example.setpoints[1])) < 0.003  # MPa, the header
+    error = np.abs(y - example.setpoints)
+    # Settled after 30 min: each error below 1 % of its peak and below one sensor quantum
+    # (level 1 mm, header 0.1 kPa, temperature 0.1 degC).
+    assert np.all(error[-1] < 0.01 * error.max(axis=0)) and np.all(error[-1] < [1e-3, 1e-4, 0.1])
+    # The header's peak below the PI baseline's on the nonlinear plant for this step (7.2 kPa, docs/mpc.md).
+    assert error[:, 1].max() < 0.006
 
 
 def test_hildreth_with_the_thesis_fallback_also_keeps_the_limits(firing):

@@ -54,7 +54,8 @@ def _frames(bus):
 
 def test_dbc_loads_strictly_with_the_protocol_loader():
     db = load_database(DBC)
-    assert sorted(m.name for m in db.messages) == sorted(PROTECTED + ["Sync", "Heartbeat_Plant", "Heartbeat_Runtime"])
+    unprotected = ["Sync", "RuntimeCommandAuth", "Heartbeat_Plant", "Heartbeat_Runtime"]
+    assert sorted(m.name for m in db.messages) == sorted(PROTECTED + unprotected)
     assert sorted(n.name for n in db.nodes) == ["Operator", "Plant", "Runtime"]
     assert all(not m.is_fd and not m.is_extended_frame for m in db.messages)
 

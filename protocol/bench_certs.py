@@ -1,0 +1,203 @@
+"""A bench's TLS identities: one certificate authority and a key and certificate per role.
+
+Zenoh's mutual TLS and its access control (runtime.zenoh_link.secure_config) name a peer by
+the common name of its certificate, so the role *is* the common name: ``fieldloop-operator``,
+``fieldloop-runtime``, ``fieldloop-plant``. A certificate directory holds::
+
+    ca.pem, ca.key                     the bench CA (self-signed; ca.key: keep it off the bench)
+    <role>.pem, <role>.key             each role's certificate (signed by the CA) and key
+
+Keys are ECDSA P-256 (PKCS8 PEM, unencrypted, mode 0600); every certificate names
+``127.0.0.1`` and ``localhost`` (and any further hosts given) so a TLS peer can check the name
+of the one it connects to. Nothing is ever overwritten.
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from protocol.errors import ConfigurationError
+
+ROLES = ("operator", "runtime", "plant")
+CN_PREFIX = "fieldloop-"
+DEFAULT_HOSTS = ("127.0.0.1", "localhost")
+DEFAULT_DAYS = 365
+CA_NAME = "fieldloop bench CA"
+_HOST = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,251}[A-Za-z0-9])?")
+
+
+class CertificateError(ConfigurationError):
+    """A certificate directory or request is refused; ``field`` names the file or option."""
+
+
+@dataclass(frozen=True)
+class RoleFiles:
+    """Where one role's TLS identity lives, and the CA that vouches for it."""
+
+    role: str
+    ca: Path
+    certificate: Path
+    key: Path
+
+    @property
+    def common_name(self) -> str:
+        return common_name(self.role)
+
+
+def common_name(role: str) -> str:
+    """The certificate common name of ``role`` (``operator`` -> ``fieldloop-operator``)."""
+    _check_role(role)
+    return CN_PREFIX + role
+
+
+def role_files(directory: str | Path, role: str) -> RoleFiles:
+    """The paths of ``role``'s identity in ``directory`` (not checked: see :func:`existing_role_files`)."""
+    _check_role(role)
+    root = Path(directory)
+    return RoleFiles(role, root / "ca.pem", root / f"{role}.pem", root / f"{role}.key")
+
+
+def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
+    """:func:`role_files`, each of them an existing file (else one line naming the missing one)."""
+    files = role_files(directory, role)
+    for path in (files.ca, files.certificate, files.key):
+        if not path.is_file():
+            raise CertificateError(str(path), f"missing: no {role} identity in {directory} "
+                                              f"(fieldloop certs new --out {directory} --roles {role})")
+    return files
+
+
+def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: Sequence[str] = DEFAULT_HOSTS,
+                    days: int = DEFAULT_DAYS) -> tuple[Path, ...]:
+    """Write a new CA and one identity per role into ``directory`` (created if missing);
+    returns the files written. Refuses before writing anything if one of them exists."""
+    roles = _unique_roles(roles)
+    names = _subject_alt_names(hosts)
+    if not 1 <= days <= 3650:
+        raise CertificateError("days", f"{days}: expected 1..3650")
+    root = Path(directory)
+    targets = [root / "ca.pem", root / "ca.key"]
+    for role in roles:
+        files = role_files(root, role)
+        targets += [files.certificate, files.key]
+    for path in targets:
+        if path.exists():
+            raise CertificateError(str(path), "already exists; certificates and keys are never overwritten")
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_cert = _ca_certificate(ca_key, days)
+    issued = [(role, *_role_certificate(role, ca_key, ca_cert, names, days)) for role in roles]
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        _write_new(root / "ca.pem", _pem(ca_cert), 0o644)
+        _write_new(root / "ca.key", _key_pem(ca_key), 0o600)
+        for role, key, cert in issued:
+            files = role_files(root, role)
+            _write_new(files.certificate, _pem(cert), 0o644)
+            _write_new(files.key, _key_pem(key), 0o600)
+    except OSError as exc:
+        raise CertificateError(str(root), f"cannot write the certificates: {exc.strerror or exc}") from exc
+    return tuple(targets)
+
+
+def _check_role(role: str) -> None:
+    if role not in ROLES:
+        raise CertificateError("role", f"{role!r}: expected one of {', '.join(ROLES)}")
+
+
+def _unique_roles(roles: Sequence[str]) -> tuple[str, ...]:
+    if not roles:
+        raise CertificateError("roles", f"none given: expected some of {', '.join(ROLES)}")
+    for role in roles:
+        _check_role(role)
+    return tuple(dict.fromkeys(roles))
+
+
+def _subject_alt_names(hosts: Sequence[str]) -> x509.SubjectAlternativeName:
+    """IP addresses as IP entries and names as DNS entries (a TLS client checks the one it dialled)."""
+    entries: list[x509.GeneralName] = []
+    for host in dict.fromkeys(hosts):
+        try:
+            entries.append(x509.IPAddress(ipaddress.ip_address(host)))
+        except ValueError:
+            if not _HOST.fullmatch(host):
+                raise CertificateError("host", f"{host!r}: expected an IP address or a DNS name") from None
+            entries.append(x509.DNSName(host))
+    if not entries:
+        raise CertificateError("host", "none given: a certificate must name its host (e.g. 127.0.0.1)")
+    return x509.SubjectAlternativeName(entries)
+
+
+def _validity(builder: x509.CertificateBuilder, days: int) -> x509.CertificateBuilder:
+    # A few minutes back: a peer whose clock runs slightly behind still accepts a fresh certificate.
+    now = datetime.datetime.now(datetime.timezone.utc)
+    return builder.not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(
+        now + datetime.timedelta(days=days))
+
+
+def _ca_certificate(key: ec.EllipticCurvePrivateKey, days: int) -> x509.Certificate:
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, CA_NAME)])
+    public = key.public_key()
+    builder = (x509.CertificateBuilder().subject_name(name).issuer_name(name).public_key(public)
+               .serial_number(x509.random_serial_number())
+               .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+               .add_extension(x509.KeyUsage(digital_signature=False, content_commitment=False,
+                                            key_encipherment=False, data_encipherment=False, key_agreement=False,
+                                            key_cert_sign=True, crl_sign=True, encipher_only=False,
+                                            decipher_only=False), critical=True)
+               .add_extension(x509.SubjectKeyIdentifier.from_public_key(public), critical=False))
+    return _validity(builder, days).sign(key, hashes.SHA256())
+
+
+def _role_certificate(role: str, ca_key: ec.EllipticCurvePrivateKey, ca_cert: x509.Certificate,
+                      names: x509.SubjectAlternativeName, days: int
+                      ) -> tuple[ec.EllipticCurvePrivateKey, x509.Certificate]:
+    """A key and a certificate for both ends of a TLS link: a Zenoh peer listens and connects."""
+    key = ec.generate_private_key(ec.SECP256R1())
+    public = key.public_key()
+    ca_ski = ca_cert.extensions.get_extension_for_class(x509.SubjectKeyIdentifier).value
+    builder = (x509.CertificateBuilder()
+               .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name(role))]))
+               .issuer_name(ca_cert.subject).public_key(public).serial_number(x509.random_serial_number())
+               .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+               .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=False,
+                                            key_encipherment=False, data_encipherment=False, key_agreement=False,
+                                            key_cert_sign=False, crl_sign=False, encipher_only=False,
+                                            decipher_only=False), critical=True)
+               .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
+                                                     ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+               .add_extension(names, critical=False)
+               .add_extension(x509.SubjectKeyIdentifier.from_public_key(public), critical=False)
+               .add_extension(x509.AuthorityKeyIdentifier.from_issuer_subject_key_identifier(ca_ski),
+                              critical=False))
+    return key, _validity(builder, days).sign(ca_key, hashes.SHA256())
+
+
+def _pem(cert: x509.Certificate) -> bytes:
+    return cert.public_bytes(serialization.Encoding.PEM)
+
+
+def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                             serialization.NoEncryption())
+
+
+def _write_new(path: Path, data: bytes, mode: int) -> None:
+    # O_EXCL: never replace a file; the mode is set at creation, so a key is never readable by
+    # others, not even for a moment (fchmod: the umask can only narrow it).
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    try:
+        os.fchmod(fd, mode)
+        os.write(fd, data)
+    finally:
+        os.close(fd)

@@ -1,0 +1,35 @@
+"""`fieldloop run --can-key FILE`: with a valid key the runtime authenticates CAN commands (no
+warning that they are not); a malformed key file is refused in one line naming it."""
+
+import logging
+
+from click.testing import CliRunner
+
+from fieldloop_cli.main import cli
+from tests.conftest import BASELINE
+
+FAST = ["--zenoh", "off", "--minutes", "1", "--rate", "50"]
+
+
+def test_run_with_a_command_key_does_not_warn_that_commands_are_unauthenticated(tmp_path, caplog):
+    key = tmp_path / "command.key"
+    key.write_text("00112233445566778899aabbccddeeff\n")
+    with caplog.at_level(logging.WARNING):
+        result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-ok", "--can-key", str(key), *FAST])
+    assert result.exit_code == 0, result.output
+    assert not [r for r in caplog.records if "not authenticated" in r.getMessage()]
+
+
+def test_run_without_a_command_key_warns_once(caplog):
+    with caplog.at_level(logging.WARNING):
+        result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-none", *FAST])
+    assert result.exit_code == 0, result.output
+    assert len([r for r in caplog.records if "not authenticated" in r.getMessage()]) == 1
+
+
+def test_a_malformed_command_key_is_refused_naming_the_file(tmp_path):
+    key = tmp_path / "bad.key"
+    key.write_text("not a key")
+    result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-bad", "--can-key", str(key), *FAST])
+    assert result.exit_code != 0 and str(key) in result.output and "hex digits" in result.output
+    assert "Traceback" not in result.output

@@ -1,0 +1,203 @@
+"""Authenticated supervisory traffic: mutual TLS with the bench's certificates, Zenoh's access
+control and the runtime's own allow-list. Real zenoh sessions (peer, scouting off) on free
+127.0.0.1 ports; certificates made by protocol.bench_certs into tmp_path; the runtime is a
+Supervisor cycled on a thread behind a real ZenohLink (as tests/runtime/test_deploy_bounded.py)."""
+
+import contextlib
+import json
+import socket
+import stat
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from click.testing import CliRunner
+from cryptography import x509
+from cryptography.x509.oid import NameOID
+
+import fieldloop_cli.certs as certs_cli
+from fieldloop.remote import RuntimeClient
+from fieldloop_cli.main import cli
+from protocol import keys
+from protocol.bench_certs import ROLES, new_bench_certs, role_files
+from protocol.coefficients import load_coefficients
+from runtime.commands import SetMode, to_json
+from runtime.io_map import runtime_io
+from runtime.modes import LoopMode
+from runtime.supervisor import Supervisor
+from runtime.zenoh_link import ZenohLink, ZenohSettings, peer_config, secure_config
+from tests.conftest import BASELINE
+
+BENCH = "secure"
+MANUAL_FIRING = SetMode("FiringRate", LoopMode.MANUAL)  # what the review did from an arbitrary process
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cert_dir(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("certs")
+    new_bench_certs(directory)
+    return directory
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tls/127.0.0.1:{_free_port()}"
+
+
+@contextlib.contextmanager
+def _runtime(db, endpoint, settings):
+    """A supervisor cycling every 10 ms behind a ZenohLink listening on ``endpoint``."""
+    sup = Supervisor(runtime_io(db), {"pi": load_coefficients(BASELINE, db=db)})
+    link = ZenohLink(sup, db, BENCH, listen=[endpoint], settings=settings)
+    stop = threading.Event()
+
+    def cycles():
+        k = 0
+        while not stop.is_set():
+            k += 1
+            y = np.array(sup.setpoints)
+            y[np.isnan(y)] = 438.65
+            p, m = len(y), len(sup.u)
+            sup.update(k, y, np.ones(p, bool), np.zeros(p, bool), np.zeros(p, bool), np.array(sup.u), np.ones(m, bool))
+            time.sleep(0.01)
+
+    thread = threading.Thread(target=cycles)
+    thread.start()
+    try:
+        yield sup, link
+    finally:
+        stop.set()
+        thread.join(10.0)
+        link.close()
+
+
+def _mode(sup: Supervisor, loop: str) -> str:
+    return next(row["mode"] for row in sup.snapshot()["loops"] if row["loop"] == loop)
+
+
+def test_an_operator_with_its_certificate_gets_a_command_accepted(db, cert_dir, endpoint):
+    with _runtime(db, endpoint, ZenohSettings(certs=cert_dir)) as (sup, link):
+        result = CliRunner().invoke(cli, ["command", json.dumps({"op": "set_mode", "loop": "FiringRate",
+                                                                 "mode": "MANUAL"}),
+                                          "--bench", BENCH, "--connect", endpoint, "--certs", str(cert_dir)])
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.output)["accepted"] is True
+        assert _mode(sup, "FiringRate") == "MANUAL" and link.refused == 0
+        assert any(e.kind == "command" and e.detail.startswith("zenoh fieldloop-operator: ") for e in sup.events)
+
+
+def test_a_plant_certificate_cannot_command_the_runtime(db, cert_dir, endpoint):
+    with _runtime(db, endpoint, ZenohSettings(certs=cert_dir)) as (sup, link):
+        with zenoh.open(secure_config("plant", cert_dir, connect=[endpoint])) as plant:
+            time.sleep(0.3)
+            assert plant.info.peers_zid()  # connected: its certificate is the bench's ...
+            replies = list(plant.get(keys.command_key(BENCH), payload=to_json(MANUAL_FIRING), timeout=2.0))
+        assert replies == []  # ... but Zenoh's access control drops its query before the runtime sees it
+        assert _mode(sup, "FiringRate") == "AUTO" and sup.pending() == 0 and link.refused == 0
+
+
+def test_a_client_without_a_certificate_cannot_connect(db, cert_dir, endpoint):
+    config = peer_config(connect=[endpoint])
+    config.insert_json5("transport/link/tls", json.dumps({"root_ca_certificate": str(role_files(cert_dir, "operator").ca)}))
+    with _runtime(db, endpoint, ZenohSettings(certs=cert_dir)) as (sup, link):
+        with zenoh.open(config) as anonymous:  # trusts the runtime, has nothing to show it
+            deadline = time.monotonic() + 1.5
+            while time.monotonic() < deadline and not anonymous.info.peers_zid():
+                time.sleep(0.05)
+            assert anonymous.info.peers_zid() == [] and link.session.info.peers_zid() == []
+            assert list(anonymous.get(keys.command_key(BENCH), payload=to_json(MANUAL_FIRING), timeout=1.0)) == []
+        assert _mode(sup, "FiringRate") == "AUTO"
+
+
+def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db, cert_dir, endpoint, tmp_path):
+    # A Zenoh configuration of the user's own: mutual TLS, no access control; the runtime's own
+    # check is then what stands between a certified peer and the loop.
+    runtime = role_files(cert_dir, "runtime")
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
+                                  "transport": {"link": {"tls": {
+                                      "root_ca_certificate": str(runtime.ca), "enable_mtls": True,
+                                      "listen_certificate": str(runtime.certificate),
+                                      "listen_private_key": str(runtime.key)}}}}))
+    settings = ZenohSettings(config_file=config, operators=("fieldloop-operator-alice",))
+    with _runtime(db, endpoint, settings) as (sup, link):
+        with RuntimeClient(BENCH, [endpoint], timeout_s=5.0, settings=ZenohSettings(certs=cert_dir)) as client:
+            answer = client.command(MANUAL_FIRING)
+    assert answer["accepted"] is False and answer["refusal"] == "UNAUTHORIZED"
+    assert "certificate 'fieldloop-operator' is not an allowed operator" in answer["reason"]
+    assert link.refused == 1 and _mode(sup, "FiringRate") == "AUTO"
+    assert [e.kind for e in sup.events].count("refused") == 1
+
+
+def test_without_certificates_the_allow_list_goes_by_the_claimed_operator(db):
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    with _runtime(db, endpoint, ZenohSettings(operators=("alice",))) as (sup, link):
+        with RuntimeClient(BENCH, [endpoint], timeout_s=5.0, operator="mallory") as mallory:
+            refused = mallory.command(MANUAL_FIRING)
+        with RuntimeClient(BENCH, [endpoint], timeout_s=5.0, operator="alice") as alice:
+            accepted = alice.command(MANUAL_FIRING)
+    assert refused["refusal"] == "UNAUTHORIZED" and "claimed operator 'mallory'" in refused["reason"]
+    assert accepted["accepted"] is True and link.refused == 1
+
+
+def test_certs_new_writes_a_ca_and_each_roles_identity_with_private_keys_0600(tmp_path):
+    out = tmp_path / "bench-certs"
+    result = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--roles", "operator,plant"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["ca.key", "ca.pem", "operator.key", "operator.pem",
+                                                    "plant.key", "plant.pem"]
+    assert {p.name: stat.S_IMODE(p.stat().st_mode) for p in out.glob("*.key")} == {
+        "ca.key": 0o600, "operator.key": 0o600, "plant.key": 0o600}
+    cert = x509.load_pem_x509_certificate((out / "operator.pem").read_bytes())
+    assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "fieldloop-operator"
+    names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert [str(ip) for ip in names.get_values_for_type(x509.IPAddress)] == ["127.0.0.1"]
+    assert names.get_values_for_type(x509.DNSName) == ["localhost"]
+    again = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--roles", "runtime"])
+    assert again.exit_code == 1 and "never overwritten" in again.output  # ca.pem is there
+
+
+def test_the_cli_issues_the_librarys_roles_by_default():
+    assert certs_cli._ROLES == ROLES
+
+
+def test_a_malformed_zenoh_config_file_is_refused_in_one_line(tmp_path):
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text('{\n  mode: "peer",\n  listen: {endpoints: ["tcp/127.0.0.1:7447"]\n')
+    result = CliRunner().invoke(cli, ["status", "--zenoh-config", str(bad), "--timeout", "1"])
+    assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
+    assert result.output.startswith(f"Error: {bad}: not a Zenoh configuration: line 3 column "), result.output
+    assert not any(noise in result.output for noise in (".rs:", "-->", "ZError", "/.cargo/", "^"))
+
+
+@pytest.mark.slow
+def test_a_process_bench_on_certificates_runs_its_plant_io_and_serves_only_its_operator(tmp_path, cert_dir):
+    from fieldloop.process_bench import BenchSpec, ProcessBench
+
+    spec = BenchSpec(coeffs=BASELINE, minutes=10.0, rate_hz=20.0, interface="zenoh", bench=BENCH, certs=cert_dir)
+    bench = ProcessBench(spec, tmp_path)
+    try:
+        bench.start()
+        endpoint = bench.zenoh_endpoint
+        with RuntimeClient(BENCH, [endpoint], timeout_s=10.0, settings=ZenohSettings(certs=cert_dir)) as client:
+            status = client.status()
+        with zenoh.open(secure_config("plant", cert_dir, connect=[endpoint])) as plant:
+            forged = list(plant.get(keys.command_key(BENCH), payload=to_json(MANUAL_FIRING), timeout=2.0))
+        code = bench.wait("runtime", 120.0)
+    finally:
+        leftovers = bench.stop()
+    runtime, plant = bench.report("runtime"), bench.report("plant")
+    assert endpoint.startswith("tls/") and code == 0 and leftovers == {"alive_children": [], "bound_ports": []}
+    assert "FiringRate" in {row["loop"] for row in status["loops"]} and forged == []
+    assert runtime["cycles"] + runtime["skipped_deadlines"] == 101 and runtime["counters"]["integrity_errors"] == 0
+    # The access control lets each node's plant I/O through: sensors in, actuators out, no watchdog trip.
+    assert runtime["counters"]["frames_rx"] > 100 and plant["counters"]["frames_rx"] > 100
+    assert plant["watchdog_trips"] == 0 and runtime["requests_refused"] == 0
