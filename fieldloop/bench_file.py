@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fieldloop.bounded_toml import load_toml
+from protocol.bounded_toml import load_toml
 from fieldloop.process_bench import BenchSpec
 from fieldloop.schema_check import SchemaChecker
 from fieldloop.shipped import find_file

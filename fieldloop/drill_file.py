@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from design.plant_model import PlantModelError
-from fieldloop.bounded_toml import load_toml
+from protocol.bounded_toml import load_toml
 from fieldloop.drill_check import check_drill
 from fieldloop.drill_schema import DrillError, validate_drill_document
 from fieldloop.plant import Plant, load_plant

@@ -40,10 +40,15 @@ class SchemaChecker:
         self._error = error
 
     def check(self, doc: Any) -> None:
-        errors = sorted(self._validator.iter_errors(doc), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
+        errors = sorted(self._validator.iter_errors(doc), key=_document_order)
         if errors:
             field, reason = explain(errors[0])
             raise self._error(field, reason)
+
+
+def _document_order(error: jsonschema.ValidationError) -> tuple:
+    """Sort key: the error's path with list indices as numbers (events[2] before events[10])."""
+    return [(0, p, "") if isinstance(p, int) else (1, 0, str(p)) for p in error.absolute_path], error.validator
 
 
 def explain(error: jsonschema.ValidationError) -> tuple[str, str]:

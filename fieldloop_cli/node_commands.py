@@ -201,6 +201,8 @@ def run(coeff_file, interface, channel, rate_hz, minutes, sync, epoch_ns, rendez
         raise click.ClickException(f"{coeff_file}: {exc}") from exc
     except (BusOpenError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
+    except OSError as exc:  # a state or capture directory it cannot write
+        raise click.ClickException(f"{exc.filename or 'a file'}: {exc.strerror or exc}") from exc
     write_report(report_path, report)
     _echo_runtime_summary(summary, report_path)
 

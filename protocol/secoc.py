@@ -47,6 +47,10 @@ from protocol.errors import ConfigurationError
 KEY_BYTES = 16  # AES-128
 MAC_BYTES = 4  # truncated MAC on the wire: 32 bits
 FRESHNESS_WIRE_BITS = 32  # low bits of the freshness value on the wire
+# How far ahead of the receiver's clock a sender's may run, ms. A freshness value beyond it is
+# refused as not fresh: accepted, it would lock out every correctly clocked sender until real
+# time caught up, and frames recorded before a restart could be replayed within that lead.
+MAX_LEAD_MS = 60_000
 AUTH_FRAME_BYTES = 8
 MAX_KEY_FILE_BYTES = 256  # 32 hex digits and some whitespace
 _FRESHNESS_MASK = (1 << FRESHNESS_WIRE_BITS) - 1
@@ -214,7 +218,7 @@ class SecOcVerifier:
         if not hmac.compare_digest(self._key.mac(buffer), mac):  # constant time: no byte-wise oracle
             self._n_bad_mac += 1
             return SecOcStatus.BAD_MAC
-        if freshness <= self._last:
+        if freshness <= self._last or freshness > now_ms + MAX_LEAD_MS:
             self._n_replayed += 1
             return SecOcStatus.REPLAYED
         self._last = freshness

@@ -31,12 +31,14 @@ from __future__ import annotations
 
 import enum
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from protocol.bounded_toml import load_toml
 from protocol.errors import ConfigurationError
+
+MAX_SUPERVISOR_BYTES = 256 * 1024  # a policy file is a page of TOML; refuse anything larger unread
 
 
 class Substitute(enum.Enum):
@@ -83,13 +85,10 @@ class SupervisorConfig:
 
 
 def load_supervisor_config(path: str | Path) -> SupervisorConfig:
-    """Read and check a TOML file; ConfigurationError names the offending key."""
-    try:
-        with open(path, "rb") as fh:
-            document = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigurationError(str(path), f"cannot read supervisor configuration: {exc}") from exc
-    return parse_supervisor_config(document)
+    """Read and check a TOML file (bounded: size and nesting before parsing);
+    ConfigurationError names the offending key."""
+    return parse_supervisor_config(load_toml(path, MAX_SUPERVISOR_BYTES, ConfigurationError,
+                                             "a supervisor configuration"))
 
 
 def parse_supervisor_config(document: Mapping[str, Any]) -> SupervisorConfig:

@@ -390,7 +390,9 @@ class ZenohLink:
         self._timeout = reply_timeout_s
         settings = settings if settings is not None else PLAIN
         self._operators = settings.allowed_operators()
-        self._claims = not settings.secure  # with certificates, a name the querier claims proves nothing
+        # A claimed name is taken only from a plain peer: with certificates or a configuration
+        # file (which may set up TLS), a name the querier claims proves nothing.
+        self._claims = not settings.secure and settings.config_file is None
         self._refusals = _RefusalLog(supervisor)
         self.session = settings.open("runtime", listen, connect)
         try:
@@ -441,6 +443,8 @@ class ZenohLink:
             self._reply(query, self._wait(self._sup.submit(StatusQuery(), origin=origin)))
 
     def _on_deploy(self, query: zenoh.Query) -> None:
+        # Zenoh calls one queryable's callback one query at a time, so deployments are checked
+        # one after another (never several at once competing with the cycle for the interpreter).
         origin = self._admit(query, "deploy")
         if origin is None:
             return

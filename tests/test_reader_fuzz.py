@@ -6,7 +6,7 @@ import tomllib
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from fieldloop.bench_file import BenchFileError, bench_spec, load_bench_file
-from fieldloop.bounded_toml import nesting_depth
+from protocol.bounded_toml import nesting_depth
 from fieldloop.drill_file import DrillError, load_drill, parse_drill
 from tests.conftest import REPO
 from tests.test_drill_check import GOOD
@@ -101,3 +101,19 @@ def test_text_within_the_depth_bound_never_recurses_too_deep_in_tomllib(text):
             tomllib.loads(text)
         except tomllib.TOMLDecodeError:
             pass
+
+
+def test_a_deep_or_binary_supervisor_file_is_refused_naming_it(tmp_path):
+    from protocol.errors import ConfigurationError
+    from runtime.config import load_supervisor_config
+
+    deep, binary = tmp_path / "deep.toml", tmp_path / "binary.toml"
+    deep.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    binary.write_bytes(b"detection = \xff\xfe\n")
+    for path, reason in ((deep, "nested deeper than"), (binary, "cannot read")):
+        try:
+            load_supervisor_config(path)
+        except ConfigurationError as exc:
+            assert exc.field == str(path) and reason in exc.reason
+        else:
+            raise AssertionError(f"{path.name} was accepted")

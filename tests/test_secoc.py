@@ -16,6 +16,7 @@ from protocol import database
 from protocol.codec import MessageCodec
 from protocol.errors import ConfigurationError
 from protocol.secoc import (
+    MAX_LEAD_MS,
     FreshnessCounter,
     SecOcKey,
     SecOcKeyError,
@@ -92,7 +93,8 @@ def test_any_frame_round_trips_and_any_single_bit_flip_is_refused(payload, fresh
 
     def verify(frames: bytes) -> SecOcStatus:
         low, mac = parse_auth_frame(frames[8:])
-        return SecOcVerifier(key, DATA_ID, not_before=NOW - 1).verify(frames[:8], low, mac, NOW)
+        # The receiver's clock agrees with the sender's (within MAX_LEAD_MS).
+        return SecOcVerifier(key, DATA_ID, not_before=NOW - 1).verify(frames[:8], low, mac, freshness)
 
     assert verify(pair) is SecOcStatus.OK
     flipped = bytearray(pair)
@@ -110,6 +112,17 @@ def test_the_verifier_counts_mac_failures_and_replays():
                 verifier.verify(payload, NOW & 0xFFFFFFFF, bytes(4), NOW)]
     assert statuses == [SecOcStatus.OK, SecOcStatus.REPLAYED, SecOcStatus.BAD_MAC]
     assert (verifier.counters().ok, verifier.counters().replayed, verifier.counters().bad_mac) == (1, 1, 1)
+
+
+def test_a_freshness_far_ahead_of_the_receivers_clock_is_refused_and_locks_nobody_out():
+    key = SecOcKey.from_hex(KEY_HEX)
+    verifier = SecOcVerifier(key, DATA_ID, not_before=NOW - 1)
+    payload = bytes(8)
+    ahead = NOW + MAX_LEAD_MS + 1_000  # a sender whose clock runs more than a minute fast
+    assert verifier.verify(payload, ahead & 0xFFFFFFFF, key.authenticate(DATA_ID, payload, ahead), NOW) \
+        is SecOcStatus.REPLAYED
+    on_time = key.authenticate(DATA_ID, payload, NOW + 5)
+    assert verifier.verify(payload, (NOW + 5) & 0xFFFFFFFF, on_time, NOW + 5) is SecOcStatus.OK
 
 
 # --- the runtime's CAN adapter on a real bus ---------------------------------------------------

@@ -330,3 +330,4 @@ def test_with_trusted_keys_only_a_deployment_signed_by_one_of_them_is_installed(
     finally:
         client.close()
         link.close()
+

@@ -1,5 +1,6 @@
-"""`fieldloop run --can-key FILE`: with a valid key the runtime authenticates CAN commands (no
-warning that they are not); a malformed key file is refused in one line naming it."""
+"""`fieldloop run` options that can go wrong: with a valid --can-key the runtime authenticates CAN
+commands (no warning that they are not); a malformed key file, or a --state-dir it cannot
+write, is refused in one line naming it."""
 
 import logging
 
@@ -33,3 +34,11 @@ def test_a_malformed_command_key_is_refused_naming_the_file(tmp_path):
     result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-bad", "--can-key", str(key), *FAST])
     assert result.exit_code != 0 and str(key) in result.output and "hex digits" in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_state_directory_it_cannot_write_is_refused_in_one_line(tmp_path):
+    state = tmp_path / "state"
+    state.write_text("a file, not a directory")
+    result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "state-unwritable", "--state-dir",
+                                      str(state), *FAST])
+    assert result.exit_code != 0 and str(state) in result.output and "Traceback" not in result.output

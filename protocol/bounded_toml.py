@@ -68,7 +68,10 @@ def load_toml(path: str | Path, max_bytes: int, error: type[ConfigurationError],
         if path.stat().st_size > max_bytes:
             raise error(str(path), f"larger than {max_bytes} bytes; {what} is a page of TOML")
         with open(path, "rb") as fh:
-            text = fh.read(max_bytes + 1).decode("utf-8")
+            data = fh.read(max_bytes + 1)  # bounded even if the file grew after the stat
+        if len(data) > max_bytes:
+            raise error(str(path), f"larger than {max_bytes} bytes; {what} is a page of TOML")
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise error(str(path), f"cannot read: {exc}") from exc
     if nesting_depth(text) > MAX_DEPTH:
