@@ -50,16 +50,14 @@ class LinkOpenError(RuntimeError):
 @dataclass(frozen=True)
 class LinkOptions:
     """The runtime's Zenoh peer: ``listen``/``connect`` endpoints (``tcp/127.0.0.1:7447``),
-    the bench name in its key expressions, a hook called with every accepted deployment's
-    bytes, how long a query waits for a cycle boundary (give it several wall periods),
-    ``durable()``, which an applied request's reply waits for (True once it is persisted), and
-    the keys a deployment must be signed by (None: signatures are not checked), and the
-    session's settings (runtime.zenoh_link.ZenohSettings)."""
+    the bench name in its key expressions, how long a query waits for a cycle boundary (give it
+    several wall periods), ``durable()``, which an applied request's reply waits for (True once
+    it is persisted), the keys a deployment must be signed by (None: signatures are not
+    checked), and the session's settings (runtime.zenoh_link.ZenohSettings)."""
 
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     bench: str = "default"
-    on_accepted: Callable[[bytes], None] | None = None
     reply_timeout_s: float = 5.0
     durable: Callable[[], bool] | None = None
     trusted: SignatureVerifier | None = None
@@ -108,7 +106,7 @@ class Runtime:
 
         try:
             self.link = ZenohLink(self.supervisor, self.db, options.bench, listen=options.listen,
-                                  connect=options.connect, on_accepted=options.on_accepted,
+                                  connect=options.connect,
                                   reply_timeout_s=options.reply_timeout_s, durable=options.durable,
                                   trusted=options.trusted, settings=options.settings)
         except Exception as exc:  # zenoh.ZError: the endpoint is taken or malformed

@@ -374,18 +374,15 @@ class ZenohLink:
 
     def __init__(self, supervisor: Supervisor, db, bench: str, listen: Sequence[str] = (),
                  connect: Sequence[str] = (), reply_timeout_s: float = 5.0,
-                 on_accepted: Callable[[bytes], None] | None = None,
                  durable: Callable[[], bool] | None = None, trusted: SignatureVerifier | None = None,
                  settings: ZenohSettings | None = None):
-        """``on_accepted(data)``: called with the bytes of every deployment the loop accepted.
-        ``durable()``: called before answering a command or deployment; True once the
+        """``durable()``: called before answering a command or deployment; True once the
         persisted state includes its effect (the reply carries ``"persisted"``). ``trusted``
         (:class:`protocol.signing.TrustedKeys`): a deployment must be signed by one of them.
         ``settings``: the session's configuration and whom it serves (default: a plain peer
         serving whoever reaches it)."""
         self._sup, self._db, self._bench = supervisor, db, bench
         self._trusted = trusted
-        self._on_accepted = on_accepted
         self._durable = durable
         self._timeout = reply_timeout_s
         settings = settings if settings is not None else PLAIN
@@ -465,10 +462,7 @@ class ZenohLink:
         except (CoefficientError, ValueError) as exc:
             self._reject(query, name, exc)
             return
-        answer = self._settled(self._wait(self._sup.submit(prepared, origin=origin)))
-        if answer.get("accepted") and self._on_accepted is not None:
-            self._on_accepted(data)
-        self._reply(query, answer)
+        self._reply(query, self._settled(self._wait(self._sup.submit(prepared, origin=origin))))
 
     def _admit(self, query: zenoh.Query, request: str) -> str | None:
         """The request's origin for the event log (``zenoh NAME``: who sent it) if the querier
