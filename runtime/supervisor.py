@@ -880,6 +880,7 @@ class Supervisor:
         except KeyError as exc:  # a loop, input or file this runtime does not have
             raise ValueError(str(exc).strip("'\"")) from None
         self._check_undriven(active)
+        self._check_restored_values(active, modes, manual, setpoints)
         np.copyto(self.active, active)
         self._initial_outputs()
         self.modes[:] = modes
@@ -891,6 +892,22 @@ class Supervisor:
         self._history.clear()
         self._history.extend(history)
         self._restart_bookkeeping()
+
+    def _check_restored_values(self, active: np.ndarray, modes: np.ndarray, manual, setpoints) -> None:
+        """A state file is checked as the commands it stands for would be: values finite and in
+        their signal's range, and no loop in AUTO or FALLBACK without a controller driving it
+        (the file's digest has no key: whoever can write the directory can write it)."""
+        for j, value in manual:
+            lo, hi = self.io.output_range[j]
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"{self.io.outputs[j]}: manual value {value!r} outside its range [{lo}, {hi}]")
+        for i, value in setpoints:
+            lo, hi = self.io.input_range[i]
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"{self.io.inputs[i]}: setpoint {value!r} outside its range [{lo}, {hi}]")
+        for j in np.flatnonzero(active < 0):
+            if modes[j] in (int(LoopMode.AUTO), int(LoopMode.FALLBACK)):
+                raise ValueError(f"{self.io.outputs[j]}: {LoopMode(int(modes[j])).name} but no controller drives it")
 
     def _restart_bookkeeping(self) -> None:
         """Detection, limits and sources for the assignment just restored."""
