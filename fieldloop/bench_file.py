@@ -64,7 +64,7 @@ _CHECKER = SchemaChecker(BENCH_SCHEMA, BenchFileError)
 def load_bench_file(path: str | Path) -> BenchSpec:
     """The bench ``path`` as a :class:`BenchSpec`, or BenchFileError naming the key."""
     path = Path(path)
-    doc = load_toml(path, MAX_BENCH_BYTES, BenchFileError, "a bench file")
+    doc = load_toml(path, MAX_BENCH_BYTES, BenchFileError)
     return bench_spec(doc, path.parent)
 
 

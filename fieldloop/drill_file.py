@@ -86,7 +86,7 @@ class Drill:
 
 def load_drill(path: str | Path) -> Drill:
     path = Path(path)
-    return parse_drill(load_toml(path, MAX_DRILL_BYTES, DrillError, "a drill"), base=path.parent, source=str(path))
+    return parse_drill(load_toml(path, MAX_DRILL_BYTES, DrillError), base=path.parent, source=str(path))
 
 
 def parse_drill(doc: dict, base: Path = Path("."), source: str = "<memory>") -> Drill:

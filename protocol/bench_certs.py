@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import datetime
 import ipaddress
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from protocol.errors import ConfigurationError
+from protocol.signing import write_new
 
 ROLES = ("operator", "runtime", "plant")
 CN_PREFIX = "fieldloop-"
@@ -99,12 +99,12 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     issued = [(role, *_role_certificate(role, ca_key, ca_cert, names, days)) for role in roles]
     try:
         root.mkdir(parents=True, exist_ok=True)
-        _write_new(root / "ca.pem", _pem(ca_cert), 0o644)
-        _write_new(root / "ca.key", _key_pem(ca_key), 0o600)
+        write_new(root / "ca.pem", _pem(ca_cert), 0o644)
+        write_new(root / "ca.key", _key_pem(ca_key), 0o600)
         for role, key, cert in issued:
             files = role_files(root, role)
-            _write_new(files.certificate, _pem(cert), 0o644)
-            _write_new(files.key, _key_pem(key), 0o600)
+            write_new(files.certificate, _pem(cert), 0o644)
+            write_new(files.key, _key_pem(key), 0o600)
     except OSError as exc:
         raise CertificateError(str(root), f"cannot write the certificates: {exc.strerror or exc}") from exc
     return tuple(targets)
@@ -190,14 +190,3 @@ def _pem(cert: x509.Certificate) -> bytes:
 def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
     return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
-
-
-def _write_new(path: Path, data: bytes, mode: int) -> None:
-    # O_EXCL: never replace a file; the mode is set at creation, so a key is never readable by
-    # others, not even for a moment (fchmod: the umask can only narrow it).
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        os.fchmod(fd, mode)
-        os.write(fd, data)
-    finally:
-        os.close(fd)

@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
+from protocol.strict_json import StrictJsonError, read_bounded
 
 MAX_DEPTH = 32
 
@@ -59,20 +60,16 @@ def _escaped(text: str, at: int) -> bool:
     return backslashes % 2 == 1
 
 
-def load_toml(path: str | Path, max_bytes: int, error: type[ConfigurationError], what: str) -> dict:
+def load_toml(path: str | Path, max_bytes: int, error: type[ConfigurationError]) -> dict:
     """``path`` parsed, or ``error(path, reason)``: larger than ``max_bytes`` (checked before
-    reading), nested deeper than :data:`MAX_DEPTH`, not UTF-8 or not TOML. ``what`` names the
-    kind of file in the message ("a drill")."""
+    reading, protocol.strict_json.read_bounded), nested deeper than :data:`MAX_DEPTH`, not
+    UTF-8 or not TOML."""
     path = Path(path)
     try:
-        if path.stat().st_size > max_bytes:
-            raise error(str(path), f"larger than {max_bytes} bytes; {what} is a page of TOML")
-        with open(path, "rb") as fh:
-            data = fh.read(max_bytes + 1)  # bounded even if the file grew after the stat
-        if len(data) > max_bytes:
-            raise error(str(path), f"larger than {max_bytes} bytes; {what} is a page of TOML")
-        text = data.decode("utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = read_bounded(path, max_bytes).decode("utf-8")
+    except StrictJsonError as exc:
+        raise error(str(path), str(exc)) from exc
+    except UnicodeDecodeError as exc:
         raise error(str(path), f"cannot read: {exc}") from exc
     if nesting_depth(text) > MAX_DEPTH:
         raise error(str(path), f"nested deeper than {MAX_DEPTH} levels of [ and {{")

@@ -26,7 +26,8 @@ from protocol.codec import MessageCodec
 from protocol.coefficients import COMMAND_MESSAGES, RESERVED_OUTPUT_MESSAGES, RUNTIME_NODE
 from protocol.database import SignalRef, e2e_data_id, feedback_signals, get_message, resolve_signal
 from protocol.errors import ConfigurationError, ProtocolError
-from protocol.plant_file import PlantDescription, PlantSignal, read_bounded
+from protocol.plant_file import PlantDescription, PlantSignal
+from protocol.strict_json import read_bounded
 from protocol.strict_json import StrictJsonError, parse_strict_json
 
 MAX_BINDING_MAP_BYTES = 1024 * 1024

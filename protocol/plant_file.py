@@ -63,7 +63,7 @@ import numpy as np
 
 from protocol.coefficients import TS_MAX, TS_MIN
 from protocol.errors import ConfigurationError
-from protocol.strict_json import StrictJsonError, parse_strict_json
+from protocol.strict_json import StrictJsonError, parse_strict_json, read_bounded
 
 FORMAT_V1 = "fieldloop.plant/1"
 FORMAT = "fieldloop.plant/2"
@@ -443,22 +443,6 @@ def _check_callable(ref: Any, path: str) -> None:
 
 
 # --- reading ---------------------------------------------------------------------------------
-
-
-def read_bounded(path: str | os.PathLike[str], max_bytes: int) -> bytes:
-    """The bytes of the file at ``path``, refused (StrictJsonError) past ``max_bytes``: the size
-    is checked before reading and the read itself is bounded (a pipe or device has no size)."""
-    try:
-        with open(path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if size > max_bytes:
-                raise StrictJsonError(f"{size} bytes, more than the {max_bytes} a file may have")
-            data = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise StrictJsonError(f"cannot read {os.fspath(path)}: {exc.strerror or exc}") from exc
-    if len(data) > max_bytes:
-        raise StrictJsonError(f"more than the {max_bytes} bytes a file may have")
-    return data
 
 
 def read_plant_document(path: str | os.PathLike[str]) -> Any:

@@ -82,22 +82,21 @@ def generate_keypair(directory: str | Path, name: str) -> tuple[Path, Path]:
                                                 serialization.PublicFormat.SubjectPublicKeyInfo)
     try:
         root.mkdir(parents=True, exist_ok=True)
-        _write_new(key_path, key_pem, 0o600)
-        _write_new(pub_path, pub_pem, 0o644)
+        write_new(key_path, key_pem, 0o600)
+        write_new(pub_path, pub_pem, 0o644)
     except OSError as exc:
         raise KeyFileError(str(root), f"cannot write the key pair: {exc.strerror or exc}") from exc
     return key_path, pub_path
 
 
-def _write_new(path: Path, data: bytes, mode: int) -> None:
-    # O_EXCL: never replace a key; the mode is set at creation, so the private key is never
+def write_new(path: Path, data: bytes, mode: int) -> None:
+    """Create ``path`` with ``data``, readable as ``mode`` allows; OSError if it exists."""
+    # O_EXCL: never replace a key; the mode is set at creation, so a private key is never
     # readable by others, not even for a moment (fchmod: the umask can only narrow it).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        os.fchmod(fd, mode)
-        os.write(fd, data)
-    finally:
-        os.close(fd)
+    os.fchmod(fd, mode)
+    with os.fdopen(fd, "wb") as fh:  # writes it all (a bare os.write may write part)
+        fh.write(data)
 
 
 def sign_document(document: Mapping[str, Any], key_path: str | Path) -> dict[str, Any]:

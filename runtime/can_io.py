@@ -127,7 +127,6 @@ class CanIO:
         self._command_id = self._command.codec.frame_id
         self._verifier, self._auth_id = _command_verifier(db, self._command.codec, command_key)
         self._pending: bytes | None = None  # a command frame waiting for its authentication
-        self._pending_values: dict[str, float] | None = None
         self._pending_cycle = 0
         self._forged = 0
         self._replayed = 0
@@ -201,7 +200,7 @@ class CanIO:
                     values[index] = entry.values[signal]
         if self._pending is not None and self._pending_cycle < self._cycle:
             self._forged += 1  # its authentication did not come within a cycle: never applied
-            self._pending = self._pending_values = None
+            self._pending = None
         self._cycle += 1
         p = len(y)
         y[:] = values[:p]
@@ -264,21 +263,21 @@ class CanIO:
             return
         if self._pending is not None:
             self._forged += 1  # the previous command's authentication never came
-        self._pending, self._pending_values, self._pending_cycle = data, codec.decode(data), self._cycle
+        # Decoded only once authenticated: a flood of forged frames costs a CRC each, no decode.
+        self._pending, self._pending_cycle = data, self._cycle
 
     def _receive_command_auth(self, data: bytes) -> None:
         # Commands are sporadic, so this import (cached after the first) costs no cycle time.
         from protocol.secoc import SecOcStatus, parse_auth_frame
 
         fields = parse_auth_frame(data)
-        pending, values = self._pending, self._pending_values
-        self._pending = self._pending_values = None
-        if pending is None or values is None or fields is None or self._verifier is None:
+        pending, self._pending = self._pending, None
+        if pending is None or fields is None or self._verifier is None:
             self._forged += 1  # nothing to authenticate, or not an authentication frame
             return
         status = self._verifier.verify(pending, fields[0], fields[1], time.time_ns() // 1_000_000)
         if status is SecOcStatus.OK:
-            self._queue_command(values)
+            self._queue_command(self._command.codec.decode(pending))
         elif status is SecOcStatus.REPLAYED:
             self._replayed += 1
         else:

@@ -87,8 +87,7 @@ class SupervisorConfig:
 def load_supervisor_config(path: str | Path) -> SupervisorConfig:
     """Read and check a TOML file (bounded: size and nesting before parsing);
     ConfigurationError names the offending key."""
-    return parse_supervisor_config(load_toml(path, MAX_SUPERVISOR_BYTES, ConfigurationError,
-                                             "a supervisor configuration"))
+    return parse_supervisor_config(load_toml(path, MAX_SUPERVISOR_BYTES, ConfigurationError))
 
 
 def parse_supervisor_config(document: Mapping[str, Any]) -> SupervisorConfig:

@@ -206,10 +206,10 @@ def _rule(rule_id: str, flow: str, entry: tuple[tuple[str, ...], tuple[str, ...]
 
 
 def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), connect: Sequence[str] = (),
-                  acl: bool = True, operators: Sequence[str] = DEFAULT_OPERATORS) -> zenoh.Config:
+                  operators: Sequence[str] = DEFAULT_OPERATORS) -> zenoh.Config:
     """A peer (:func:`peer_config`) on ``tls/`` endpoints only, with mutual TLS as ``role``
     (its certificate and key in ``cert_dir``, peers checked against the bench CA and the name
-    they are dialled by), no shared memory and, with ``acl``, :func:`access_control`. Raises
+    they are dialled by), no shared memory and :func:`access_control`. Raises
     :class:`ZenohConfigError` for a missing file or a non-TLS endpoint."""
     for endpoint in (*listen, *connect):
         if not endpoint.startswith("tls/"):
@@ -229,8 +229,7 @@ def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), c
     # Payloads go through the authenticated link only, not through shared memory segments that
     # other processes of the host might map.
     config.insert_json5("transport/shared_memory/enabled", "false")
-    if acl:
-        config.insert_json5("access_control", json.dumps(access_control(role, operators)))
+    config.insert_json5("access_control", json.dumps(access_control(role, operators)))
     return config
 
 
