@@ -16,6 +16,22 @@ and a counter that advances every frame (so every check is OK), the paths timed 
 
 Each path runs N frames per pass, best and median of R passes after one untimed pass.
 
+Then the same run compares pipelines of one frame each (encode + E2E protect + E2E check +
+decode) and full paths, as ratios measured side by side:
+
+- ``compiled``: :class:`protocol.compiled_codec.CompiledCodec` ``encode(values, counter)``,
+  :class:`protocol.e2e.E2EChecker` ``check``, ``decode`` (values as tuples, no dict), what the
+  runtime's and the plant node's cycles run;
+- ``cantools``: ``Message.encode(strict=False)`` of a dict, the E2E counter and CRC written on
+  its bytes, ``E2EChecker.check``, ``Message.decode_simple`` (fieldloop's codec before);
+- ``struct baseline``: hand-written for each of the two messages (:func:`_struct_pipeline`): one
+  precompiled ``struct.Struct('<Q')``, the shifts, masks and scales typed in, the same range
+  checks and CRC, a bare counter-sequence check instead of the checker's state machine;
+- ``full path, in-process bus``: compiled encode + E2E, ``can.Message``, send and recv over
+  :class:`runtime.inproc_bus.InProcBus`, check + decode;
+- ``plain python-can + cantools``: ``Message.encode`` (strict, a dict), ``can.Message``, send
+  and recv over python-can's ``virtual`` bus, ``Message.decode``: no E2E at all.
+
 The bus limit (computed, the baseline of every ratio): a classic CAN base frame (11-bit
 identifier) with DLC d has ``34 + 8 d`` bits from SOF through the CRC sequence (SOF 1,
 identifier 11, RTR 1, IDE 1, r0 1, DLC 4, data 8 d, CRC 15), the region in which the
@@ -33,6 +49,7 @@ gives the exact stuffed length of the benchmark's own frames (real CRC-15, every
 from __future__ import annotations
 
 import statistics
+import struct
 import sys
 import time
 import uuid
@@ -42,8 +59,11 @@ import cantools
 
 from bench.machine import command_line, header_lines, timing_args, warm_up
 from protocol.codec import MessageCodec, Receiver
-from protocol.database import load_database
-from protocol.e2e import E2EStatus
+from protocol.compiled_codec import CompiledCodec
+from protocol.crc import crc8_h2f_update
+from protocol.database import E2E_COUNTER_SIGNAL, E2E_CRC_SIGNAL, load_database
+from protocol.e2e import E2EChecker, E2EStatus, data_id_crc, protect_with_prefix
+from runtime.inproc_bus import InProcNetwork
 
 BITRATE = 1_000_000
 DEFAULT_FRAMES, DEFAULT_REPEAT = 20_000, 7
@@ -249,6 +269,178 @@ def measure(db, n: int, repeat: int) -> tuple[list[dict], list[dict]]:
     return limits, rows
 
 
+# --- pipelines compared side by side --------------------------------------------------------
+
+_Q = struct.Struct("<Q")
+
+
+def _struct_pipeline(name: str, prefix: int):
+    """One frame of ``name`` encoded, protected, checked and decoded by code typed in for it."""
+    pack, unpack, crc = _Q.pack, _Q.unpack, crc8_h2f_update
+    state = {"last": -1}
+
+    def check(frame: bytes) -> bool:
+        if len(frame) != 8 or frame[0] != crc(prefix, frame[1:]):
+            return False
+        counter = frame[1] & 0xF
+        ok = state["last"] < 0 or counter == (state["last"] + 1) & 0xF
+        state["last"] = counter
+        return ok
+
+    def protect(n: int) -> bytes:
+        body = pack(n)[1:]
+        return bytes((crc(prefix, body),)) + body
+
+    if name == "BoilerSensors":
+        def one(v: tuple, k: int):
+            level, pressure, temp, load = v
+            if not (0 <= level <= 2.047 and 4 <= pressure <= 10.5535 and 0 <= temp <= 819.1
+                    and 0 <= load <= 1023.75):
+                raise ValueError("out of range")
+            frame = protect((k & 0xF) << 8 | round(level / 0.001) << 12 | round((pressure - 4) / 0.0001) << 23
+                            | round(temp / 0.1) << 39 | round(load / 0.25) << 52)
+            if not check(frame):
+                return None
+            n = unpack(frame)[0]
+            return ((n >> 12 & 0x7FF) * 0.001, (n >> 23 & 0xFFFF) * 0.0001 + 4, (n >> 39 & 0x1FFF) * 0.1,
+                    (n >> 52 & 0xFFF) * 0.25)
+        return one
+    if name == "BoilerActuators":
+        def one(v: tuple, k: int):
+            feedwater, firing, spray = v
+            if not (0 <= feedwater <= 163.83 and 0 <= firing <= 1.6383 and 0 <= spray <= 8.1915):
+                raise ValueError("out of range")
+            frame = protect((k & 0xF) << 8 | round(feedwater / 0.01) << 12 | round(firing / 0.0001) << 26
+                            | round(spray / 0.0005) << 40)
+            if not check(frame):
+                return None
+            n = unpack(frame)[0]
+            return ((n >> 12 & 0x3FFF) * 0.01, (n >> 26 & 0x3FFF) * 0.0001, (n >> 40 & 0x3FFF) * 0.0005)
+        return one
+    raise ValueError(f"no hand-written pipeline for {name}")
+
+
+def _comparison_paths(db, name: str, values: dict):
+    """(label, fn(n)) per pipeline and full path; fn counts frames that were not OK in ``bad``."""
+    message = db.get_message_by_name(name)
+    compiled = CompiledCodec(db, name)
+    ordered = tuple(values[s] for s in compiled.signal_names)
+    prefix = data_id_crc(compiled.data_id)
+    bad = {"n": 0}
+
+    def run_compiled(n: int) -> None:
+        checker = E2EChecker(compiled.data_id, compiled.length)
+        encode, decode, check, ok = compiled.encode, compiled.decode, checker.check, E2EStatus.OK
+        for k in range(n):
+            frame = encode(ordered, k)
+            if check(frame) is ok:
+                decode(frame)
+            else:
+                bad["n"] += 1
+
+    def run_cantools(n: int) -> None:
+        checker = E2EChecker(compiled.data_id, compiled.length)
+        data = {**values, E2E_CRC_SIGNAL: 0, E2E_COUNTER_SIGNAL: 0}
+        encode, decode, check, ok = message.encode, message.decode_simple, checker.check, E2EStatus.OK
+        for k in range(n):
+            data[E2E_COUNTER_SIGNAL] = k & 0xF
+            frame = protect_with_prefix(encode(data, scaling=True, padding=False, strict=False), prefix, k)
+            if check(frame) is ok:
+                decode(frame, decode_choices=False)
+            else:
+                bad["n"] += 1
+
+    def run_struct(n: int) -> None:
+        one = _struct_pipeline(name, prefix)
+        for k in range(n):
+            if one(ordered, k) is None:
+                bad["n"] += 1
+
+    network = InProcNetwork()
+    tx_in, rx_in = network.open("bench"), network.open("bench")
+    channel = f"bench-codec-plain-{uuid.uuid4().hex[:8]}"
+    tx_v, rx_v = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+
+    def run_inproc(n: int) -> None:
+        checker = E2EChecker(compiled.data_id, compiled.length)
+        encode, decode, check, ok = compiled.encode, compiled.decode, checker.check, E2EStatus.OK
+        send, recv, frame_id, build = tx_in.send, rx_in.recv, compiled.frame_id, can.Message
+        for k in range(n):
+            send(build(arbitration_id=frame_id, data=encode(ordered, k), is_extended_id=False))
+            msg = recv(timeout=0.0)
+            data = bytes(msg.data)
+            if check(data) is ok:
+                decode(data)
+            else:
+                bad["n"] += 1
+
+    def run_plain(n: int) -> None:
+        data = {**values, E2E_CRC_SIGNAL: 0, E2E_COUNTER_SIGNAL: 0}
+        encode, decode, send, recv = message.encode, message.decode, tx_v.send, rx_v.recv
+        frame_id, build = message.frame_id, can.Message
+        for _ in range(n):
+            send(build(arbitration_id=frame_id, data=encode(data), is_extended_id=False))
+            msg = recv(timeout=0.0)
+            if msg is None:
+                bad["n"] += 1
+            else:
+                decode(msg.data)
+
+    def close() -> None:
+        for bus in (tx_in, rx_in, tx_v, rx_v):
+            bus.shutdown()
+
+    paths = [("compiled", run_compiled), ("cantools", run_cantools), ("struct baseline", run_struct),
+             ("full path, in-process bus", run_inproc), ("plain python-can + cantools", run_plain)]
+    return paths, bad, close
+
+
+# Each ratio: (numerator path, denominator path, what is wanted of it).
+RATIOS = [("compiled", "cantools", None), ("compiled", "struct baseline", 1.0),
+          ("full path, in-process bus", "plain python-can + cantools", 1.0)]
+
+
+def compare(db, n: int, repeat: int) -> list[dict]:
+    """Frames/s of every compared path, per message. The passes of the paths alternate (one
+    pass of each in turn, ``repeat`` rounds), so a change of the machine's load hits all."""
+    rows = []
+    for name, values in MESSAGES.items():
+        paths, bad, close = _comparison_paths(db, name, values)
+        try:
+            times: dict[str, list[float]] = {label: [] for label, _ in paths}
+            for label, fn in paths:
+                fn(n)  # untimed
+            for _ in range(repeat):
+                for label, fn in paths:
+                    t0 = time.perf_counter()
+                    fn(n)
+                    times[label].append((time.perf_counter() - t0) / n)
+        finally:
+            close()
+        if bad["n"]:
+            raise RuntimeError(f"{name}: {bad['n']} frames were lost or not OK in the comparison")
+        for label, _ in paths:
+            best, median = min(times[label]), statistics.median(times[label])
+            rows.append({"message": name, "path": label, "us_best": best * 1e6, "us_median": median * 1e6,
+                         "fps": 1.0 / best, "fps_median": 1.0 / median})
+    return rows
+
+
+def format_comparison(rows: list[dict]) -> str:
+    lines = ["| message | path | us/frame best | us/frame median | frames/s (best) |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['message']} | {r['path']} | {r['us_best']:.2f} | {r['us_median']:.2f} | {r['fps']:,.0f} |")
+    lines.append("")
+    for name in MESSAGES:
+        fps = {r["path"]: r for r in rows if r["message"] == name}
+        for top, bottom, wanted in RATIOS:
+            best = fps[top]["fps"] / fps[bottom]["fps"]
+            median = fps[top]["fps_median"] / fps[bottom]["fps_median"]
+            verdict = "" if wanted is None else f"; {'meets' if best >= wanted else 'misses'} >= {wanted:g}x"
+            lines.append(f"ratio: {name}: {top} / {bottom} = {best:.2f}x (best), {median:.2f}x (median){verdict}")
+    return "\n".join(lines)
+
+
 def format_limits(limits: list[dict]) -> str:
     lines = [
         "| message | id | DLC | bits unstuffed | bits worst-case stuffed | bits exact (these frames, 16 counters) "
@@ -312,6 +504,10 @@ def main(argv=None, out=None) -> tuple[list[dict], list[dict]]:
         verdict = "meets" if r["x_worst"] >= TARGET_RATIO else "misses"
         print(f"target: {name}: the codec sustains {r['x_worst']:.1f}x the worst-case bus limit; "
               f"{verdict} the {TARGET_RATIO:g}x target", file=out)
+    print(file=out)
+    print("Pipelines side by side (one frame: encode + E2E protect + check + decode; full paths add the bus):",
+          file=out)
+    print(format_comparison(compare(db, args.frames, args.repeat)), file=out)
     print(NOISE_NOTE, file=out)
     return limits, rows
 

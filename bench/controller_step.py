@@ -112,6 +112,7 @@ def mimo_controller(db, n: int = MIMO_STATES, seed: int = SEED) -> CoefficientSe
     Kaw, kaw_method = anti_windup_gain(A, B, C, D)
     document = json.loads(BASELINE_FILE.read_text(encoding="utf-8"))
     document = copy.deepcopy(document)
+    document.pop("design_plant")  # a random controller, not the one the baseline's plant was designed with
     document["controller"] = {
         "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(), "Kaw": Kaw.tolist(),
         "declared_stable": True,
@@ -639,11 +640,12 @@ def update_split(db, number: int) -> list[dict]:
         ("mode transitions (_fault_transitions)", ("_fault_transitions",), lambda: sup._fault_transitions(0), False),
         ("loop sources (_refresh_sources)", ("_refresh_sources",), sup._refresh_sources, False),
         ("np.errstate (enter + exit)", ("__enter__",), errstate, False),
-        ("controllers (_run_controllers)", ("_run_controllers",), lambda: sup._run_controllers(y), False),
+        ("controllers, their faults, the outputs (_control)", ("_control",), lambda: sup._control(0, y, False), False),
+        ("controllers (_run_controllers)", (), lambda: sup._run_controllers(y, False), True),
         ("  of which kernel.repair (finite-state check)", (), lambda: kernel.repair(slots[0].poisoned), True),
         ("  of which kernel.step (stacked product, + u0)", (), lambda: kernel.step(slots[0].y, slots[0].r), True),
-        ("numerical faults (_numerical_faults)", ("_numerical_faults",), lambda: sup._numerical_faults(0), False),
-        ("outputs: sources, limits, grid, commit (_compose)", ("_compose",), sup._compose, False),
+        ("numerical faults (_numerical_faults)", (), lambda: sup._numerical_faults(0), True),
+        ("outputs: sources, limits, grid, commit (_compose)", (), sup._compose, True),
         ("  of which kernel.commit (anti-windup correction)", (), lambda: kernel.commit(sup.u), True),
         ("np.copyto of the sources", ("copyto",), lambda: np.copyto(sup._source, sup._source_now), False),
         ("detection: record the applied output (record_applied)", ("record_applied",), lambda: det.record_applied(sup.u), False),

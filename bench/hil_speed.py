@@ -53,7 +53,7 @@ from protocol.database import load_database
 from runtime.runtime import Runtime
 from simplant.node import LoadStep, PlantNode, Scenario
 
-TARGET = 1000.0
+TARGET = 10_000.0  # x real time: the boiler HIL in virtual time, on the main job's bus
 DEFAULT_REPEAT = 5
 NOISE_NOTE = (
     "Figures are noisy single-machine measurements (a shared 2 vCPU guest): repeated runs move the "
@@ -124,8 +124,9 @@ def structural(stats: pstats.Stats) -> list[dict]:
     return rows
 
 
-def hil_run(coeffs, db, minutes: float, profile: bool = False):
-    bus = BusConfig("virtual", f"bench-hil-{uuid.uuid4().hex[:8]}")
+def hil_run(coeffs, db, minutes: float, profile: bool = False, interface: str = "virtual"):
+    """One main-job run of ``minutes`` on ``interface`` ("inproc": the main job's bus)."""
+    bus = BusConfig(interface, f"bench-hil-{uuid.uuid4().hex[:8]}")
     config = HilConfig(minutes=minutes)
     if not profile:
         report, log = run_hil(coeffs, db, bus, config)
@@ -296,7 +297,8 @@ def main(argv=None, out=None) -> dict:
     """Run the benchmark, print the report, return its tables."""
     out = out or sys.stdout
     args = parse_args(argv)
-    for line in header_lines("HIL virtual-time speed: boiler + PI baseline over a python-can virtual bus, one process",
+    for line in header_lines("HIL virtual-time speed: boiler + PI baseline, one process, on the main job's in-process "
+                             "bus and on python-can's virtual bus",
                              command_line("bench.hil_speed", argv),
                              f"python-can {can.__version__}, cantools {cantools.__version__}"):
         print(line, file=out)
@@ -304,9 +306,12 @@ def main(argv=None, out=None) -> dict:
     coeffs = boiler_pi(db)
     warm_up(0.1 if args.quick else 0.5)
     hil_run(coeffs, db, 10.0)  # untimed: first-call costs (imports, cantools caches)
-    speed = [_speed_row("60 min", [hil_run(coeffs, db, 60.0)[0] for _ in range(args.repeat)])]
+    # The main job's bus (inproc) first, then python-can's virtual, which the profile below splits.
+    speed = [_speed_row("60 min, inproc", [hil_run(coeffs, db, 60.0, interface="inproc")[0]
+                                           for _ in range(args.repeat)]),
+             _speed_row("60 min, virtual", [hil_run(coeffs, db, 60.0)[0] for _ in range(args.repeat)])]
     if not args.quick:
-        speed.append(_speed_row("6 h", [hil_run(coeffs, db, 360.0)[0]]))
+        speed.append(_speed_row("6 h, inproc", [hil_run(coeffs, db, 360.0, interface="inproc")[0]]))
     figures = hil_run(coeffs, db, 60.0)[0]
     print(file=out)
     print("| run | runs | cycles | frames | plant s | wall s best | wall s median | x real time best | "
@@ -331,7 +336,7 @@ def main(argv=None, out=None) -> dict:
     total = sum(v[2] for v in stats.stats.values())
     print(file=out)
     print(f"cProfile of one {minutes:g}-min run: {total:.3f} s of profiled self time "
-          f"(unprofiled runs take {speed[0]['wall_median_s'] * minutes / 60.0:.3f} s: the profiler's "
+          f"(unprofiled runs take {speed[1]['wall_median_s'] * minutes / 60.0:.3f} s: the profiler's "
           f"per-call cost inflates call-heavy code)", file=out)
     print(file=out)
     cats = sorted(attribute(stats).items(), key=lambda kv: kv[1], reverse=True)
@@ -353,7 +358,7 @@ def main(argv=None, out=None) -> dict:
         print(f"| {r['function']} | {r['calls']} | {r['tottime_s']:.3f} | {r['cumtime_s']:.3f} | "
               f"{100 * r['share']:.1f} % |", file=out)
 
-    wall = speed[0]["wall_best_s"]
+    wall = speed[1]["wall_best_s"]  # the components are those of the virtual-bus run
     comp = components(coeffs, db, figures, wall)
     print(file=out)
     print(f"Components in isolation (no profiler; best of 5), times the call counts of the 60-min run, as "

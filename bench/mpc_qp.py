@@ -48,7 +48,7 @@ from design.plants.boiler_mpc import CVS, MVS, boiler_mpc_fields
 from design.laguerre.emit import mpc_document
 from design.linearize import linearize
 from protocol.coefficients import parse_coefficients, seal
-from runtime.mpc import MpcKernel
+from runtime.mpc import COMPILED_STEP, MpcKernel
 from runtime.qp import DaqpSolver, HildrethSolver, QpSolver, QpStatus
 from simplant.boiler_header import KPPH_TO_KG_S, BoilerHeader
 
@@ -248,17 +248,23 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def parse_args(argv):
-    parser = argparse.ArgumentParser(prog="python -m bench.mpc_qp", description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="40 cycles, N = 3 and 6, one pass (CI)")
+def sequence_args(prog: str, description: str, argv, repeat: tuple[int, int]):
+    """``--quick`` (40 cycles, N = 3 and 6), ``--cycles N`` (default 600), ``--repeat R``
+    (``repeat``: the quick and the full default) for a bench over this module's QP sequences."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("--quick", action="store_true", help=f"40 cycles, N = 3 and 6, {repeat[0]} pass(es) (CI)")
     parser.add_argument("--cycles", type=int, help="cycles in the QP sequence (default 600)")
-    parser.add_argument("--repeat", type=int, help="timed passes over the sequence (default 3)")
+    parser.add_argument("--repeat", type=int, help=f"timed passes over the sequence (default {repeat[1]})")
     args = parser.parse_args(argv)
     args.cycles = args.cycles or (40 if args.quick else 600)
-    args.repeat = args.repeat or (1 if args.quick else 3)
+    args.repeat = args.repeat or repeat[0 if args.quick else 1]
     if args.cycles < 12 or args.repeat < 1:
         parser.error("--cycles must be >= 12 (the load step is at cycle 10) and --repeat >= 1")
     return args
+
+
+def parse_args(argv):
+    return sequence_args("python -m bench.mpc_qp", __doc__.split("\n")[0], argv, (1, 3))
 
 
 def main(argv=None, out=None) -> list[dict]:
@@ -270,8 +276,10 @@ def main(argv=None, out=None) -> list[dict]:
     for line in header_lines("Laguerre MPC per cycle: DAQP, Hildreth, OSQP (warm), quadprog on the same QPs",
                              command_line("bench.mpc_qp", argv), versions):
         print(line, file=out)
+    arithmetic = "C (runtime._mpc_step)" if COMPILED_STEP is not None else "numpy (runtime._mpc_step is not built)"
     print(f"{args.cycles} cycles per sequence (100 kpph header-load square wave from cycle 10), {args.repeat} "
-          "timed pass(es); noisy single-machine measurements: compare ratios within one run", file=out)
+          f"timed pass(es); kernel arithmetic: {arithmetic}; noisy single-machine measurements: compare ratios within "
+          "one run", file=out)
     warm_up(0.1 if args.quick else 0.5)
     rows = measure(args.cycles, args.repeat, TERMS[:2] if args.quick else TERMS)
     print(file=out)

@@ -2,9 +2,9 @@
 
 Run ``python -m bench.multi_boiler_speed [--quick] [--repeat R] [--top K]``.
 
-The job is the fuel-economy scenario's (``fieldloop.fuel_economy.run_case``): the
+The job is the fuel-economy thesis scenario's (``fieldloop.fuel_strategies.run_strategy``): the
 multi-boiler plant node (61 states, RK4 at 0.5 s, six sensor, five feedback frames and a
-heartbeat per 6 s exchange), the python-can ``virtual`` bus (a fresh channel per run), the
+heartbeat per 6 s exchange, seven sensor frames with the off-gas one), the python-can ``virtual`` bus (a fresh channel per run), the
 runtime's CanIO, one Supervisor and the executor in virtual time, a 100 kpph header load step
 at minute 2, for both cases: the PI baseline (13 loops, one LTI kernel) and the PI set without
 the CO loops next to the Laguerre MPC (an LTI kernel and an MPC kernel with DAQP). Speed is
@@ -21,7 +21,7 @@ Where the time goes, two ways, in the same process:
    inflates call-heavy parts: read the shares, not the seconds.
 2. **The unprofiled run itself**, split where it happened (so another process's load moves
    every part alike): the plant node's ``advance_to`` (timed around each call by
-   ``run_case``: RK4, outputs, truth history, its frames out and the actuator frames in),
+   ``run_strategy``: RK4, outputs, truth history, its frames out and the actuator frames in),
    ``Supervisor.update`` and CanIO's read + write (the executor's own ``compute`` and ``io``
    columns), and the rest (executor, clock, cycle log). Then each kernel's ``step`` +
    ``commit`` timed alone on the run's measurements, against ``Supervisor.update``.
@@ -43,12 +43,12 @@ import numpy as np
 from bench.machine import command_line, header_lines, warm_up
 from bench.profile_split import BUS_AND_RUNTIME, categorizer
 from bench.profile_split import attribute as _attribute
-from fieldloop.fuel_economy import CaseRun, load_cases, run_case
+from fieldloop.fuel_scenario import thesis_scenario
+from fieldloop.fuel_strategies import StrategyRun, load_controllers, run_strategy, strategy
 from runtime.kernels import make_kernel
 from simplant.multi_boiler_node import load_multi_boiler_database
-from simplant.node import LoadStep
 
-STEP = (LoadStep(120.0, 100.0),)
+CASES = {"baseline (PI, 13 loops)": "pi", "PI without CO loops + Laguerre MPC": "mpc"}
 DEFAULT_REPEAT = 3
 NOISE_NOTE = (
     "Figures are noisy single-machine measurements (a shared 2 vCPU guest): repeated runs move the "
@@ -83,14 +83,15 @@ def category(func: tuple) -> str | None:
     return _by_file(func)
 
 
-def run(db, controllers, minutes: float, profile: bool = False) -> tuple[CaseRun, pstats.Stats | None]:
-    name = "mpc" if "mpc" in controllers else "baseline"
+def run(db, controllers, minutes: float, profile: bool = False) -> tuple[StrategyRun, pstats.Stats | None]:
+    which = strategy("mpc" if "mpc" in controllers else "pi")
+    scenario = thesis_scenario(minutes)
     if not profile:
-        return run_case(name, db, controllers, minutes, STEP), None
+        return run_strategy(which, db, scenario, controllers), None
     profiler = cProfile.Profile()
     profiler.enable()
     try:
-        result = run_case(name, db, controllers, minutes, STEP)
+        result = run_strategy(which, db, scenario, controllers)
     finally:
         profiler.disable()
     return result, pstats.Stats(profiler)
@@ -105,14 +106,14 @@ def _best_per_call(fn, n: int, repeat: int) -> float:
     return min(times) / n
 
 
-def run_split(case: CaseRun) -> list[dict]:
+def run_split(case: StrategyRun) -> list[dict]:
     """Where one unprofiled run's wall time went, measured in that run: the plant node's
     ``advance_to`` (RK4, outputs, its frames in and out), ``Supervisor.update`` and CanIO's
     read + write (the executor's ``compute`` and ``io`` columns), and the rest (executor,
     clock, cycle log)."""
     wall = case.wall_time_s
     parts = [
-        ("plant node advance_to (RK4, outputs, its 12 frames out and the actuator frames in)", case.plant_wall_s),
+        ("plant node advance_to (RK4, outputs, its 13 frames out and the actuator frames in)", case.plant_wall_s),
         ("Supervisor.update (detection, every kernel, limits)", float(case.log.view("compute").sum())),
         ("CanIO read + write (runtime's frames in and out, codecs, E2E)", float(case.log.view("io").sum())),
     ]
@@ -124,7 +125,7 @@ def run_split(case: CaseRun) -> list[dict]:
     return rows
 
 
-def kernel_costs(controllers, case: CaseRun, repeat: int = 3) -> list[dict]:
+def kernel_costs(controllers, case: StrategyRun, repeat: int = 3) -> list[dict]:
     """Each kernel's ``step`` + ``commit`` per cycle, timed alone on the run's own measurements."""
     y, r, u = case.log.view("y"), case.log.view("setpoint"), case.log.view("u")
     n = min(case.log.rows, 300)
@@ -177,8 +178,8 @@ def main(argv=None, out=None) -> dict:
         print(line, file=out)
     print(NOISE_NOTE, file=out)
     db = load_multi_boiler_database()
-    baseline, mpc = load_cases(db)
-    cases = {"baseline (PI, 13 loops)": baseline, "PI without CO loops + Laguerre MPC": mpc}
+    cases = {label: load_controllers(db, strategy(name)) for label, name in CASES.items()}
+    mpc = cases["PI without CO loops + Laguerre MPC"]
     minutes = 15.0 if args.quick else 60.0
     warm_up(0.1 if args.quick else 0.5)
     run(db, mpc, 5.0)  # untimed: first-call costs (imports, cantools caches, DAQP)

@@ -13,7 +13,8 @@ Run ``python -m bench.timer_floor [--rate 100] [--seconds 30] [--rounds 3] [--qu
    Four floors: {SCHED_OTHER, SCHED_FIFO 80} x {PM QoS off, PM QoS 0 us}; the best one
    (FIFO + PM QoS, cyclictest's default tuning) is *the* floor.
 2. **fieldloop**: ``python -m fieldloop_cli.drill timing --json`` (the real runtime: Executor,
-   WallClock, Supervisor, CanIO on a virtual bus, boiler plant thread), one fresh process per
+   WallClock, Supervisor, CanIO; the boiler plant in a process of its own on the unix bus, one row
+   on a thread of the runtime's process for comparison), one fresh process per
    row, each row one technique on top of "plain" (no spin, SCHED_OTHER, PM QoS off, gc enabled
    in the loop, default 50 us timer slack), then all together, all with the gc left enabled,
    and all with a CPU load on the other core.
@@ -236,6 +237,7 @@ def techniques(spin_s: float, affinity_cpu: int) -> list[Technique]:
         Technique("+ timer slack 1 ns", plain + ("--timer-slack", "1"), False),
         Technique("all", allset, True),
         Technique("all but spin", allset[2:], True),
+        Technique("all but spin, plant thread", allset[2:] + ("--plant-thread",), True),
         Technique("all, gc enabled", allset + ("--gc-in-loop",), True),
         Technique("all + load", allset + ("--load",), True),
     ]

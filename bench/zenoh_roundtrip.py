@@ -1,15 +1,17 @@
 """Zenoh I/O round trip, plant -> runtime -> plant, on loopback, between two processes.
 
 The plant side (this process) sends its sensor frame through ``runtime.zenoh_bus.ZenohBus``
-(one Zenoh sample per signal) and waits for the actuator frame; the runtime side (a child
+(one Zenoh sample per frame) and waits for the actuator frame; the runtime side (a child
 process) runs the real runtime cycle on each arrival: ``CanIO.read`` (waiting for the sensor
 frame), ``Supervisor.update`` and ``CanIO.write`` (actuator, status and heartbeat frames,
 published as samples). Measured: the plant's wall time from sending the sensor frame (after
 its integration step, which is not counted) to holding the reassembled actuator frame.
 
-Baseline, same run, same two processes, same Zenoh sessions and endpoints: a bare ping-pong of
-one 21-byte payload (the size of one signal sample) with a subscriber callback on each side.
-The ratio says what fieldloop's framing and the runtime cycle add on top of Zenoh itself.
+Baseline, same run, same two processes, same Zenoh sessions and endpoints, in blocks of ten
+rounds taken in turn with the measured path's: a bare ping-pong of one 22-byte payload (the
+size of one frame sample of an 8-byte frame) at the same priority, with a subscriber callback
+on each side. The ratio says what fieldloop's framing and the runtime cycle add on top of
+Zenoh itself. Target: the round trip within 2x the bare one.
 
     python -m bench.zenoh_roundtrip [--rounds 2000] [--quick]
 """
@@ -28,6 +30,8 @@ import numpy as np
 from bench.machine import header_lines
 
 BENCH = "rtt"
+ACTUATORS = 0x200  # BoilerActuators, the runtime's answer
+SAMPLE_BYTES = 22  # one frame sample of an 8-byte frame (protocol.zenoh_sample)
 
 
 def _free_port() -> int:
@@ -55,7 +59,7 @@ def responder(endpoint: str, rounds: int) -> None:
 
     session = zenoh.open(peer_config(connect=[endpoint]))
     # Baseline: echo every ping as a pong.
-    pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong")
+    pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong", priority=zenoh.Priority.REAL_TIME)
     sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/ping", lambda s: pong.put(s.payload))
     db = load_database()
     runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime"), db,
@@ -68,13 +72,15 @@ def responder(endpoint: str, rounds: int) -> None:
     print("ready", flush=True)
     k = 0
     deadline = time.monotonic() + 600.0
+    u = np.array(sup.u)
     while k < rounds and time.monotonic() < deadline:
         io.read(y, fb, wait_s=5.0)
         if not io.input_valid.any():
             continue
-        u = sup.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb,
-                       io.feedback_valid(fb_ok))
-        io.write(u, sup.modes, sup.faults, k)
+        if _with_controller(k):
+            u = sup.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb,
+                           io.feedback_valid(fb_ok))
+        io.write(u, sup.modes, sup.faults, k)  # without the controller: the last command again
         k += 1
     sub.undeclare()
     session.close()
@@ -94,57 +100,82 @@ def measure(rounds: int) -> dict:
     endpoint = f"tcp/127.0.0.1:{port}"
     session = zenoh.open(peer_config(listen=[endpoint]))
     child = subprocess.Popen([sys.executable, "-m", "bench.zenoh_roundtrip", "--responder", endpoint,
-                              "--rounds", str(rounds)], stdout=subprocess.PIPE, text=True)
+                              "--rounds", str(2 * rounds)], stdout=subprocess.PIPE, text=True)
     try:
         if child.stdout.readline().strip() != "ready":
             raise RuntimeError("the runtime side did not start")
-        time.sleep(0.5)  # declarations reach both peers
-        bare = _bare(session, rounds)
         db = load_database()
         bus = ZenohBus(session, db, BENCH, "Plant")
         plant = PlantNode(bus, db)
-        time.sleep(0.3)
-        framed = []
+        bare = _Bare(session)
+        deadline = time.monotonic() + 10.0
+        while not (bus.matched() and bare.matched()) and time.monotonic() < deadline:
+            time.sleep(0.005)  # declarations reach both peers
+        paths: dict[str, list[float]] = {"bare": [], "frames": [], "fieldloop": []}
         t = 0.0
-        for _ in range(rounds):
-            t += 6.0
-            plant.advance_to(t, send=False)  # the plant's integration is not part of the trip
-            start = time.perf_counter()
-            plant.advance_to(t)  # no time to integrate: only the sensor, feedback, heartbeat frames
-            while True:
-                msg = bus.recv(timeout=5.0)
-                if msg is None:
+        # Blocks of every path in turn: a shared machine's load then weighs on all alike.
+        for k0 in range(0, 2 * rounds, _BLOCK):
+            n = min(_BLOCK, 2 * rounds - k0)
+            if k0 % (2 * _BLOCK) == 0:  # one bare block per two framed ones
+                paths["bare"] += bare.rounds(min(_BLOCK, rounds - len(paths["bare"])))
+            framed = paths["fieldloop" if _with_controller(k0) else "frames"]
+            for _ in range(n):
+                t += 6.0
+                plant.advance_to(t, send=False)  # the plant's integration is not part of the trip
+                start = time.perf_counter()
+                plant.advance_to(t)  # no time to integrate: only the sensor, feedback, heartbeat frames
+                if not bus.wait_frame(ACTUATORS, 5.0):  # left queued: the plant takes it at its next exchange
                     raise RuntimeError("no actuator frame within 5 s")
-                if msg.arbitration_id == 0x200:
-                    break
-            framed.append(time.perf_counter() - start)
-            bus._queue.appendleft(msg)  # the plant takes it at its next exchange
+                framed.append(time.perf_counter() - start)
         child.wait(30.0)
+        bare.close()
         bus.shutdown()
     finally:
         if child.poll() is None:
             child.kill()
         session.close()
-    return {"bare": _percentiles(bare), "fieldloop": _percentiles(framed)}
+    return {name: _percentiles(samples) for name, samples in paths.items()}
 
 
-def _bare(session, rounds: int) -> list[float]:
-    got = threading.Event()
-    sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/pong", lambda s: got.set())
-    ping = session.declare_publisher(f"fieldloop/{BENCH}/bare/ping")
-    payload = bytes(21)
-    time.sleep(0.3)
-    out = []
-    for _ in range(rounds):
-        got.clear()
-        start = time.perf_counter()
-        ping.put(payload)
-        if not got.wait(5.0):
-            raise RuntimeError("no pong within 5 s")
-        out.append(time.perf_counter() - start)
-    sub.undeclare()
-    ping.undeclare()
-    return out
+_BLOCK = 10
+TARGET_RATIO = 2.0
+
+
+def _with_controller(k: int) -> bool:
+    """Round ``k`` runs the supervisor's update (odd blocks); even blocks send the frames
+    through CanIO without it, which isolates what the Zenoh framing costs."""
+    return (k // _BLOCK) % 2 == 1
+
+
+class _Bare:
+    """The baseline: one payload the size of a frame sample, echoed by the other process, with
+    the same publisher priority as plant I/O."""
+
+    def __init__(self, session):
+        import zenoh
+
+        self._got = threading.Event()
+        self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/pong", lambda s: self._got.set())
+        self._ping = session.declare_publisher(f"fieldloop/{BENCH}/bare/ping", priority=zenoh.Priority.REAL_TIME)
+
+    def rounds(self, n: int) -> list[float]:
+        payload = bytes(SAMPLE_BYTES)
+        out = []
+        for _ in range(n):
+            self._got.clear()
+            start = time.perf_counter()
+            self._ping.put(payload)
+            if not self._got.wait(5.0):
+                raise RuntimeError("no pong within 5 s")
+            out.append(time.perf_counter() - start)
+        return out
+
+    def matched(self) -> bool:
+        return self._ping.matching_status
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._ping.undeclare()
 
 
 def report(result: dict, command: str, out=sys.stdout) -> None:
@@ -154,11 +185,17 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     print("| path | rounds | p50 us | p99 us | max us | p50 / bare | p99 / bare |", file=out)
     print("|---|---|---|---|---|---|---|", file=out)
     bare = result["bare"]
-    for name, label in (("bare", "bare Zenoh ping-pong, 21 B (baseline)"),
-                        ("fieldloop", "sensor frame -> runtime cycle -> actuator frame (ZenohBus)")):
+    for name, label in (("bare", f"bare Zenoh ping-pong, {SAMPLE_BYTES} B (baseline)"),
+                        ("frames", "sensor frames -> CanIO read, write -> actuator frame (no controller step)"),
+                        ("fieldloop", "sensor frames -> runtime cycle -> actuator frame (ZenohBus)")):
         r = result[name]
         print(f"| {label} | {r['n']} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | {r['max_us']:.0f} | "
               f"{r['p50_us'] / bare['p50_us']:.2f} | {r['p99_us'] / bare['p99_us']:.2f} |", file=out)
+    print("", file=out)
+    for name, what in (("frames", "the frames alone"), ("fieldloop", "the whole runtime cycle")):
+        ratio = result[name]["p50_us"] / bare["p50_us"]
+        print(f"target: round trip p50 within {TARGET_RATIO:g}x the bare ping-pong's, {what}: {ratio:.2f}x: "
+              f"{'met' if ratio <= TARGET_RATIO else 'not met'}", file=out)
 
 
 def main(argv=None) -> None:

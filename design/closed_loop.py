@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from protocol.closed_loop import closed_loop_matrix  # noqa: F401  (the one definition; design's checks use it)
+
 # A discrete loop counts as asymptotically stable when its spectral radius is below
 # 1 - SCHUR_MARGIN. An eigenvalue at exactly 1 (an integrator nothing controls) comes out of
 # eigvals as 1 +- 1e-13 or so, on either side depending on the BLAS kernels, so the decision
@@ -42,16 +44,6 @@ def sampled_feedthrough(A, B, C, D):
     Bh = np.vstack([B, np.eye(m)])
     Ch = np.hstack([C, D])
     return Ah, Bh, Ch, np.zeros_like(D)
-
-
-def closed_loop_matrix(A, B, C, ctrl: dict, D=None) -> np.ndarray:
-    """The closed-loop state matrix; ``ctrl`` holds ``Ak, Bk, Ck, Dk``."""
-    m, p = B.shape[1], C.shape[0]
-    D = np.zeros((p, m)) if D is None else np.asarray(D)
-    F = np.linalg.inv(np.eye(m) - ctrl["Dk"] @ D)  # u = F (Dk C x + Ck xk)
-    Ux, Uk = F @ ctrl["Dk"] @ C, F @ ctrl["Ck"]
-    Yx, Yk = C + D @ Ux, D @ Uk
-    return np.block([[A + B @ Ux, B @ Uk], [ctrl["Bk"] @ Yx, ctrl["Ak"] + ctrl["Bk"] @ Yk]])
 
 
 def from_error_form(A, B, C, D, held=None) -> dict:

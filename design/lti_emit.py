@@ -23,6 +23,7 @@ import scipy.linalg
 
 from design.closed_loop import SCHUR_MARGIN
 from design.discretize import discretize, float32_check
+from protocol.closed_loop import error_form_loop, peak_gain, spectral_radius
 from protocol.coefficients import FORMAT_V1
 
 _SCHUR = 1.0 - SCHUR_MARGIN
@@ -61,12 +62,15 @@ def lti_document(
     design_method: str,
     design: dict,
     loop_blocks: Sequence[tuple[int, int]] | None = None,
+    design_plant: tuple | None = None,
 ) -> dict:
     """The (unsealed) coefficient document for a continuous controller.
 
     ``controller``: ``K`` (static, ``du = K dy``) or ``Ak, Bk, Ck, Dk``. ``fields``: the
     plant's operating point, limits and bindings (e.g. ``design.plants.boiler_io.boiler_fields``).
     ``loop_blocks``: half-open state ranges per loop, for the float32 check's per-loop report.
+    ``design_plant``: the discrete plant ``(A, B, C, D)`` at ``Ts`` the loop was checked with
+    (see :func:`discrete_document`).
     Raises :class:`EmitError` when the float32 realization is not safe.
     """
     if "K" in controller and "Ak" not in controller:
@@ -91,17 +95,24 @@ def lti_document(
             raise EmitError(f"float32 realization unsafe: {report.reason}"
                             + (f" (failing loops {list(report.failing_blocks)})" if report.failing_blocks else ""))
     design = {**design, "discretization": method if sysd else "none (static gain)", "float32": f32}
-    return discrete_document(A, B, C, D, Kaw, aw_method, Ts, fields, plant, design_method, design)
+    return discrete_document(A, B, C, D, Kaw, aw_method, Ts, fields, plant, design_method, design,
+                             design_plant=design_plant)
 
 
 def discrete_document(
     A, B, C, D, Kaw, anti_windup: str, Ts: float, fields: dict, plant: str, design_method: str, design: dict,
+    design_plant: tuple | None = None,
 ) -> dict:
     """The (unsealed) coefficient document of a discrete controller already in the file's
     convention (input ``e = setpoint - y``); ``declared_stable`` when its spectral radius is
-    below 1 - 1e-6. Every emitter in design/ ends here."""
+    below 1 - 1e-6. Every emitter in design/ ends here.
+
+    ``design_plant``: the discrete plant ``(A, B, C, D)`` at ``Ts`` (deviation variables, the
+    controller's outputs in, its measurements out) the design checked the loop with; written
+    with its bounds (:func:`design_plant_block`) so the loader re-checks the closed loop."""
     A = np.asarray(A, float)
     rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if A.shape[0] else 0.0
+    extra = {} if design_plant is None else {"design_plant": design_plant_block(design_plant, A, B, C, D)}
     return {
         "format": FORMAT_V1,
         "kind": "lti",
@@ -119,6 +130,36 @@ def discrete_document(
             "created": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
             "tool_version": _tool_version(),
         },
+        **extra,
+    }
+
+
+# Headroom of the declared bounds over what the design achieved: the loader's figures differ
+# from the design's only by rounding, so halfway to the unit circle and twice the gain refuse
+# a changed controller (the attack: D scaled by 1e6), never a re-computed one.
+GAIN_HEADROOM = 2.0
+
+
+def with_design_plant(document: dict, design_plant: tuple) -> dict:
+    """``document`` with its ``design_plant`` field set from its own controller (an emitter
+    that checks the discrete loop after :func:`lti_document` adds the plant it checked with)."""
+    c = document["controller"]
+    matrices = (np.asarray(c[key], float) for key in ("A", "B", "C", "D"))
+    return {**document, "design_plant": design_plant_block(design_plant, *matrices)}
+
+
+def design_plant_block(design_plant: tuple, A, B, C, D) -> dict:
+    """The file's ``design_plant`` field: the plant and the bounds the loader holds the closed
+    loop to (spectral radius halfway between the design's and 1, :data:`GAIN_HEADROOM` times
+    the controller's peak gain). Raises :class:`EmitError` for a loop that is not stable."""
+    Ap, Bp, Cp, Dp = (np.atleast_2d(np.asarray(M, float)) for M in design_plant)
+    rho = spectral_radius(error_form_loop((Ap, Bp, Cp, Dp), *(np.asarray(M, float) for M in (A, B, C, D))))
+    if not rho < _SCHUR:
+        raise EmitError(f"the closed loop with the design plant has spectral radius {rho:.6g}: not stable")
+    return {
+        "A": Ap.tolist(), "B": Bp.tolist(), "C": Cp.tolist(), "D": Dp.tolist(),
+        "max_spectral_radius": rho + 0.5 * (1.0 - rho),
+        "max_gain": GAIN_HEADROOM * max(peak_gain(A, B, C, D), np.finfo(float).tiny),
     }
 
 

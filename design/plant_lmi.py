@@ -14,7 +14,7 @@ from scipy.signal import cont2discrete
 
 from design.closed_loop import closed_loop_matrix, from_error_form, sampled_feedthrough, schur_refusal, schur_stable
 from design.lmi.common import SynthesisCheckError, SynthesisResult
-from design.lti_emit import EmitError, lti_document
+from design.lti_emit import EmitError, lti_document, with_design_plant
 from design.plant_fields import plant_fields
 from design.integral import integral_controller
 from design.plant_model import LinearPlant
@@ -44,19 +44,25 @@ def plant_lmi_document(desc: PlantDescription, contract: BusContract, plant: Lin
             schur_refusal(f"lmi-{method}: the discrete closed loop at Ts = {desc.Ts:g} s", rho)
             + f"; bound the closed-loop poles to what Ts can follow, e.g. --region -,0.5,{0.6 / desc.Ts:.3g}")
     document["metadata"]["design"]["discrete_closed_loop_spectral_radius"] = rho
-    return document
+    return with_design_plant(document, bus_plant(plant, desc.Ts))
+
+
+def bus_plant(plant: LinearPlant, Ts: float) -> tuple:
+    """The plant as the bus runs it: ZOH at ``Ts`` for a continuous plant, the plant itself for
+    a discrete one, the feedthrough through the held input
+    (:func:`design.closed_loop.sampled_feedthrough`)."""
+    A, B, C, D = plant.A_nominal, plant.B, plant.C, plant.D
+    if plant.time == "continuous":
+        A, B, C, D, _ = cont2discrete((A, B, C, D), Ts, method="zoh")
+    return sampled_feedthrough(A, B, C, D)
 
 
 def discrete_closed_loop_radius(document: dict, plant: LinearPlant) -> float:
-    """Spectral radius of the file's controller (error form) with the plant as the bus runs it:
-    ZOH at the file's ``Ts`` for a continuous plant, the plant itself for a discrete one, the
-    feedthrough through the held input (:func:`design.closed_loop.sampled_feedthrough`)."""
+    """Spectral radius of the file's controller (error form) with the plant as the bus runs it
+    (:func:`bus_plant`)."""
     c = document["controller"]
     k = from_error_form(*(np.atleast_2d(np.asarray(c[key], float)) for key in ("A", "B", "C", "D")))
-    A, B, C, D = plant.A_nominal, plant.B, plant.C, plant.D
-    if plant.time == "continuous":
-        A, B, C, D, _ = cont2discrete((A, B, C, D), document["Ts"], method="zoh")
-    A, B, C, D = sampled_feedthrough(A, B, C, D)
+    A, B, C, D = bus_plant(plant, document["Ts"])
     if k["Ak"].size == 0:
         k = {"Ak": np.zeros((0, 0)), "Bk": np.zeros((0, C.shape[0])), "Ck": np.zeros((B.shape[1], 0)), "Dk": k["Dk"]}
     return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(A, B, C, k, D)))))

@@ -22,7 +22,7 @@ from design.pid import PidTuning, decentralized_pid
 from design.mu.interaction import rga as interaction_rga
 from design.plant_fields import plant_fields
 from design.plant_model import LinearPlant
-from design.simc import SimcError, steady_state_gain, tune
+from design.simc import SimcError, discrete_plant, steady_state_gain, tune
 from protocol.bus_contract import BusContract
 from protocol.plant_file import PlantDescription
 
@@ -113,7 +113,16 @@ def plant_pid_document(desc: PlantDescription, contract: BusContract, A, B, C, D
     }
     fields = plant_fields(desc, contract, [i for i, _ in pairs], [j for _, j in pairs])
     return discrete_document(ctrl.A, ctrl.B, ctrl.C, ctrl.D, ctrl.Kaw, "Hanus conditioning, Kaw = B D^-1 per loop",
-                             Ts, fields, plant=desc.name, design_method="pid", design=design)
+                             Ts, fields, plant=desc.name, design_method="pid", design=design,
+                             design_plant=_bound_plant(discrete_plant(A, B, C, D, time, Ts), pairs))
+
+
+def _bound_plant(plant: tuple, pairs: Sequence[tuple[int, int]]) -> tuple:
+    """The plant between the controller's outputs (plant inputs) and measurements (plant
+    outputs), in the file's binding order; the other inputs held at the operating point."""
+    A, B, C, D = plant
+    rows, cols = [i for i, _ in pairs], [j for _, j in pairs]
+    return A, B[:, cols], C[rows, :], D[np.ix_(rows, cols)]
 
 
 def choose_pairs(desc: PlantDescription, plant: LinearPlant, pairs: Mapping[str, str] | None = None

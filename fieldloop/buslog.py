@@ -9,6 +9,7 @@ frames keep their reception timestamps. The writer follows the file suffix (``ca
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Sequence
 
@@ -31,6 +32,7 @@ class BusRecorder:
             if msg is None:
                 return
             if t is not None:
+                msg = copy.copy(msg)  # a received frame may be shared (runtime.inproc_bus): stamp a copy
                 msg.timestamp = t
             self.write(msg)
 

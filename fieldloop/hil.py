@@ -25,6 +25,7 @@ from protocol.coefficients import CoefficientSet
 from runtime.clock import VirtualClock, WallClock
 from runtime.config import SupervisorConfig
 from runtime.executor import OverrunPolicy, RunStats
+from runtime.inproc_bus import INPROC, InProcNetwork
 from runtime.modes import LoopMode
 from runtime.record import CycleLog
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
@@ -36,12 +37,18 @@ if TYPE_CHECKING:  # zenoh loads only with a link
 
 @dataclass(frozen=True)
 class BusConfig:
-    """A python-can bus: ``virtual`` in one process, ``socketcan``/``vcan0`` on Linux, ..."""
+    """A python-can bus: ``virtual`` in one process, ``socketcan``/``vcan0`` on Linux, ...; or
+    ``inproc``, fieldloop's in-process bus (:mod:`runtime.inproc_bus`: frames shared, not
+    copied per receiver). The buses one config opens on one channel hear each other; an
+    ``inproc`` channel lives in the config's own ``network``, so two configs never meet."""
 
     interface: str = "virtual"
     channel: str = "fieldloop"
+    network: InProcNetwork = field(default_factory=InProcNetwork, compare=False, repr=False)
 
     def open(self) -> can.BusABC:
+        if self.interface == INPROC:
+            return self.network.open(self.channel)
         try:
             return can.Bus(interface=self.interface, channel=self.channel)
         except (can.CanError, OSError, ImportError, ValueError) as exc:

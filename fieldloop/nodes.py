@@ -16,6 +16,7 @@ restart takes it over exactly, or refuses to start (:mod:`fieldloop.runtime_stat
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import threading
@@ -38,6 +39,7 @@ from protocol.strict_json import StrictJsonError, read_bounded
 from runtime.bus import ResilientBus
 from runtime.clock import WallClock
 from runtime.config import SupervisorConfig
+from runtime.cycle_stream import CycleStream
 from runtime.executor import RunStats
 from runtime.modes import LoopMode
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
@@ -173,7 +175,7 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     returns its report and its summary."""
     scale = config.Ts * config.rate_hz
     session = None
-    if bus.interface == "zenoh":  # plant I/O as signal samples; channel: the runtime's endpoint
+    if bus.interface == "zenoh":  # plant I/O as frame samples; channel: the runtime's endpoint
         session, can_bus = _plant_zenoh_bus(bus.channel, db, config.bench, config.zenoh)
     else:
         can_bus = ResilientBus(bus.open)
@@ -204,6 +206,12 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
         if session is not None:
             session.close()
     return _plant_report(plant, can_bus), _plant_summary(plant, started_s)
+
+
+def _cycle_stream(log, capture_dir: Path | None):
+    """``capture_dir/cycles.csv`` written as the run goes (:class:`runtime.cycle_stream.CycleStream`),
+    or nothing without a capture directory."""
+    return contextlib.nullcontext() if capture_dir is None else CycleStream(log, capture_dir / "cycles.csv")
 
 
 def _plant_zenoh_bus(endpoint: str, db, bench: str, settings: ZenohSettings) -> tuple[zenoh.Session, ZenohBus]:
@@ -322,15 +330,15 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
             started_sha = _started_sha256(runtime.supervisor)
             epoch = _epoch(config.epoch_ns, config.rendezvous)
             clock = WallClock(time_scale=first.Ts * config.rate_hz, spin_s=config.spin_s, epoch_ns=epoch)
-            stats = runtime.run(clock, sync=config.sync, input_wait_s=0.5 / config.rate_hz if config.sync else 0.0,
-                                stop=stop)
+            with _cycle_stream(runtime.log, config.capture_dir):  # on disk as the run goes: SIGKILL loses <= 1 s
+                stats = runtime.run(clock, sync=config.sync,
+                                    input_wait_s=0.5 / config.rate_hz if config.sync else 0.0, stop=stop)
     finally:
         if writer is not None:
             writer.close()  # what the last cycles changed, on disk before the process ends
     log, sup = runtime.log, runtime.supervisor
     files: tuple[Path, ...] = ()
     if config.capture_dir is not None:
-        log.write_csv(config.capture_dir / "cycles.csv")
         files = tuple(config.capture_dir / name for name in ("cycles.csv", "bus.asc", "bus.log"))
     report = {
         "node": "runtime", "coefficients": start.origin, "coeffs_sha256": started_sha,
@@ -358,7 +366,7 @@ def _runtime_summary(runtime: Runtime, stats: RunStats, files: tuple[Path, ...])
 
 
 def _open_runtime_bus(bus: BusConfig, db, config: RuntimeProcessConfig, session: zenoh.Session | None) -> can.BusABC:
-    """The runtime's bus once its link is up: plant I/O as signal samples on the link's session
+    """The runtime's bus once its link is up: plant I/O as frame samples on the link's session
     (``--bus zenoh``) or a reconnecting CAN handle, tapped into the capture files if asked."""
     if bus.interface == "zenoh":
         if session is None:

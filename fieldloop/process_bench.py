@@ -41,6 +41,29 @@ def port_is_free(port: int) -> bool:
         return s.connect_ex((LOOPBACK, port)) != 0
 
 
+def spawn_child(out_dir: Path, name: str, argv: list[str]) -> subprocess.Popen:
+    """``argv`` as a child in a process group of its own (a drill kills it alone) that dies with
+    this process (fieldloop.child_guard), its output in ``out_dir/<name>.log``."""
+    with open(out_dir / f"{name}.log", "ab") as log:
+        return subprocess.Popen(guarded(argv), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def stop_child(proc: subprocess.Popen, timeout_s: float) -> None:
+    """SIGTERM to the child's group (it finishes its cycle and writes its report), SIGKILL if it
+    is still there after ``timeout_s``."""
+    if proc.poll() is not None:
+        return
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout_s)
+
+
 @dataclass(frozen=True)
 class BenchSpec:
     """What a process bench runs (a bench TOML file parses into this)."""
@@ -172,10 +195,7 @@ class ProcessBench:
         return [sys.executable, "-m", "fieldloop_cli.main", *args]
 
     def _spawn(self, name: str, argv: list[str]) -> None:
-        log = open(self.out_dir / f"{name}.log", "ab")
-        self.children[name] = subprocess.Popen(guarded(argv), stdout=log, stderr=subprocess.STDOUT,
-                                               start_new_session=True)
-        log.close()
+        self.children[name] = spawn_child(self.out_dir, name, argv)
 
     # --- drills -----------------------------------------------------------------------------
 
@@ -206,18 +226,8 @@ class ProcessBench:
     def stop(self, timeout_s: float = 10.0) -> dict:
         """Stop every child (runtime first, server last); returns what was left behind."""
         for name in ("runtime", "plant", "server"):
-            proc = self.children.get(name)
-            if proc is None or proc.poll() is not None:
-                continue
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                continue
-            try:
-                proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout_s)
+            if name in self.children:
+                stop_child(self.children[name], timeout_s)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not all(port_is_free(p) for p in self.ports):
             time.sleep(0.05)

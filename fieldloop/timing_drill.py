@@ -3,17 +3,32 @@ in wall time.
 
 The drill runs the same code as ``fieldloop hil --clock wall``: :class:`runtime.runtime.Runtime`
 (the executor on a :class:`runtime.clock.WallClock`: absolute deadlines on ``time.monotonic_ns``,
-optional final spin; the supervisor and the CAN adapter) on a python-can ``virtual`` bus,
-against the boiler plant node (:mod:`simplant.node`) on its own thread and clock
+optional final spin; the supervisor and the CAN adapter) against the boiler plant node
+(:mod:`simplant.node`) free-running on its own clock
 (:meth:`~simplant.plant_node.PlantBusNode.run_wall`), both clocks on one epoch, the plant
 sampling half a period before each runtime deadline.
 Plant time is scaled so that one controller period (Ts = 6 s for ``examples/boiler_pi.json``)
 takes ``1 / rate`` wall seconds. The scenario is the main job's: a 30 kpph header load step at
 plant minute 10.
 
+Where the plant runs (``DrillConfig.plant_process``):
+
+- **its own process** (the default, :class:`ProcessPlant`): a child started through
+  :mod:`fieldloop.child_guard` (:mod:`fieldloop.timing_plant`), over a unix datagram bus
+  (:mod:`fieldloop.unix_bus`) in a temporary directory. The runtime's process runs nothing
+  but the runtime: receiving is a non-blocking ``recv`` in the cycle's own thread, so no
+  other thread takes the interpreter lock. This is how the runtime is deployed (``fieldloop
+  run``, the plant elsewhere), at every rate: an in-process plant holds the interpreter lock
+  while it computes an exchange (hundreds of us; a waiting thread gets the lock when the
+  holder blocks or after the 5 ms switch interval), which a runtime wake-up then waits for,
+  at 100 Hz as at 1 kHz, only less often.
+- **a thread of the runtime's process** (``--plant-thread``, :class:`ThreadPlant`), over
+  python-can ``virtual``: kept to measure what sharing the interpreter costs.
+
 The real-time settings (:mod:`runtime.realtime`) apply to the runtime's thread only: the plant
-thread is created before them and stays SCHED_OTHER, unpinned, with the default timer slack.
-PM QoS is system-wide, the garbage collector per process.
+(thread or process) is started before them and keeps SCHED_OTHER, no pinning, the default
+timer slack. PM QoS is system-wide, the garbage collector per process (the plant process
+pauses its own).
 
 The JSON report (``--json`` prints it; always written to ``OUT/drill.json``) has the keys of
 :data:`REPORT_KEYS`; times in microseconds:
@@ -31,10 +46,16 @@ The JSON report (``--json`` prints it; always written to ``OUT/drill.json``) has
   ``requested``, ``granted``, ``value`` (read back), ``detail``; ``refusals`` lists what was
   asked for and not granted
 - ``load``: ``enabled``, ``cpu``, ``pinned``, ``detail``
+- ``plant``: ``where`` ("process" or "thread"), ``pid``, ``runtime_pid``, ``interface``
+  ("unix" or "virtual"), ``channel``, ``exchanges``, ``frames_tx``, ``frames_rx``,
+  ``integrity_errors``, ``plant_time_s``, and for the process: ``cpu_s``, ``scheduler``,
+  ``affinity``, ``queue_datagrams`` (``net.unix.max_dgram_qlen``), ``bus`` (both sides'
+  :class:`fieldloop.unix_bus.UnixBusCounters`), ``exit_code``; ``alive_after`` (False: the
+  plant's process or thread is gone)
 - ``runtime``: ``fallback_cycles``, ``integrity_errors``, ``frames_tx``, ``frames_rx``,
   ``plant_errors``, ``gc_collections`` (per generation, during the loop)
 - ``machine``: ``cpu_model``, ``cpus``, ``kernel``, ``python``; and, as % of all CPUs during
-  the loop, ``busy_pct`` (everything), ``own_pct`` (this process: runtime and plant threads),
+  the loop, ``busy_pct`` (everything), ``own_pct`` (the runtime and the plant, thread or process),
   ``load_pct`` (the ``--load`` child), ``other_pct`` (the rest: other processes, the "idle
   machine" check), ``steal_pct`` (the hypervisor ran something else)
 - ``files``: ``report_json``, ``histogram_png``, ``cycles_csv``
@@ -47,16 +68,20 @@ import os
 import platform
 import resource
 import select
+import shutil
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
 
+from fieldloop.timing_plant import PlantProcess, PlantSetup
+from fieldloop.unix_bus import UnixDatagramBus
 from runtime.clock import WallClock
 from runtime.executor import OverrunPolicy
 from runtime.modes import LoopMode
@@ -68,12 +93,13 @@ REPORT_FORMAT = "fieldloop.drill.timing/1"
 REPORT_KEYS = (
     "format", "rate_hz", "period_us", "time_scale", "cycles_planned", "cycles", "spin_us",
     "gc_in_loop", "wall_time_s", "plant_time_s", "coeffs_sha256", "lateness_us", "compute_us",
-    "io_us", "cycle_us", "overrun_policy", "realtime", "load", "runtime", "machine", "files",
+    "io_us", "cycle_us", "overrun_policy", "realtime", "load", "plant", "runtime", "machine", "files",
 )
 PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
 QUICK_CYCLES = 300
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 LOAD_GRACE_S = 2.0
+EPOCH_LEAD_S = 0.2  # wall time from the start signal to loop time 0: the plant has sent by then
 
 
 @dataclass(frozen=True)
@@ -89,7 +115,8 @@ class DrillConfig:
     load_step_minute: float = 10.0
     plant_step_s: float = 0.5
     timeout_cycles: int = 3
-    channel: str = "fieldloop-drill"
+    channel: str = "fieldloop-drill"  # the in-thread plant's virtual channel
+    plant_process: bool = True  # False: the plant on a thread of the runtime's process
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)  # gc_disable: see gc_in_loop
 
 
@@ -147,6 +174,16 @@ def machine_load(busy0, busy1, own_s: float, load_s: float = 0.0) -> dict:
     other = None if busy is None or own is None else round(max(busy - own - (load or 0.0), 0.0), 1)
     steal = None if busy0 is None or busy1 is None else _pct(busy1[1] - busy0[1], busy0, busy1)
     return {"busy_pct": busy, "own_pct": own, "load_pct": load, "other_pct": other, "steal_pct": steal}
+
+
+def process_cpu_s(pid: int) -> float:
+    """CPU time (user + system) process ``pid`` has used so far, s (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return 0.0
 
 
 def _self_cpu_s() -> float:
@@ -209,12 +246,7 @@ class CpuLoad:
 
     def cpu_seconds(self) -> float:
         """CPU time the load process has used so far (0 if it is gone)."""
-        try:
-            with open(f"/proc/{self.proc.pid}/stat", encoding="ascii") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
-            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-        except (OSError, ValueError, IndexError, AttributeError):
-            return 0.0
+        return process_cpu_s(self.proc.pid) if self.proc is not None else 0.0
 
     def __exit__(self, *exc) -> None:
         if self.proc is not None:
@@ -230,6 +262,103 @@ def _load_cpu(config: DrillConfig, affinity) -> int:
         return config.load_cpu
     others = [c for c in allowed if affinity is None or c not in affinity]
     return (others or allowed)[-1]
+
+
+# --- the plant: a thread of this process, or a process of its own ---------------------------
+
+
+class ThreadPlant:
+    """The plant node on a thread of the runtime's process, over python-can ``virtual``. The
+    thread exists before the real-time settings, so it keeps the defaults; it shares the
+    runtime's interpreter lock (the comparison the process plant is measured against)."""
+
+    where = "thread"
+
+    def __init__(self, db, scenario: Scenario, config: DrillConfig, Ts: float, horizon_s: float):
+        self.channel = config.channel
+        self.bus = can.Bus(interface="virtual", channel=config.channel)
+        self.node = PlantNode(self.bus, db, scenario=scenario, step_s=config.plant_step_s)
+        self.pid = os.getpid()
+        self._scale = Ts * config.rate_hz
+        self._Ts, self._horizon = Ts, horizon_s
+        self._clock: WallClock | None = None
+        self._start, self._stop = threading.Event(), threading.Event()
+        self._errors: list[str] = []
+        self._thread = threading.Thread(target=self._loop, name="plant", daemon=True)
+
+    def open_runtime_bus(self) -> can.BusABC:
+        return can.Bus(interface="virtual", channel=self.channel)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def go(self, epoch_ns: int) -> None:
+        self._clock = WallClock(time_scale=self._scale, epoch_ns=epoch_ns)
+        self.node.advance_to(0.0)
+        self._start.set()
+
+    def cpu_seconds(self) -> float:
+        return 0.0  # inside this process's own
+
+    def finish(self) -> dict:
+        self._stop.set()
+        self._start.set()
+        self._thread.join(timeout=30)
+        self.bus.shutdown()
+        return {"pid": self.pid, "exchanges": len(self.node.history_t), "plant_time_s": self.node.t,
+                "counters": asdict(self.node.counters()), "bus": None, "errors": self._errors,
+                "exit_code": None, "alive_after": self._thread.is_alive()}
+
+    def _loop(self) -> None:
+        """Free-running on the shared epoch; waits on ``stop`` so it never hangs."""
+        self._start.wait()
+        if self._clock is None:
+            return
+        try:
+            self.node.run_wall(self._clock, self._Ts, 0.5 * self._Ts, self._horizon, self._stop)
+        except Exception as exc:  # reported, never swallowed: the runtime then sees a silent plant
+            self._errors.append(f"{type(exc).__name__}: {exc}")
+
+
+class ProcessPlant:
+    """The plant node in a child process (:mod:`fieldloop.timing_plant`), over a unix datagram
+    bus in a temporary directory: nothing of the plant runs in the runtime's interpreter."""
+
+    where = "process"
+
+    def __init__(self, scenario: Scenario, config: DrillConfig, Ts: float, horizon_s: float):
+        self.directory = Path(tempfile.mkdtemp(prefix="fieldloop-drill-"))
+        self.channel = str(self.directory / "bus")
+        setup = PlantSetup(self.channel, Ts, config.rate_hz, horizon_s, config.plant_step_s,
+                           tuple((s.time_s, s.delta_kpph) for s in scenario.load_steps))
+        self.child = PlantProcess(setup, self.directory / "plant.stderr")
+        self.runtime_bus: UnixDatagramBus | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self.child.pid
+
+    def open_runtime_bus(self) -> can.BusABC:
+        self.runtime_bus = UnixDatagramBus(channel=self.channel)
+        self.runtime_bus.refresh_peers()  # the plant's socket is bound: the first cycle reads no directory
+        return self.runtime_bus
+
+    def start(self) -> None:
+        self.child.start()
+
+    def go(self, epoch_ns: int) -> None:
+        self.child.go(epoch_ns)
+
+    def cpu_seconds(self) -> float:
+        return process_cpu_s(self.child.pid) if self.child.pid is not None else 0.0
+
+    def finish(self) -> dict:
+        try:
+            report = self.child.finish()
+        finally:
+            shutil.rmtree(self.directory, ignore_errors=True)
+        runtime_side = asdict(self.runtime_bus.counters()) if self.runtime_bus is not None else None
+        return dict(report, bus=dict(plant_side=report.get("bus"), runtime_side=runtime_side))
 
 
 # --- the drill ----------------------------------------------------------------------------------
@@ -257,51 +386,41 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
     wall_s = n / config.rate_hz
     scenario = Scenario((LoadStep(config.load_step_minute * 60.0, config.load_step_kpph),))
 
-    plant_bus = can.Bus(interface="virtual", channel=config.channel)
-    runtime_bus = can.Bus(interface="virtual", channel=config.channel)
+    if config.plant_process:
+        plant = ProcessPlant(scenario, config, Ts, n * Ts)
+    else:
+        plant = ThreadPlant(db, scenario, config, Ts, n * Ts)
+    runtime_bus = None
     load = None
+    plant_report: dict = {}
     try:
-        plant = PlantNode(plant_bus, db, scenario=scenario, step_s=config.plant_step_s)
+        plant.start()  # before the real-time settings: the plant keeps the defaults
+        runtime_bus = plant.open_runtime_bus()
         runtime = Runtime(runtime_bus, db, {"main": coeffs}, n, timeout_cycles=config.timeout_cycles)
         load_info = {"enabled": False, "cpu": None, "pinned": None, "detail": "no load"}
         if config.load:
             cpu = _load_cpu(config, settings.affinity)
             load = CpuLoad(cpu, wall_s + LOAD_GRACE_S).__enter__()
             load_info = {"enabled": True, "cpu": cpu, "pinned": load.pinned, "detail": load.detail}
-
-        # The plant thread exists before the real-time settings, so it keeps the defaults.
-        start, stop = threading.Event(), threading.Event()
-        shared: dict = {}
-        plant_errors: list[str] = []
-        thread = threading.Thread(
-            target=_plant_loop, args=(plant, shared, Ts, 0.5 * Ts, n * Ts, start, stop, plant_errors),
-            name="plant", daemon=True,
-        )
-        thread.start()
-        try:
-            with realtime(settings) as granted:
-                epoch = time.monotonic_ns() + 100_000_000  # both threads ready before t = 0
-                shared["clock"] = WallClock(time_scale=scale, epoch_ns=epoch)
-                plant.advance_to(0.0)
-                start.set()
-                clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
-                busy0, self0, load0 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
-                gc0 = [g["collections"] for g in gc.get_stats()]
-                stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop)
-                gc1 = [g["collections"] for g in gc.get_stats()]
-                busy1, self1, load1 = cpu_times(), _self_cpu_s(), load.cpu_seconds() if load else 0.0
-        finally:
-            stop.set()
-            start.set()
-            thread.join(timeout=30)
+        with realtime(settings) as granted:
+            epoch = time.monotonic_ns() + int(EPOCH_LEAD_S * 1e9)  # the plant ready before t = 0
+            plant.go(epoch)
+            clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
+            busy0, self0, load0 = cpu_times(), _self_cpu_s() + plant.cpu_seconds(), _cpu_s(load)
+            gc0 = [g["collections"] for g in gc.get_stats()]
+            stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop)
+            gc1 = [g["collections"] for g in gc.get_stats()]
+            busy1, self1, load1 = cpu_times(), _self_cpu_s() + plant.cpu_seconds(), _cpu_s(load)
     finally:
         if load is not None:
             load.__exit__(None, None, None)
-        plant_bus.shutdown()
-        runtime_bus.shutdown()
+        if runtime_bus is not None:
+            runtime_bus.shutdown()
+        plant_report = plant.finish()
 
     log = runtime.log
-    rt, pl = runtime.io.counters(), plant.counters()
+    rt = runtime.io.counters()
+    pl = plant_report.get("counters") or {}
     report = {
         "format": REPORT_FORMAT,
         "rate_hz": config.rate_hz,
@@ -321,12 +440,13 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
         "overrun_policy": _policy_actions(log, stats, policy.value),
         "realtime": dict(granted.as_dict(), refusals=granted.refusals),
         "load": load_info,
+        "plant": _plant_section(plant, plant_report),
         "runtime": {
             "fallback_cycles": int(np.any(log.view("mode") == LoopMode.FALLBACK, axis=1).sum()),
-            "integrity_errors": rt.integrity_errors + pl.integrity_errors,
+            "integrity_errors": rt.integrity_errors + pl.get("integrity_errors", 0),
             "frames_tx": rt.frames_tx,
             "frames_rx": rt.frames_rx,
-            "plant_errors": plant_errors,
+            "plant_errors": list(plant_report.get("errors", [])),
             # Collections per generation during the loop (the executor's own collect before
             # the loop included when the gc is disabled in the loop).
             "gc_collections": [b - a for a, b in zip(gc0, gc1)],
@@ -336,16 +456,23 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
     return DrillResult(report, log)
 
 
-def _plant_loop(plant, shared, period, offset, horizon, start, stop, errors) -> None:
-    """The plant's own free-running loop on the shared epoch; waits on ``stop`` so it never hangs."""
-    start.wait()
-    clock = shared.get("clock")
-    if clock is None:
-        return
-    try:
-        plant.run_wall(clock, period, offset, horizon, stop)
-    except Exception as exc:  # reported, never swallowed: the runtime then sees a silent plant
-        errors.append(f"{type(exc).__name__}: {exc}")
+def _plant_section(plant, child: dict) -> dict:
+    """Where the plant ran and what it did (``plant`` in the report)."""
+    counters = child.get("counters") or {}
+    return {
+        "where": plant.where, "pid": child.get("pid", plant.pid), "runtime_pid": os.getpid(),
+        "interface": "unix" if plant.where == "process" else "virtual", "channel": plant.channel,
+        "exchanges": child.get("exchanges", 0), "frames_tx": counters.get("frames_tx", 0),
+        "frames_rx": counters.get("frames_rx", 0), "integrity_errors": counters.get("integrity_errors", 0),
+        "plant_time_s": child.get("plant_time_s", 0.0), "cpu_s": child.get("cpu_s"),
+        "scheduler": child.get("scheduler"), "affinity": child.get("affinity"),
+        "queue_datagrams": child.get("queue_datagrams"), "bus": child.get("bus"),
+        "exit_code": child.get("exit_code"), "alive_after": bool(child.get("alive_after", False)),
+    }
+
+
+def _cpu_s(load: "CpuLoad | None") -> float:
+    return load.cpu_seconds() if load is not None else 0.0
 
 
 def _policy_actions(log, stats, policy: str) -> dict:

@@ -273,7 +273,8 @@ def _load_plant(plant, plant_file, Ts, dbc=None, bindings=None):
 
 
 def _emit(lin, result, fields, method, Ts, discretization, output) -> str:
-    from design.lti_emit import lti_document
+    from design.lti_emit import lti_document, with_design_plant
+    from design.plant_lmi import bus_plant
 
     if fields is None:
         raise EmitError("a fieldloop.plant/1 file carries no signal ranges or operating point; write it as "
@@ -286,4 +287,4 @@ def _emit(lin, result, fields, method, Ts, discretization, output) -> str:
         result.controller, Ts, discretization, fields, plant=lin.name, design_method=f"lmi-{method}",
         design={"alpha": list(result.alpha), "checks": result.checks, "solver": result.solver},
     )
-    return dump_coefficients(document, output)
+    return dump_coefficients(with_design_plant(document, bus_plant(lin, Ts)), output)

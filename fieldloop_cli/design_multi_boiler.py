@@ -15,22 +15,28 @@ from protocol.errors import ProtocolError
 
 PI_OUTPUT = Path("examples/multi_boiler_pi.json")
 PI_UB_OUTPUT = Path("examples/multi_boiler_pi_ub.json")
+PI_OFFGAS_OUTPUT = Path("examples/multi_boiler_pi_offgas.json")
+_PI_OUTPUTS = {"steam_flow": PI_OUTPUT, "none": PI_UB_OUTPUT, "offgas": PI_OFFGAS_OUTPUT}
 MPC_OUTPUT = Path("examples/multi_boiler_mpc.json")
 
 
 @click.command("multi-boiler-pi")
-@click.option("--no-co-loops", is_flag=True,
-              help="Leave out the CO steam-flow loops and the COFiring outputs (the fuel-economy MPC case).")
+@click.option("--co-loops", type=click.Choice(sorted(_PI_OUTPUTS)), default="steam_flow", show_default=True,
+              help="The CO firing loops: own steam flow (the baseline), one off-gas master for both (the "
+                   "classical supervisory scheme) or none (COFiring left to the fuel-economy MPC).")
+@click.option("--no-co-loops", is_flag=True, help="Same as --co-loops none.")
 @click.option("--ts", "Ts", type=click.FloatRange(min=0, min_open=True), default=TS, show_default=True,
               help="Sample period, s.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help=f"Default {PI_OUTPUT} ({PI_UB_OUTPUT} with --no-co-loops).")
-def design_multi_boiler_pi(no_co_loops: bool, Ts: float, output: Path | None) -> None:
-    """The multi-boiler header's PI baseline as one coefficient file."""
+              help=f"Default {PI_OUTPUT} ({PI_OFFGAS_OUTPUT} for offgas, {PI_UB_OUTPUT} for none).")
+def design_multi_boiler_pi(co_loops: str, no_co_loops: bool, Ts: float, output: Path | None) -> None:
+    """The multi-boiler header's PI sets as one coefficient file each."""
+    if no_co_loops:
+        co_loops = "none"
     if output is None:
-        output = PI_UB_OUTPUT if no_co_loops else PI_OUTPUT
+        output = _PI_OUTPUTS[co_loops]
     try:
-        document = build_multi_boiler_pi_document(Ts=Ts, co_steam_flow=not no_co_loops)
+        document = build_multi_boiler_pi_document(Ts=Ts, co_loops=co_loops)
         digest = dump_coefficients(document, output)
     except (ProtocolError, ValueError, OSError) as exc:
         raise click.ClickException(str(exc)) from exc

@@ -41,6 +41,11 @@ def drill() -> None:
 @click.option("--gc-in-loop", is_flag=True,
               help="Leave the garbage collector enabled inside the loop (default: collected before, "
                    "disabled during, as the runtime does in wall time).")
+@click.option("--plant-process/--plant-thread", "plant_process", default=True, show_default=True,
+              help="Run the plant in a child process over a unix datagram bus (the runtime's interpreter runs "
+                   "nothing else), or on a thread of the runtime's process over python-can virtual (to compare).")
+@click.option("--plant-step", "plant_step_s", type=click.FloatRange(min=0, min_open=True, max=60), default=0.5,
+              show_default=True, help="The plant's RK4 step, plant s (12 steps per 6 s exchange at 0.5).")
 @click.option("--load", is_flag=True,
               help="Busy-loop subprocess pinned to the other CPU for the run (+2 s, then killed).")
 @click.option("--overrun", "overrun_policy", type=click.Choice(["skip", "late"]), default="skip",
@@ -53,13 +58,14 @@ def drill() -> None:
               help="Run the bench file's processes (CAN server, plant, runtime) instead, at --rate for --seconds, "
                    "and report the runtime process's lateness (the real-time options apply to the in-process drill).")
 def timing(coeffs_path, rate_hz, seconds, spin_s, fifo_priority, pm_qos, affinity_cpu, timer_slack_ns,
-           gc_in_loop, load, overrun_policy, out_dir, as_json, quick, bench_file) -> None:
+           gc_in_loop, plant_process, plant_step_s, load, overrun_policy, out_dir, as_json, quick, bench_file) -> None:
     """Run the real runtime in wall time and report its cycle lateness.
 
     Lateness distribution (p50, p99, p99.9, max), overruns and what the overrun policy did,
     compute and I/O time per cycle, the real-time settings actually granted, a PNG histogram
     and a JSON report. Techniques: absolute deadlines (always), --spin, --pm-qos, --fifo,
     --affinity, --timer-slack, garbage-collector control (--gc-in-loop to switch it off).
+    The plant runs in a process of its own (--plant-thread: on a thread of the runtime's).
 
     With `--bench bench.toml` the drill runs that bench's separate processes instead and reports
     the runtime process's own cycle records.
@@ -85,7 +91,8 @@ def timing(coeffs_path, rate_hz, seconds, spin_s, fifo_priority, pm_qos, affinit
         affinity=(affinity_cpu,) if affinity_cpu is not None else None, timer_slack_ns=timer_slack_ns,
     )
     config = DrillConfig(rate_hz=rate_hz, cycles=cycles, spin_s=spin_s, overrun_policy=overrun_policy,
-                         gc_in_loop=gc_in_loop, load=load, realtime=settings)
+                         gc_in_loop=gc_in_loop, load=load, plant_process=plant_process,
+                         plant_step_s=plant_step_s, realtime=settings)
     result = run_drill(coeffs, db, config)
     report = result.report
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -98,7 +105,7 @@ def timing(coeffs_path, rate_hz, seconds, spin_s, fifo_priority, pm_qos, affinit
     for line in report["realtime"]["refusals"]:
         click.echo(f"warning: not granted: {line}", err=True)
     for line in report["runtime"]["plant_errors"]:
-        click.echo(f"warning: plant thread failed: {line}", err=True)
+        click.echo(f"warning: plant ({report['plant']['where']}) failed: {line}", err=True)
     if as_json:
         click.echo(json.dumps(report))
     else:
@@ -155,9 +162,17 @@ def _settings_text(report: dict) -> str:
             continue
         parts.append(f"{key} {o['value']}" + ("" if o["granted"] else " (REFUSED)"))
     parts.append("gc enabled in loop" if report["gc_in_loop"] else "gc disabled in loop")
+    parts.append(f"plant in a {report['plant']['where']}")
     if report["load"]["enabled"]:
         parts.append(f"load on CPU {report['load']['cpu']}")
     return ", ".join(parts)
+
+
+def _plant_text(plant: dict) -> str:
+    where = (f"process pid {plant['pid']} (runtime pid {plant['runtime_pid']})" if plant["where"] == "process"
+             else f"thread of the runtime's process (pid {plant['pid']})")
+    return (f"{where}, {plant['interface']} bus {plant['channel']}: {plant['exchanges']} exchanges, "
+            f"frames tx {plant['frames_tx']} rx {plant['frames_rx']}")
 
 
 def _title(report: dict) -> str:
@@ -176,6 +191,7 @@ def _print_report(report: dict) -> None:
             click.echo(f"  {key:<12} {'granted' if o['granted'] else 'NOT granted'}: {o['detail']}")
     if report["load"]["enabled"]:
         click.echo(f"  load         {report['load']['detail']}")
+    click.echo(f"  plant        {_plant_text(report['plant'])}")
     click.echo("")
     click.echo(f"{'us':<10} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}")
     click.echo(f"{'lateness':<10} {L['p50']:>9.1f} {L['p99']:>9.1f} {L['p99_9']:>9.1f} {L['max']:>9.1f}")

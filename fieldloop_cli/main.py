@@ -102,8 +102,9 @@ def cli() -> None:
               help="Header load step, kpph.")
 @click.option("--load-step-at", "load_step_minute", type=float, default=10.0, show_default=True,
               help="Plant time of the load step, min.")
-@click.option("--bus", "interface", default="virtual", show_default=True,
-              help="python-can interface (virtual, socketcan, ...).")
+@click.option("--bus", "interface", default="inproc", show_default=True,
+              help="inproc (fieldloop's in-process bus: frames shared, not copied per receiver), or a python-can "
+                   "interface (virtual, socketcan, ...).")
 @click.option("--channel", default="fieldloop", show_default=True, help="python-can channel (e.g. vcan0).")
 @click.option("--clock", type=click.Choice(["virtual", "wall"]), default="virtual", show_default=True,
               help="virtual: lock-step, deterministic; wall: absolute deadlines on the monotonic clock.")
@@ -130,9 +131,21 @@ def cli() -> None:
 @click.option("--trusted-keys", "trusted_dir", type=click.Path(file_okay=False, exists=True, path_type=Path),
               default=None, help="Load the coefficient file only if signed by a key in DIR (*.pub); "
                                  "the in-process boiler run.")
-@click.option("--scenario", type=click.Choice(["load-step", "fuel-economy"]), default="load-step", show_default=True,
-              help="fuel-economy: the multi-boiler header, PI baseline against the Laguerre MPC CO-boiler "
-                   "master, 100 kpph load increase (docs/fuel_economy.md).")
+@click.option("--scenario", type=click.Choice(["load-step", "fuel-economy", "fleet"]), default="load-step",
+              show_default=True,
+              help="fuel-economy: the multi-boiler header, three strategies (PI baseline, off-gas master PI, "
+                   "Laguerre MPC) on a compressed plant day with an off-gas shortfall and on the thesis's "
+                   "100 kpph step (docs/fuel_economy.md). fleet: --boilers boilers as plant and runtime "
+                   "processes on Zenoh, each runtime owning its boilers' loops (docs/scale.md).")
+@click.option("--boilers", type=click.IntRange(min=1, max=1000), default=100, show_default=True,
+              help="--scenario fleet: boilers (three loops each).")
+@click.option("--runtimes", type=click.IntRange(min=1), default=4, show_default=True,
+              help="--scenario fleet: runtime processes, each owning a block of boilers.")
+@click.option("--plant-processes", type=click.IntRange(min=1), default=None,
+              help="--scenario fleet: plant processes [default: --runtimes].")
+@click.option("--kill-runtime", type=click.IntRange(min=0), default=None, metavar="R",
+              help="--scenario fleet: SIGKILL runtime R after a second: its boilers' actuators go to their safe "
+                   "values, the other boilers keep their figures.")
 @click.option("--processes", is_flag=True,
               help="Run the CAN server, the plant and the runtime as separate processes in wall time.")
 @click.option("--bench-file", type=click.Path(dir_okay=False, exists=True, path_type=Path), default=None,
@@ -146,8 +159,8 @@ def cli() -> None:
 @zenoh_options("runtime")
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
         spin_s, overrun_policy, out_dir, no_plot, html_dir, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
-        trusted_dir, scenario, processes, bench_file, plant_file, dbc, bindings, steps, disturbances, zenoh_config,
-        certs_dir) -> None:
+        trusted_dir, scenario, boilers, runtimes, plant_processes, kill_runtime, processes, bench_file, plant_file, dbc,
+        bindings, steps, disturbances, zenoh_config, certs_dir) -> None:
     """A plant + coefficient file over CAN in one process: the boiler (the main job), or your own
     plant with --plant-file."""
     from fieldloop.boiler import HilConfig, run_hil
@@ -192,6 +205,13 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     if steps or disturbances or dbc or bindings:
         raise click.UsageError("--step, --disturbance, --dbc and --bindings need --plant-file")
     minutes = 60.0 if minutes is None else minutes
+
+    if scenario == "fleet":
+        from fieldloop_cli.hil_fleet import hil_fleet
+
+        hil_fleet(boilers, runtimes, plant_processes, kill_runtime, minutes, coeffs_path,
+                  (load_step_minute, load_step_kpph), out_dir, as_json)
+        return
 
     if scenario == "fuel-economy":
         from fieldloop.fuel_economy import format_table, run_fuel_economy
@@ -376,7 +396,7 @@ def compare(coeff_files, minutes, load_step_kpph, load_step_minute, out_dir, no_
     "pid": ("fieldloop_cli.design_pid:design_pid",
             "Discrete PI/PID loops as one state-space coefficient file: the boiler's, or one PI per"),
     "multi-boiler-pi": ("fieldloop_cli.design_multi_boiler:design_multi_boiler_pi",
-                        "The multi-boiler header's PI baseline as one coefficient file."),
+                        "The multi-boiler header's PI sets as one coefficient file each."),
     "multi-boiler-mpc": ("fieldloop_cli.design_multi_boiler:design_multi_boiler_mpc",
                          "The fuel-economy scenario's Laguerre MPC (CO firing-rate master), designed against a PI"),
 })

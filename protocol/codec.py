@@ -1,9 +1,10 @@
-"""Encoding and decoding one CAN message: physical values <-> E2E-protected bytes.
+"""Encoding and decoding one CAN message by signal name: physical values <-> E2E-protected bytes.
 
-cantools does all the bit packing and scaling. Range checks are done here,
-against per-signal bounds precomputed from the DBC, and cantools is then called
-with ``strict=False``: same guarantees as ``strict=True``, about half the time,
-and errors that name the message and signal the fieldloop way.
+:class:`MessageCodec` is the by-name face of :class:`protocol.compiled_codec.CompiledCodec`
+(the bit layout compiled once from the DBC, range checks with errors that name the message
+and signal): ``encode`` takes a mapping, ``decode`` gives a dict. Code that runs every cycle
+uses :attr:`MessageCodec.compiled` directly, with values in :attr:`MessageCodec.signal_names`
+order and no dict per frame.
 
 Integrity is not checked by ``MessageCodec.decode``: an ``E2EChecker`` does it
 so the runtime can count statuses. The receive pattern is::
@@ -21,147 +22,54 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import cast
 
-from cantools.database.can import Database, Message, Signal
+from cantools.database.can import Database
 
-from protocol.database import (
-    E2E_COUNTER_SIGNAL,
-    E2E_CRC_SIGNAL,
-    E2E_SIGNALS,
-    e2e_data_id,
-    get_message,
-)
-from protocol.e2e import (
-    COUNTER_MASK,
-    E2EChecker,
-    E2ECounters,
-    E2EStatus,
-    data_id_crc,
-    protect_with_prefix,
-)
-from protocol.errors import ConfigurationError, DatabaseError, DecodeError, EncodeError
-
-
-@dataclass(frozen=True, slots=True)
-class _Bounds:
-    """Accepted physical range of one application signal, in its unit."""
-
-    name: str
-    low: float  # minimum minus the tolerance below
-    high: float  # maximum plus the tolerance below
-    minimum: float
-    maximum: float
-    unit: str
-    integral: bool  # raw == physical: fractional values would be rounded away
-
-
-def _raw_limits(signal: Signal) -> tuple[int, int]:
-    if signal.is_signed:
-        return -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
-    return 0, (1 << signal.length) - 1
-
-
-def _bounds(message: Message, signal: Signal) -> _Bounds:
-    if signal.is_float:
-        raise DatabaseError(
-            f"signal {signal.name!r}: float signals are not supported", message.name
-        )
-    raw_low, raw_high = _raw_limits(signal)
-    ends = sorted(
-        (
-            raw_low * signal.scale + signal.offset,
-            raw_high * signal.scale + signal.offset,
-        )
-    )
-    minimum = ends[0] if signal.minimum is None else float(signal.minimum)
-    maximum = ends[1] if signal.maximum is None else float(signal.maximum)
-    # Same tolerance cantools' strict mode uses: lets a decoded value whose
-    # float arithmetic landed a hair outside the range be re-encoded, and is far
-    # too small to round to a raw value past the limits.
-    tolerance = abs(signal.scale) * 1e-6
-    for end in (minimum, maximum):
-        raw = round((end - signal.offset) / signal.scale)
-        # With strict=False cantools would silently truncate a raw value that
-        # does not fit, so the DBC range must lie inside the bit range.
-        if not raw_low <= raw <= raw_high:
-            raise DatabaseError(
-                f"signal {signal.name!r}: range [{minimum}, {maximum}] does not fit "
-                f"{signal.length} bits at scale {signal.scale}, offset {signal.offset}",
-                message.name,
-            )
-    integral = float(signal.scale).is_integer() and float(signal.offset).is_integer()
-    return _Bounds(
-        name=signal.name,
-        low=minimum - tolerance,
-        high=maximum + tolerance,
-        minimum=minimum,
-        maximum=maximum,
-        unit=signal.unit or "",
-        integral=integral,
-    )
+from protocol.compiled_codec import CompiledCodec
+from protocol.e2e import E2EChecker, E2ECounters, E2EStatus
+from protocol.errors import ConfigurationError, EncodeError
 
 
 class MessageCodec:
-    """Encoder/decoder of one message of a cantools database.
+    """Encoder/decoder of one message of a cantools database, by signal name.
 
-    Everything that depends only on the DBC (signal order, bounds, E2E data ID
-    and its CRC prefix) is computed once here; ``encode`` and ``decode`` run
-    every cycle.
+    Everything that depends only on the DBC is compiled once (:attr:`compiled`);
+    ``encode`` and ``decode`` add the name lookups.
     """
 
-    __slots__ = (
-        "_message",
-        "_name",
-        "_frame_id",
-        "_length",
-        "_data_id",
-        "_prefix_crc",
-        "_signal_names",
-        "_bounds",
-    )
+    __slots__ = ("_compiled", "_signal_names", "_index")
 
     def __init__(self, db: Database, message_name: str) -> None:
-        message = get_message(db, message_name)
-        if message.is_container or message.is_multiplexed():
-            raise DatabaseError(
-                "container and multiplexed messages are not supported", message.name
-            )
-        self._message = message
-        self._name: str = message.name
-        self._frame_id: int = message.frame_id
-        self._length: int = message.length
-        self._data_id = e2e_data_id(message)
-        self._prefix_crc = (
-            data_id_crc(self._data_id) if self._data_id is not None else 0
-        )
-        application = [s for s in message.signals if s.name not in E2E_SIGNALS]
-        self._signal_names: tuple[str, ...] = tuple(s.name for s in application)
-        self._bounds: tuple[_Bounds, ...] = tuple(
-            _bounds(message, s) for s in application
-        )
+        self._compiled = CompiledCodec(db, message_name)
+        self._signal_names = self._compiled.signal_names
+        self._index = frozenset(self._signal_names)
+
+    @property
+    def compiled(self) -> CompiledCodec:
+        """The positional codec: values in :attr:`signal_names` order (the cycle path)."""
+        return self._compiled
 
     @property
     def name(self) -> str:
-        return self._name
+        return self._compiled.name
 
     @property
     def frame_id(self) -> int:
-        return self._frame_id
+        return self._compiled.frame_id
 
     @property
     def length(self) -> int:
         """Frame length in bytes (the DLC)."""
-        return self._length
+        return self._compiled.length
 
     @property
     def data_id(self) -> int | None:
         """E2E data ID, None for an unprotected message."""
-        return self._data_id
+        return self._compiled.data_id
 
     @property
     def protected(self) -> bool:
-        return self._data_id is not None
+        return self._compiled.data_id is not None
 
     @property
     def signal_names(self) -> tuple[str, ...]:
@@ -175,47 +83,15 @@ class MessageCodec:
         ``counter`` is the E2E alive counter (taken mod 16), required for a
         protected message and ignored for an unprotected one. Unused bits are 0.
         """
-        data: dict[str, float] = {}
-        for bounds in self._bounds:
-            name = bounds.name
-            try:
-                value = values[name]
-            except KeyError:
-                raise EncodeError(self._name, name, "value missing") from None
-            try:
-                in_range = bounds.low <= value <= bounds.high  # False for NaN
-                fractional = bounds.integral and value % 1 != 0
-            except TypeError:
-                raise EncodeError(
-                    self._name, name, f"{value!r} is not a number"
-                ) from None
-            if not in_range:
-                unit = f" {bounds.unit}" if bounds.unit else ""
-                raise EncodeError(
-                    self._name,
-                    name,
-                    f"{value!r}{unit} outside [{bounds.minimum}, {bounds.maximum}]",
-                )
-            if fractional:
-                raise EncodeError(self._name, name, f"{value!r} is not an integer")
-            data[name] = value
-        if len(values) != len(data):
-            extra = sorted(set(values) - set(data))
-            raise EncodeError(
-                self._name,
-                extra[0] if len(extra) == 1 else None,
-                f"unexpected signals {extra}",
-            )
-        if self._data_id is None:
-            return self._message.encode(data, scaling=True, padding=False, strict=False)
-        if counter is None:
-            raise EncodeError(
-                self._name, E2E_COUNTER_SIGNAL, "counter required (E2E protected)"
-            )
-        data[E2E_CRC_SIGNAL] = 0
-        data[E2E_COUNTER_SIGNAL] = counter & COUNTER_MASK
-        frame = self._message.encode(data, scaling=True, padding=False, strict=False)
-        return protect_with_prefix(frame, self._prefix_crc, counter)
+        try:
+            ordered = [values[name] for name in self._signal_names]
+        except KeyError:
+            missing = next(n for n in self._signal_names if n not in values)
+            raise EncodeError(self.name, missing, "value missing") from None
+        if len(values) != len(ordered):
+            extra = sorted(set(values) - self._index)
+            raise EncodeError(self.name, extra[0] if len(extra) == 1 else None, f"unexpected signals {extra}")
+        return self._compiled.encode(ordered, counter)
 
     def decode(self, payload: bytes) -> dict[str, float]:
         """Physical values of the application signals (E2E signals stripped).
@@ -223,18 +99,7 @@ class MessageCodec:
         No integrity check (see the module docstring). Signals with integer
         scaling (modes, fault bits, counters) come back as ``int``.
         """
-        if len(payload) != self._length:
-            raise DecodeError(self._name, self._length, len(payload))
-        decoded = self._message.decode_simple(
-            payload,
-            decode_choices=False,
-            scaling=True,
-            allow_truncated=False,
-            allow_excess=False,
-        )
-        # decode_choices=False: every value is an int or a float, never a choice name.
-        numeric = cast("dict[str, float]", decoded)
-        return {name: numeric[name] for name in self._signal_names}
+        return dict(zip(self._signal_names, self._compiled.decode(payload)))
 
 
 @dataclass(frozen=True, slots=True)

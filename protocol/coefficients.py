@@ -26,6 +26,9 @@ A coefficient file is JSON::
       "metadata": {"plant": ..., "method": ..., "design": {...}, "created": ISO 8601,
                    "tool_version": ...},
       "signature": {"alg": "Ed25519", "key_id": ..., "value": base64},   optional (below)
+      "design_plant": {"A", "B", "C", "D",    optional, kind lti: the discrete plant of the
+                       "max_spectral_radius", design and the bounds the loader checks the
+                       "max_gain"},           closed loop against (below)
       "sha256": hex digest of the canonical serialization of everything else
     }
 
@@ -55,6 +58,14 @@ Signature (optional; protocol/signing.py): an Ed25519 signature over exactly the
 ``key_id``. The schema checks its shape always; a loader given trusted keys verifies it right
 after the hash, before the expensive checks, and records the key in ``signed_by``.
 
+Design plant (optional, kind ``lti``): ``xp(k+1) = A xp + B du``, ``dy = C xp + D du``, the
+plant at ``Ts`` in deviation variables about the operating point, ``du`` in the output
+bindings' units, ``dy`` in the input bindings' (A np x np, B np x m, C p x np, D p x m, at most
+:data:`MAX_STATES` states). The loader closes the loop (``e = -dy``; :mod:`protocol.closed_loop`)
+and refuses, naming ``$.controller``, a controller whose closed loop has a spectral radius not
+below ``max_spectral_radius`` (in (0, 1)) or whose peak gain over the fixed frequency grid
+exceeds ``max_gain``. Design tools write both bounds with headroom over what they achieved.
+
 Bounds (a hostile file fails fast, naming the field): at most :data:`MAX_FILE_BYTES`, checked
 before the file is read; nesting at most ``MAX_JSON_DEPTH`` deep, checked before anything
 recurses; at most :data:`MAX_STATES` states and :data:`MAX_LOOPS` inputs and outputs, checked
@@ -82,7 +93,16 @@ in the augmented model (``na = n + q``) and ``n_eta = sum N_j``::
       "K": m x na,                              unconstrained first move du = -K (xa - [0; r]) = L0 eta
       "instants": [0, ...],                     future samples at which the limits are imposed
       "M_du": (len(instants) m) x n_eta,        row t_index * m + j: du_j(k+t) = M_du[row] eta
-      "M_u":  (len(instants) m) x n_eta         u_j(k+t) = u_j(k-1) + M_u[row] eta
+      "M_u":  (len(instants) m) x n_eta,        u_j(k+t) = u_j(k-1) + M_u[row] eta
+      "output_constraints": {                   optional: soft bands on measured outputs
+        "outputs": [names],                     input binding names (a band output need not be tracked:
+                                                its q_weight may be 0, its setpoint is then unused)
+        "y_min": [nb], "y_max": [nb],           the bands, absolute, in the signals' units
+        "weight": [nb],                         exact-penalty weight: QP cost per signal unit of violation
+        "instants": [1, ...],                   samples ahead (1..Np) at which the bands are imposed
+        "M_y": (len(instants) nb) x n_eta,      row t_index * nb + b: C_b Phi(t)' (the moves' effect)
+        "P_y": (len(instants) nb) x na          C_b A^t (the estimate's free response)
+      }
     }
 
 Sign conventions: ``y`` and ``r`` in the input bindings' units (absolute: the output block of
@@ -90,8 +110,14 @@ the augmented state integrates, so no operating point enters the prediction); ``
 output bindings' units, absolute, ``u(k) = u(k-1) + du(k)`` with ``u(k-1)`` the applied input.
 Per sample the runtime solves ``min 1/2 eta' Omega eta + eta' Psi (xa - [0; r])`` subject to
 ``-du_max <= M_du eta <= du_max`` and ``u_min - u(k-1) <= M_u eta <= u_max - u(k-1)`` and
-applies the first move. The loader recomputes what is redundant and rejects disagreement:
-``M_du`` and ``M_u`` from ``laguerre`` and ``instants``, ``K = L0 Omega^-1 Psi``; it requires
+applies the first move. With ``output_constraints``, each band row adds the soft constraint
+``y_min - y0 - P_y xa <= M_y eta <= y_max - y0 - P_y xa`` (``xa`` with its output block relative
+to ``y0``), with a slack costing ``weight`` per signal unit: a band that a disturbance makes
+infeasible is violated as little as the weight buys, never a refused QP.
+The loader recomputes what is redundant and rejects disagreement:
+``M_du`` and ``M_u`` from ``laguerre`` and ``instants``, ``M_y`` and ``P_y`` from ``A``, ``B``,
+``laguerre`` and the band instants (by Markov parameters, not the design's state recursion),
+``K = L0 Omega^-1 Psi``; it requires
 ``Omega`` symmetric positive definite (condition number <= 1e12), ``C = [0, I]`` and the
 augmented block structure of ``A``, a Schur stable unconstrained loop ``A - B K`` and a Schur
 stable estimator ``A (I - Kf C)``. ``u0`` is the output before a first input was applied.
@@ -114,6 +140,7 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 import rfc8785
 
+from protocol.closed_loop import DesignPlant, error_form_loop, peak_gain, spectral_radius
 from protocol.database import E2E_SIGNALS, e2e_data_id
 from protocol.errors import ConfigurationError
 from protocol.strict_json import MAX_JSON_DEPTH, StrictJsonError, parse_strict_json, read_bounded
@@ -127,7 +154,7 @@ _TOP_FIELDS = (
     "format", "kind", "Ts", "controller", "operating_point", "limits", "bindings", "metadata",
     "sha256",
 )
-_OPTIONAL_TOP_FIELDS = ("signature",)
+_OPTIONAL_TOP_FIELDS = ("signature", "design_plant")
 _UNHASHED_FIELDS = ("sha256", "signature")  # what the canonical bytes (hash and signature) leave out
 _SIGNATURE_FIELDS = ("alg", "key_id", "value")
 _SIGNATURE_SHAPES = {  # field -> (pattern, what it must be); bounded, so messages and checks are too
@@ -143,6 +170,13 @@ MAX_LOOPS = 256  # input bindings, and separately output bindings
 _CONTROLLER_FIELDS = ("A", "B", "C", "D", "Kaw", "declared_stable")
 _MPC_FIELDS = ("A", "B", "C", "Kf", "laguerre", "Np", "Omega", "Psi", "K", "instants", "M_du", "M_u")
 _LAGUERRE_FIELDS = ("a", "N")
+_BAND_FIELDS = ("outputs", "y_min", "y_max", "weight", "instants", "M_y", "P_y")
+# Bounds on the band block, checked before any array is built: the recomputation costs
+# about (last instant) x na^2 x (band outputs) flops, under a second at these limits.
+BAND_OUTPUTS_MAX = 16
+BAND_INSTANTS_MAX = 64
+BAND_HORIZON_MAX = 1000  # samples ahead
+BAND_WEIGHT_MAX = 1e15
 LAGUERRE_N_MAX = 64
 MPC_NP_MAX = 10_000
 OMEGA_COND_MAX = 1e12
@@ -152,6 +186,7 @@ _LIMIT_FIELDS = ("u_min", "u_max", "du_max")
 _BINDING_FIELDS = ("inputs", "outputs")
 _BINDING_ENTRY_FIELDS = ("name", "signal")
 _METADATA_FIELDS = ("plant", "method", "design", "created", "tool_version")
+_DESIGN_PLANT_FIELDS = ("A", "B", "C", "D", "max_spectral_radius", "max_gain")
 _SCHUR_MARGIN = 1.0 - 1e-12
 _INTEGRATOR_MARGIN = 1.0 + 1e-9  # an integrator's pole at z = 1, give or take rounding
 MARGINAL = "marginal, accepted as is"  # declared_stable value for a controller loaded by override
@@ -208,6 +243,27 @@ class LtiController:
 
 
 @dataclass(frozen=True)
+class OutputBands:
+    """Soft bands on measured outputs (``output_constraints``, module docstring). ``outputs``
+    index the input bindings; rows of ``M_y`` and ``P_y`` are instant-major,
+    ``t_index * len(outputs) + b``; ``y_min``, ``y_max`` absolute, signal units; ``weight``
+    QP cost per signal unit of violation."""
+
+    outputs: tuple[int, ...]
+    names: tuple[str, ...]
+    y_min: np.ndarray
+    y_max: np.ndarray
+    weight: np.ndarray
+    instants: tuple[int, ...]
+    M_y: np.ndarray
+    P_y: np.ndarray
+
+    @property
+    def n_rows(self) -> int:
+        return self.M_y.shape[0]
+
+
+@dataclass(frozen=True)
 class LaguerreMpcController:
     """Laguerre-function MPC with its estimator (module docstring, kind ``laguerre_mpc``)."""
 
@@ -224,6 +280,7 @@ class LaguerreMpcController:
     instants: tuple[int, ...]
     M_du: np.ndarray
     M_u: np.ndarray
+    bands: OutputBands | None = None  # output_constraints; None: inputs and rates only
 
     @property
     def n_states(self) -> int:
@@ -258,6 +315,7 @@ class CoefficientSet:
     sha256: str
     source: str  # where it was loaded from, for messages and logs
     signed_by: str | None = None  # id of the trusted key whose signature was verified; None: not checked
+    design_plant: DesignPlant | None = None  # the plant the closed loop was checked with at load
 
 
 @dataclass(frozen=True)
@@ -423,7 +481,13 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>", accept_
     ctrl = document["controller"]
     _require_object(ctrl, "$.controller")
     controller = (_lti_controller(ctrl, p, m, accept_marginal, source) if kind == "lti"
-                  else _mpc_controller(ctrl, p, m))
+                  else _mpc_controller(ctrl, p, m, tuple(b.name for b in inputs)))
+    design_plant = None
+    if "design_plant" in document:
+        if kind != "lti":
+            raise CoefficientError("$.design_plant", f"kind {kind!r} carries its prediction model in its controller; "
+                                                     "only kind 'lti' takes a design plant")
+        design_plant = _design_plant(document["design_plant"], controller, p, m)
 
     op = document["operating_point"]
     _require_object(op, "$.operating_point")
@@ -473,6 +537,7 @@ def parse_coefficients(document: Any, db=None, source: str = "<memory>", accept_
         sha256=digest,
         source=source,
         signed_by=signed_by,
+        design_plant=design_plant,
     )
 
 
@@ -486,10 +551,11 @@ def _check_sizes(document: Mapping[str, Any]) -> None:
             if isinstance(entries, list) and len(entries) > MAX_LOOPS:
                 raise CoefficientError(f"$.bindings.{side}",
                                        f"{len(entries)} {side}, more than the {MAX_LOOPS} a controller may have")
-    ctrl = document.get("controller")
-    if isinstance(ctrl, dict) and isinstance(ctrl.get("A"), list) and len(ctrl["A"]) > MAX_STATES:
-        raise CoefficientError("$.controller.A",
-                               f"{len(ctrl['A'])} states, more than the {MAX_STATES} a controller may have")
+    for field in ("controller", "design_plant"):
+        block = document.get(field)
+        if isinstance(block, dict) and isinstance(block.get("A"), list) and len(block["A"]) > MAX_STATES:
+            raise CoefficientError(f"$.{field}.A", f"{len(block['A'])} states, more than the {MAX_STATES} "
+                                                   f"a {'controller' if field == 'controller' else 'design plant'} may have")
 
 
 # --- controller kinds ----------------------------------------------------------------------
@@ -547,9 +613,49 @@ def _lti_controller(ctrl: Mapping[str, Any], p: int, m: int, accept_marginal: bo
 
 
 
-def _mpc_controller(ctrl: Mapping[str, Any], q: int, m: int) -> LaguerreMpcController:
+def _design_plant(value: Any, controller: LtiController, p: int, m: int) -> DesignPlant:
+    """The ``design_plant`` block, and the closed-loop check it exists for: the loop of this
+    controller with this plant must be stable below the declared spectral radius, and the
+    controller's peak gain (:func:`protocol.closed_loop.peak_gain`) within the declared bound."""
+    path = "$.design_plant"
+    _require_object(value, path)
+    _exact_fields(value, _DESIGN_PLANT_FIELDS, path)
+    n = len(value["A"]) if isinstance(value["A"], list) else -1
+    A = _matrix(value["A"], n, n, f"{path}.A")
+    B = _matrix(value["B"], n, m, f"{path}.B")
+    C = _matrix(value["C"], p, n, f"{path}.C")
+    D = _matrix(value["D"], p, m, f"{path}.D")
+    rho_max = _number(value["max_spectral_radius"], f"{path}.max_spectral_radius")
+    if not 0.0 < rho_max < 1.0:
+        raise CoefficientError(f"{path}.max_spectral_radius", f"must lie in (0, 1), got {rho_max!r}")
+    gain_max = _number(value["max_gain"], f"{path}.max_gain")
+    if not gain_max > 0.0:
+        raise CoefficientError(f"{path}.max_gain", f"must be > 0, got {gain_max!r}")
+    k = controller
+    with np.errstate(all="ignore"):
+        try:
+            loop = error_form_loop((A, B, C, D), k.A, k.B, k.C, k.D)
+        except np.linalg.LinAlgError:
+            raise CoefficientError(f"{path}.D", "the algebraic loop I + D_controller D_plant is singular") from None
+        if not np.all(np.isfinite(loop)):
+            raise CoefficientError("$.controller", "the closed loop with the design plant overflows: "
+                                                   "coefficients out of range")
+        rho = spectral_radius(loop)
+        gain = peak_gain(k.A, k.B, k.C, k.D)
+    if not rho < rho_max:
+        raise CoefficientError("$.controller", f"the closed loop with the design plant has spectral radius "
+                                               f"{rho:.6g}, not below the declared max_spectral_radius "
+                                               f"{rho_max:.6g}" + (": unstable" if rho >= 1.0 else ""))
+    if not gain <= gain_max:
+        raise CoefficientError("$.controller", f"peak gain {gain:.6g} exceeds the declared max_gain "
+                                               f"{gain_max:.6g} (design_plant)")
+    return DesignPlant(A=_frozen(A), B=_frozen(B), C=_frozen(C), D=_frozen(D),
+                       max_spectral_radius=rho_max, max_gain=gain_max)
+
+
+def _mpc_controller(ctrl: Mapping[str, Any], q: int, m: int, input_names: tuple[str, ...]) -> LaguerreMpcController:
     """Kind ``laguerre_mpc``: q measured inputs (controlled outputs), m outputs (moves)."""
-    _exact_fields(ctrl, _MPC_FIELDS, "$.controller")
+    _exact_fields(ctrl, _MPC_FIELDS, "$.controller", optional=("output_constraints",))
     lag = ctrl["laguerre"]
     _require_object(lag, "$.controller.laguerre")
     _exact_fields(lag, _LAGUERRE_FIELDS, "$.controller.laguerre")
@@ -594,7 +700,13 @@ def _mpc_controller(ctrl: Mapping[str, Any], q: int, m: int) -> LaguerreMpcContr
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         first = _first_move_map(a, N)
         K_expected = first @ np.linalg.solve(Omega, Psi)
-        a_cl = A - B @ K
+        # An output that feeds back nowhere (a zero column of K, the unit column of A: tracking
+        # weight 0, only predicted for a band) is its own eigenvalue 1 of A - B K, not a loop mode.
+        loop = [j for j in range(na) if j < n or np.any(K[:, j]) or not np.array_equal(A[:, j], np.eye(na)[:, j])]
+        if len(loop) == n:
+            raise CoefficientError("$.controller.K", "unstable: K tracks no measured output (each output's "
+                                                     "integrating block keeps its eigenvalue 1)")
+        a_cl = (A - B @ K)[np.ix_(loop, loop)]
         a_est = A @ (np.eye(na) - Kf @ C)
     scale = max(float(np.max(np.abs(K_expected))), 1e-300)
     if not np.all(np.isfinite(K_expected)) or float(np.max(np.abs(K - K_expected))) > _REDUNDANT_RTOL * scale:
@@ -607,11 +719,92 @@ def _mpc_controller(ctrl: Mapping[str, Any], q: int, m: int) -> LaguerreMpcContr
         if rho >= _SCHUR_MARGIN:
             unstable = "estimator unstable" if name == "Kf" else "unstable"
             raise CoefficientError(f"$.controller.{name}", f"{unstable}: {what} has spectral radius {rho:.6g} (>= 1)")
+    bands = None
+    if "output_constraints" in ctrl:
+        bands = _output_bands(ctrl["output_constraints"], A, B, a, N, Np, input_names)
     return LaguerreMpcController(
         A=_frozen(A), B=_frozen(B), C=_frozen(C), Kf=_frozen(Kf), a=tuple(float(v) for v in a), N=N, Np=Np,
         Omega=_frozen(Omega), Psi=_frozen(Psi), K=_frozen(K), instants=instants,
-        M_du=_frozen(M_du), M_u=_frozen(M_u),
+        M_du=_frozen(M_du), M_u=_frozen(M_u), bands=bands,
     )
+
+
+def _output_bands(block: Any, A: np.ndarray, B: np.ndarray, a: np.ndarray, N: tuple[int, ...], Np: int,
+                  input_names: tuple[str, ...]) -> OutputBands:
+    """The ``output_constraints`` block: sizes bounded first, then the rows recomputed."""
+    path = "$.controller.output_constraints"
+    _require_object(block, path)
+    _exact_fields(block, _BAND_FIELDS, path)
+    names = block["outputs"]
+    if not isinstance(names, list) or not 1 <= len(names) <= BAND_OUTPUTS_MAX:
+        raise CoefficientError(f"{path}.outputs", f"must be a list of 1..{BAND_OUTPUTS_MAX} input binding names")
+    outputs = []
+    for i, name in enumerate(names):
+        if not isinstance(name, str) or name not in input_names:
+            raise CoefficientError(f"{path}.outputs[{i}]", f"{name!r} is not an input binding of this controller")
+        if input_names.index(name) in outputs:
+            raise CoefficientError(f"{path}.outputs[{i}]", f"{name!r} named twice")
+        outputs.append(input_names.index(name))
+    nb = len(outputs)
+    raw = block["instants"]
+    if not isinstance(raw, list) or not 1 <= len(raw) <= BAND_INSTANTS_MAX:
+        raise CoefficientError(f"{path}.instants", f"must be a list of 1..{BAND_INSTANTS_MAX} sample indices")
+    instants = _integers(raw, len(raw), f"{path}.instants", 1, min(Np, BAND_HORIZON_MAX))
+    for k in range(1, len(instants)):
+        if instants[k] <= instants[k - 1]:
+            raise CoefficientError(f"{path}.instants[{k}]", "instants must be strictly increasing")
+    y_min = _vector(block["y_min"], nb, f"{path}.y_min")
+    y_max = _vector(block["y_max"], nb, f"{path}.y_max")
+    weight = _vector(block["weight"], nb, f"{path}.weight")
+    for b in range(nb):
+        if not y_min[b] < y_max[b]:
+            raise CoefficientError(f"{path}.y_min[{b}]", f"y_min {y_min[b]!r} must be < y_max {y_max[b]!r}")
+        if not 0.0 < weight[b] <= BAND_WEIGHT_MAX:
+            raise CoefficientError(f"{path}.weight[{b}]", f"must lie in (0, {BAND_WEIGHT_MAX:g}], got {weight[b]!r}")
+    rows, na, n_eta = len(instants) * nb, A.shape[0], sum(N)
+    M_y = _matrix(block["M_y"], rows, n_eta, f"{path}.M_y")
+    P_y = _matrix(block["P_y"], rows, na, f"{path}.P_y")
+    want_M, want_P = _band_rows(A, B, a, N, np.asarray(outputs) + (na - len(input_names)), instants)
+    for name, given, want in (("P_y", P_y, want_P), ("M_y", M_y, want_M)):
+        if not np.all(np.isfinite(want)):
+            raise CoefficientError(f"{path}.{name}", "the prediction overflows over the band instants: coefficients out of range")
+        scale = max(float(np.max(np.abs(want))), 1e-300)
+        bad = np.flatnonzero(np.max(np.abs(given - want), axis=1) > _REDUNDANT_RTOL * scale)
+        if bad.size:
+            raise CoefficientError(f"{path}.{name}[{bad[0]}]",
+                                   "disagrees with the prediction of the band outputs (A, B, laguerre, instants)")
+    return OutputBands(outputs=tuple(outputs), names=tuple(names), y_min=_frozen(y_min), y_max=_frozen(y_max),
+                       weight=_frozen(weight), instants=instants, M_y=_frozen(M_y), P_y=_frozen(P_y))
+
+
+def _band_rows(A: np.ndarray, B: np.ndarray, a: np.ndarray, N: tuple[int, ...], states: np.ndarray,
+               instants: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``(M_y, P_y)`` recomputed: ``P_y`` rows ``e_s' A^t``, ``M_y`` rows
+    ``sum_{i<t} (e_s' A^(t-1-i) B_j) L_j(i)'`` per MV block (the Markov parameters of the
+    augmented model convolved with the Laguerre functions), for the augmented ``states`` of
+    the band outputs, instant-major."""
+    nb, t_max, m = len(states), instants[-1], B.shape[1]
+    row = np.zeros((nb, A.shape[0]))
+    row[np.arange(nb), states] = 1.0  # e_s' A^0
+    markov = np.empty((t_max, nb, m))  # e_s' A^k B
+    P_y = np.empty((len(instants) * nb, A.shape[0]))
+    at = {t: k for k, t in enumerate(instants)}
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(t_max + 1):
+            if k in at:
+                P_y[at[k] * nb:(at[k] + 1) * nb] = row
+            if k < t_max:
+                markov[k] = row @ B
+                row = row @ A
+        M_y = np.zeros((len(instants) * nb, sum(N)))
+        start = 0
+        for j, (aj, nj) in enumerate(zip(a, N)):
+            L = _laguerre_functions(float(aj), nj, t_max)
+            for k, t in enumerate(instants):
+                # sum over i < t of markov[t-1-i] (nb) times L(i)' (N_j)
+                M_y[k * nb:(k + 1) * nb, start:start + nj] = markov[t - 1::-1, :, j].T @ L[:t]
+            start += nj
+    return M_y, P_y
 
 
 def _check_omega(Omega: np.ndarray) -> None:

@@ -6,7 +6,7 @@
   1-, 2- and 3-bit error of a frame is detected (``python -m bench.e2e_margins``).
 - CRC-8 SAE J1850, the checksum of AUTOSAR E2E profile 1 (Crc_CalculateCRC8): poly 0x1D, init
   0xFF, xorout 0xFF, not reflected; check value 0x4B. Hamming distance 3 at CAN frame lengths;
-  kept for the Zenoh samples (:mod:`protocol.zenoh_sample`), whose format it is.
+  kept for the comparison with wire format 1 (``bench/e2e_margins.py``).
 """
 
 from __future__ import annotations

@@ -51,6 +51,10 @@ class E2EStatus(enum.Enum):
     EARLY = "EARLY"  # periodic stream: counter ahead of the cycles elapsed (not an error alone)
 
 
+_OK, _REPEATED, _STALE, _EARLY = E2EStatus.OK, E2EStatus.REPEATED, E2EStatus.STALE, E2EStatus.EARLY
+_WRONG_SEQUENCE, _BAD_CRC, _BAD_LENGTH = E2EStatus.WRONG_SEQUENCE, E2EStatus.BAD_CRC, E2EStatus.BAD_LENGTH
+
+
 @dataclass(frozen=True, slots=True)
 class E2ECounters:
     """How many times each status was returned by one checker.
@@ -265,42 +269,42 @@ class E2EChecker:
 
     def check(self, payload: bytes) -> E2EStatus:
         """Status of one received frame; only OK frames should be used."""
+        # Runs for every frame: statuses and byte positions are module constants (_OK, 0, 1,
+        # 0x0F), not enum attributes, which would cost two lookups each.
         if len(payload) != self._length:
             self._n_bad_length += 1
-            return E2EStatus.BAD_LENGTH
-        if payload[CRC_BYTE] != crc8_h2f_update(self._prefix_crc, payload[1:]):
+            return _BAD_LENGTH
+        if payload[0] != crc8_h2f_update(self._prefix_crc, payload[1:]):
             self._n_bad_crc += 1
-            return E2EStatus.BAD_CRC
-        counter = payload[COUNTER_BYTE] & COUNTER_MASK
+            return _BAD_CRC
+        counter = payload[1] & 0x0F
         reference = self._reference
         # No reference: resynchronise, i.e. accept as if it were the next counter.
-        delta = (
-            1 if reference == _NO_REFERENCE else (counter - reference) & COUNTER_MASK
-        )
+        delta = 1 if reference == _NO_REFERENCE else (counter - reference) & 0x0F
         if delta == 0:
             if payload == self._reference_frame:
                 self._n_repeated += 1
-                return E2EStatus.REPEATED
+                return _REPEATED
             self._steps = 0
             self._ok_this_cycle = False
             self._n_stale += 1
-            return E2EStatus.STALE
+            return _STALE
         # Every other CRC-valid frame becomes the reference (see WRONG_SEQUENCE above).
         self._reference = counter
         self._reference_frame = payload
         if delta > self._max_delta:
             self._steps = 0
             self._n_wrong_sequence += 1
-            return E2EStatus.WRONG_SEQUENCE
+            return _WRONG_SEQUENCE
         if self._periodic:
             if delta > self._steps:
                 self._steps = 0
                 self._n_early += 1
-                return E2EStatus.EARLY
+                return _EARLY
             self._steps -= delta
         self._n_ok += 1
         self._ok_this_cycle = True
-        return E2EStatus.OK
+        return _OK
 
     def end_cycle(self) -> E2EStatus | None:
         """Close one receiver cycle: TIMEOUT or None.

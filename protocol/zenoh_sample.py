@@ -1,55 +1,97 @@
-"""One signal sample on Zenoh: ``fieldloop/<bench>/<node>/<signal>`` -> value, sequence, time.
+"""One CAN frame as one Zenoh sample: ``fieldloop/<bench>/<node>/<Message>`` -> the frame's bytes.
 
-Payload, 21 bytes, little-endian::
+Sample format 1, little-endian, 10 + n + 4 bytes (n = the frame's data length, 0..64)::
 
-    value  float64   the signal in its DBC unit (physical, not raw)
-    seq    uint32    the sender's counter for the signal's message, +1 per message sent
-    t      float64   the sender's clock when it sent the message (time.time(), s)
-    crc    uint8     CRC-8 SAE J1850 over the key (UTF-8) and the 20 bytes above
+    version   uint8    FORMAT (1); another version is refused, never guessed at
+    frame_id  uint32   the CAN identifier of the message the key names
+    seq       uint32   the sender's counter for this message, +1 per frame sent (wraps)
+    length    uint8    n
+    data      n bytes  the frame's data exactly as the sender's CAN adapter made it
+    crc       uint32   CRC-32 (zlib) over the key (UTF-8) and every byte above
 
-The key takes the part of the E2E data ID: a sample moved to another key, or a payload of
-another signal, fails its CRC (masquerade), as a frame under the wrong ID fails its E2E CRC.
-Sequence and timeout checks are the receiver's, exactly as for a CAN frame's alive counter.
+**Why the protected bytes, not physical values.** The payload is the frame as it would be on
+CAN, with the sender's E2E CRC and alive counter in it. The receiver's E2E checker then
+works on what the sender protected: CRC under the message's data ID, sequence (the alive
+counter), timeout and freshness, and the range of every signal when the codec decodes it, all
+as on CAN and by the same code. A sample of physical values would have to be re-encoded on
+the receiving side, and a frame whose E2E CRC the receiver computes itself protects nothing
+end to end; it would also round every value through the DBC's scaling a second time.
+
+**What the sample's own check adds.** The CRC-32 binds the payload to its key: a sample put
+under another message's key (masquerade) fails it, as a frame under the wrong CAN ID fails its
+E2E CRC; so does one damaged between the sender's encoder and the receiver's decoder. ``seq``
+is 32 bits where the E2E counter has 4: the receiving bus counts lost samples with it
+(diagnostics); the E2E rules keep using the counter in the data.
+
+Hostile input is bounded first: a payload longer than :data:`MAX_SAMPLE_LENGTH` or shorter
+than :data:`MIN_SAMPLE_LENGTH` is refused before anything in it is read, and every refusal
+names the field (:class:`SampleError`).
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from dataclasses import dataclass
 
-from protocol.crc import crc8_j1850, crc8_j1850_update
 from protocol.errors import ProtocolError
 
-_BODY = struct.Struct("<dId")
-SAMPLE_LENGTH = _BODY.size + 1
+FORMAT = 1
+MAX_DATA_LENGTH = 64  # CAN FD's largest frame; classic CAN frames are 0..8 bytes
+_HEADER = struct.Struct("<BIIB")
+_CRC = struct.Struct("<I")
+MIN_SAMPLE_LENGTH = _HEADER.size + _CRC.size
+MAX_SAMPLE_LENGTH = MIN_SAMPLE_LENGTH + MAX_DATA_LENGTH
 
 
 class SampleError(ProtocolError, ValueError):
-    """A Zenoh sample that fails its length or CRC check; ``key`` names the signal."""
+    """A Zenoh frame sample refused: ``key`` is where it came, ``field`` the part that failed."""
 
-    def __init__(self, key: str, reason: str):
-        super().__init__(f"{key}: {reason}")
-        self.key = key
+    def __init__(self, key: str, field: str, reason: str):
+        super().__init__(f"{key}: {field}: {reason}")
+        self.key, self.field, self.reason = key, field, reason
 
 
 @dataclass(frozen=True, slots=True)
-class SignalSample:
-    value: float
+class FrameSample:
+    """A decoded sample: the frame's CAN ID, the sender's 32-bit counter, the frame's data."""
+
+    frame_id: int
     seq: int
-    t: float
+    data: bytes
 
 
-def encode_sample(key: str, value: float, seq: int, t: float) -> bytes:
-    body = _BODY.pack(float(value), seq & 0xFFFFFFFF, float(t))
-    return body + bytes((crc8_j1850_update(crc8_j1850(key.encode()), body),))
+def key_crc(key: str) -> int:
+    """CRC-32 state after the key; constant per message key, so precompute it (hot path)."""
+    return zlib.crc32(key.encode())
 
 
-def decode_sample(key: str, payload: bytes) -> SignalSample:
-    """The sample, or SampleError (wrong length, or the CRC does not match key and body)."""
-    if len(payload) != SAMPLE_LENGTH:
-        raise SampleError(key, f"sample of {len(payload)} bytes, expected {SAMPLE_LENGTH}")
-    body = payload[:-1]
-    if crc8_j1850_update(crc8_j1850(key.encode()), body) != payload[-1]:
-        raise SampleError(key, "sample CRC mismatch")
-    value, seq, t = _BODY.unpack(body)
-    return SignalSample(value, seq, t)
+def encode_frame(key: str, frame_id: int, seq: int, data: bytes, prefix: int | None = None) -> bytes:
+    """The sample carrying ``data`` (a CAN frame's bytes) on ``key``; ``prefix``: :func:`key_crc`
+    of ``key``, if the caller keeps it."""
+    if len(data) > MAX_DATA_LENGTH:
+        raise SampleError(key, "length", f"frame of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
+    body = _HEADER.pack(FORMAT, frame_id, seq & 0xFFFFFFFF, len(data)) + bytes(data)
+    crc = zlib.crc32(body, key_crc(key) if prefix is None else prefix)
+    return body + _CRC.pack(crc)
+
+
+def decode_frame(key: str, payload: bytes, frame_id: int | None = None, prefix: int | None = None) -> FrameSample:
+    """The sample on ``key``, or :class:`SampleError` naming what failed: its size (bounded
+    before anything is read), its CRC (damaged, or made for another key), its version, its
+    length field, or, with ``frame_id`` given, a frame of another message than the key's."""
+    size = len(payload)
+    if not MIN_SAMPLE_LENGTH <= size <= MAX_SAMPLE_LENGTH:
+        raise SampleError(key, "size", f"sample of {size} bytes, expected {MIN_SAMPLE_LENGTH}..{MAX_SAMPLE_LENGTH}")
+    body = memoryview(payload)[:-_CRC.size]
+    (crc,) = _CRC.unpack_from(payload, size - _CRC.size)
+    if zlib.crc32(body, key_crc(key) if prefix is None else prefix) != crc:
+        raise SampleError(key, "crc", "sample CRC mismatch (damaged, or made for another key)")
+    version, sent_id, seq, length = _HEADER.unpack_from(payload)
+    if version != FORMAT:
+        raise SampleError(key, "version", f"sample format {version}, this reader knows {FORMAT}")
+    if length != size - MIN_SAMPLE_LENGTH:
+        raise SampleError(key, "length", f"says {length} data bytes, carries {size - MIN_SAMPLE_LENGTH}")
+    if frame_id is not None and sent_id != frame_id:
+        raise SampleError(key, "frame_id", f"frame 0x{sent_id:X} on the key of frame 0x{frame_id:X}")
+    return FrameSample(sent_id, seq, bytes(body[_HEADER.size:]))

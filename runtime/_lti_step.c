@@ -42,62 +42,7 @@ typedef struct {
     int held;                    /* how many of the views above are held (for dealloc) */
 } StepPlan;
 
-static int
-is_float64(const Py_buffer *v)
-{
-    return v->itemsize == 8 && v->format != NULL
-           && (strcmp(v->format, "d") == 0 || strcmp(v->format, "=d") == 0);
-}
-
-/* A held view of one of the kernel's own buffers: C-contiguous float64 of `count` items. */
-static int
-hold(PyObject *obj, Py_buffer *view, Py_ssize_t count, int writable, const char *name)
-{
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        return -1;
-    }
-    if (!is_float64(view) || view->len != count * 8
-        || (count > 0 && ((uintptr_t)view->buf % sizeof(double)) != 0)) {
-        PyErr_Format(PyExc_ValueError,
-                     "%s: expected %zd aligned, contiguous float64 values, got %zd bytes of '%s'",
-                     name, count, view->len, view->format ? view->format : "?");
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
-/* The caller's 1-D float64 vector of `count` items, strided or not: its data and stride. */
-typedef struct {
-    const char *data;
-    npy_intp stride;
-} Vec;
-
-static int
-borrow(PyObject *obj, Vec *v, Py_ssize_t count, const char *name)
-{
-    if (!PyArray_Check(obj)) {
-        PyErr_Format(PyExc_TypeError, "%s: expected a numpy array", name);
-        return -1;
-    }
-    PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != count
-        || !PyArray_ISALIGNED(a) || !PyArray_ISNOTSWAPPED(a)) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a 1-D native float64 vector of %zd values",
-                     name, count);
-        return -1;
-    }
-    v->data = PyArray_BYTES(a);
-    v->stride = PyArray_STRIDE(a, 0);
-    return 0;
-}
-
-static inline double
-item(const Vec *v, Py_ssize_t i)
-{
-    return *(const double *)(v->data + i * v->stride);
-}
+#include "_step_buffers.h" /* is_float64, hold, Vec, borrow, item: shared with the other step */
 
 /* Back to the empty plan: no views held, every size zero (step and commit then refuse). */
 static void

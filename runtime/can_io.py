@@ -6,7 +6,16 @@ CRC, alive counter and the freshness rules of a periodic stream), keeps the late
 of each input and feedback signal, collects operator command frames, and closes the cycle on
 each receiver so silence becomes TIMEOUT after ``timeout_cycles`` cycles. :meth:`CanIO.write`
 sends the actuator frame(s), the RuntimeStatus frame, the runtime heartbeat and one CommandAck
-per command answered.
+per command answered. Frames are packed and unpacked by the compiled codecs
+(:class:`protocol.compiled_codec.CompiledCodec`): values go between the vectors and the bytes
+with no dict per frame.
+
+Frame age. Bound to a clock (:meth:`CanIO.use_clock`, or :meth:`CanIO.judge_age` for a bus
+that stamps on another clock), a frame whose receive timestamp (``msg.timestamp``, set by the
+bus) is more than the detection timeout old when it is read is stale: checked (so the alive
+counter follows the stream) but never used, and an input whose held value came from a frame
+that old is invalid (a timeout). So after a stall of the runtime the backlog in the receive
+queue is not taken for fresh measurements, however few cycles the runtime itself ran.
 
 Commands. With a command key (:class:`protocol.secoc.SecOcKey`) a RuntimeCommand frame is
 applied only when the RuntimeCommandAuth frame that follows it, in the same or the next read,
@@ -18,8 +27,11 @@ check alone, as anyone on the bus can make them: the adapter says so in one warn
 from __future__ import annotations
 
 import logging
+import math
+import operator
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -27,9 +39,12 @@ import can
 import numpy as np
 
 from protocol.codec import MessageCodec, Receiver
-from protocol.e2e import E2EStatus, crc_ok
+from protocol.compiled_codec import CompiledCodec
+from protocol.e2e import E2EChecker, E2EStatus, crc_ok
 from protocol.errors import ConfigurationError, ProtocolError
+from runtime.clock import Clock
 from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
+from runtime.inproc_bus import InProcBus
 from runtime.io_map import ACK_MESSAGE, COMMAND_MESSAGE, RuntimeIo
 
 if TYPE_CHECKING:
@@ -45,6 +60,8 @@ NODE_OPERATIONAL = 5
 _MAX_STATUS_LOOPS = 3
 _MODE_KEYS = tuple(f"Loop{i + 1}Mode" for i in range(_MAX_STATUS_LOOPS))
 _FAULT_KEYS = tuple(f"Loop{i + 1}Faults" for i in range(_MAX_STATUS_LOOPS))
+# Per frame: a module constant is one lookup, an enum member two.
+_OK, _STALE, _EARLY, _TIMEOUT = E2EStatus.OK, E2EStatus.STALE, E2EStatus.EARLY, E2EStatus.TIMEOUT
 
 
 @dataclass(frozen=True)
@@ -57,19 +74,30 @@ class IoCounters:
     timeouts: int  # receiver cycles that ended in TIMEOUT
     commands_forged: int = 0  # CAN commands refused for a wrong or missing MAC (with a key)
     commands_replayed: int = 0  # CAN commands refused for a genuine MAC on a used freshness value
+    frames_aged: int = 0  # input frames that checked OK but were older than the detection timeout: unused
 
 
 class _InputMessage:
-    __slots__ = ("receiver", "slots", "values", "held", "fresh", "errors", "timed_out")
+    """One received input message's state. Per-read fields are reset lazily, by the first frame
+    of the message in a read (``seen``): a read touches only the messages that sent frames."""
 
-    def __init__(self, receiver: Receiver, slots: list[tuple[str, int]]):
-        self.receiver = receiver
-        self.slots = slots  # (signal name, controller input index)
-        self.values: dict[str, float] | None = None  # latest good decode
-        self.held: dict[str, float] | None = None  # values at the start of this cycle's read
-        self.fresh = False
-        self.errors = 0  # non-OK frames this cycle
+    __slots__ = ("checker", "decode", "slots", "values", "held", "stamp", "held_stamp", "seen", "fresh_read",
+                 "errors", "timed_out", "flags", "written")
+
+    def __init__(self, checker: E2EChecker, codec: CompiledCodec):
+        self.checker = checker
+        self.decode = codec.decode
+        self.slots: list[tuple[int, int]] = []  # (position in the decoded tuple, receive-table row)
+        self.values: tuple[float, ...] | None = None  # latest good decode
+        self.held: tuple[float, ...] | None = None  # values at the start of read ``seen``
+        self.stamp = -math.inf  # receive time of the frame ``values`` came from
+        self.held_stamp = -math.inf
+        self.seen = -1  # the read that last took a frame of this message
+        self.fresh_read = -1  # the read that last took a good, fresh frame
+        self.errors = 0  # non-OK frames in read ``seen``
         self.timed_out = True  # no good frame yet
+        self.flags = -1  # (timed out, integrity error) as last written to the flag vectors
+        self.written: tuple[float, ...] | None = None  # the values last copied into the value list
 
 
 class CanIO:
@@ -103,24 +131,37 @@ class CanIO:
         watched = list(io.inputs) + [f for f in io.feedback if f is not None]
         for index, signal in enumerate(watched):
             message, name = signal.split(".", 1)
-            codec = MessageCodec(db, message)
+            codec = CompiledCodec(db, message)
             if codec.data_id is None:
                 raise ConfigurationError(f"inputs[{index}]", f"{signal}: message is not E2E protected")
             entry = self._inputs.get(codec.frame_id)
             if entry is None:
                 # Sensors and feedback come once per cycle: the EARLY rule applies (protocol.e2e).
-                receiver = Receiver(codec, max_delta_counter=max_delta_counter, timeout_cycles=timeout_cycles,
-                                    periodic=True)
-                entry = _InputMessage(receiver, [])
+                checker = E2EChecker(codec.data_id, codec.length, max_delta_counter, timeout_cycles, periodic=True)
+                entry = _InputMessage(checker, codec)
                 self._inputs[codec.frame_id] = entry
-            entry.slots.append((name, index))
+            entry.slots.append((_position(codec, name, f"inputs[{index}]"), index))
+        self._timeout_cycles = timeout_cycles
+        self._now: Callable[[], float] | None = None  # the receive timestamps' clock (None: no age check)
+        self._max_age = math.inf
+        self._oldest = -math.inf  # this read's limit: a frame stamped before it is stale
+        self._aged = 0
         n_watched = len(watched)
         self._fb_index: list[int | None] = []  # per output: its row in the receive table
         for f in io.feedback:
             self._fb_index.append(None if f is None else p + sum(x is not None for x in self._fb_index))
         self._outputs = _output_messages(db, io.outputs)
-        self._status = MessageCodec(db, STATUS_MESSAGE)
-        self._heartbeat = MessageCodec(db, HEARTBEAT_MESSAGE)
+        # No can.Message per frame where the bus takes bytes (the in-process bus is ours).
+        self._transmit: Callable[[int, bytes], None] = (
+            bus.send_bytes if isinstance(bus, InProcBus) else self._send_message)
+        self._status = CompiledCodec(db, STATUS_MESSAGE)
+        self._status_values: list[float] = [0] * len(self._status.signal_names)  # modes OFF: no such loop
+        self._status_cycle = _position(self._status, "CycleCounter", STATUS_MESSAGE)
+        self._status_modes = [_position(self._status, k, STATUS_MESSAGE) for k in _MODE_KEYS]
+        self._status_faults = [_position(self._status, k, STATUS_MESSAGE) for k in _FAULT_KEYS]
+        heartbeat = MessageCodec(db, HEARTBEAT_MESSAGE)
+        self._heartbeat_id = heartbeat.frame_id
+        self._heartbeat_frame = heartbeat.encode({"NodeState": NODE_OPERATIONAL})  # the same every cycle
         self._command = Receiver(MessageCodec(db, COMMAND_MESSAGE), max_delta_counter=14,
                                  timeout_cycles=2**31 - 1)  # sporadic by nature: no timeout
         self._ack = MessageCodec(db, ACK_MESSAGE)
@@ -142,17 +183,38 @@ class CanIO:
         self._frames_rx = 0
         self._integrity = 0
         self._timeouts = 0
+        self._latest: list[float] = [0.0] * n_watched  # per receive-table row: the value it holds
         self._values = np.zeros(n_watched)
+        # Feedback rows p.. in output order for every output: one slice copy instead of a loop.
+        self._fb_all = all(k == p + j for j, k in enumerate(self._fb_index))
         self._valid = np.zeros(n_watched, dtype=bool)
         self._integrity_now = np.zeros(n_watched, dtype=bool)
         self._timeout_now = np.zeros(n_watched, dtype=bool)
-        self._send_values: list[dict[str, float]] = [dict() for _ in self._outputs]
         self.commands: list[tuple[int, Command | CommandError]] = []  # (seq, command) this cycle
-        # Loops beyond the status frame's three are not reported there (the log has them).
-        self._status_values: dict[str, float] = {"CycleCounter": 0}
-        for loop in range(_MAX_STATUS_LOOPS):
-            self._status_values[_MODE_KEYS[loop]] = 0  # OFF: no such loop
-            self._status_values[_FAULT_KEYS[loop]] = 0
+
+    # --- frame age -------------------------------------------------------------------------
+
+    def use_clock(self, clock: Clock, period_s: float) -> None:
+        """Judge frame age on the runtime's ``clock`` with cycles of ``period_s`` loop seconds.
+
+        Wall clock: python-can buses (``virtual``, SocketCAN, the in-process bus by default)
+        stamp frames on ``time.time()``; the limit is the detection timeout,
+        ``timeout_cycles * period_s`` of loop time, in wall seconds. Virtual clock: no age check,
+        as no loop time passes while a frame waits (every frame read in cycle k was sent for
+        it) and wall stamps would make a virtual-time run depend on the machine; a bus stamped
+        in loop time is judged exactly with :meth:`judge_age`."""
+        if clock.virtual:
+            self.judge_age(None)
+        else:
+            self.judge_age(time.time, clock.wall_seconds(self._timeout_cycles * period_s))
+
+    def judge_age(self, now: Callable[[], float] | None, max_age_s: float = math.inf) -> None:
+        """From the next read on, a frame stamped more than ``max_age_s`` before ``now()`` (read
+        once per read, on the clock the bus stamps ``msg.timestamp`` with, s) is stale. ``now``
+        None: no age check (the default)."""
+        if now is not None and not max_age_s >= 0:
+            raise ConfigurationError("max_age_s", f"must be >= 0 s, got {max_age_s}")
+        self._now, self._max_age = now, max_age_s
 
     # --- read ----------------------------------------------------------------------------
 
@@ -162,81 +224,116 @@ class CanIO:
 
         ``wait_s`` > 0 (SYNC mode): after draining, wait up to that long (wall) for every
         input message to have arrived fresh this cycle (the plant's answer to the SYNC)."""
-        for entry in self._inputs.values():
-            entry.held = entry.values
-            entry.fresh = False
-            entry.errors = 0
+        self._oldest = -math.inf if self._now is None else self._now() - self._max_age
         if self.commands:
             self.commands.clear()
-        budget = self._max_frames
-        while budget:
-            msg = self._bus.recv(timeout=0.0)
-            if msg is None:
-                break
-            self._take(msg)
-            budget -= 1
+        budget = self._drain(self._max_frames, None)
         if wait_s > 0:
-            deadline = time.monotonic() + wait_s
-            while budget and not all(e.fresh for e in self._inputs.values()):
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                msg = self._bus.recv(timeout=remaining)
-                if msg is not None:
-                    self._take(msg)
-                    budget -= 1
-        values = self._values
-        for entry in self._inputs.values():
-            status = entry.receiver.end_cycle()
-            entry.timed_out = entry.values is None or status is E2EStatus.TIMEOUT
-            if status is E2EStatus.TIMEOUT:
-                self._timeouts += 1
-            self._integrity += entry.errors
-            for signal, index in entry.slots:
-                self._timeout_now[index] = entry.timed_out
-                self._integrity_now[index] = entry.errors > 0
-                self._valid[index] = not entry.timed_out
-                if not entry.timed_out:
-                    values[index] = entry.values[signal]
+            budget = self._drain(budget, time.monotonic() + wait_s)
+        self._frames_rx += self._max_frames - budget
+        self._close_inputs()
         if self._pending is not None and self._pending_cycle < self._cycle:
             self._forged += 1  # its authentication did not come within a cycle: never applied
             self._pending = None
         self._cycle += 1
+        values = self._values
+        values[:] = self._latest  # one conversion of the whole list
         p = len(y)
         y[:] = values[:p]
-        for j, k in enumerate(self._fb_index):
-            if k is not None:
-                fb[j] = values[k]
+        if self._fb_all:
+            fb[:] = values[p:]
+        else:
+            for j, k in enumerate(self._fb_index):
+                if k is not None:
+                    fb[j] = values[k]
 
-    def _take(self, msg: can.Message) -> None:
-        self._frames_rx += 1
+    def _close_inputs(self) -> None:
+        """End the read on every input message: timeouts, counters, and the flag vectors and
+        value list, each written only where it changed (a clean cycle writes values only)."""
+        latest, oldest, cycle = self._latest, self._oldest, self._cycle
+        for entry in self._inputs.values():
+            status = entry.checker.end_cycle()
+            errors = entry.errors if entry.seen == cycle else 0
+            # By receive time too: a value held from before a stall is as old as its frame.
+            too_old = entry.stamp < oldest
+            timed_out = entry.values is None or status is _TIMEOUT or too_old
+            entry.timed_out = timed_out
+            if status is _TIMEOUT or (too_old and entry.values is not None):
+                self._timeouts += 1
+            if errors:
+                self._integrity += errors
+            flags = timed_out + 2 * (errors > 0)
+            if flags != entry.flags:
+                entry.flags = flags
+                for _, index in entry.slots:
+                    self._timeout_now[index] = timed_out
+                    self._integrity_now[index] = errors > 0
+                    self._valid[index] = not timed_out
+            if not timed_out and entry.values is not entry.written:
+                entry.written = values = entry.values
+                for position, index in entry.slots:
+                    latest[index] = values[position]
+
+    def _drain(self, budget: int, deadline: float | None) -> int:
+        """Take at most ``budget`` frames; returns the budget left. ``deadline`` None: what is
+        queued now; else (SYNC mode) wait until every input message is fresh this read, or
+        ``deadline`` (``time.monotonic``) passes.
+
+        The input path is written out in the loop, not called: it runs once per frame, and at
+        hundreds of frames a cycle the call is a tenth of its cost."""
+        recv, inputs, cycle = self._bus.recv, self._inputs, self._cycle
+        while budget:
+            if deadline is None:
+                msg = recv(timeout=0.0)
+                if msg is None:
+                    break
+            else:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or all(e.fresh_read == cycle for e in inputs.values()):
+                    break
+                msg = recv(timeout=remaining)
+                if msg is None:
+                    continue
+            budget -= 1
+            entry = inputs.get(msg.arbitration_id)  # an input frame, nearly always: looked up first
+            if entry is None or msg.is_remote_frame or msg.is_error_frame:
+                self._take_other(msg)
+                continue
+            if entry.seen != cycle:  # its first frame this read: the per-read state starts here
+                entry.seen = cycle
+                entry.held = entry.values
+                entry.held_stamp = entry.stamp
+                entry.errors = 0
+            data = bytes(msg.data)  # the same object when it is bytes already (the in-process bus)
+            status = entry.checker.check(data)  # wrong length is BAD_LENGTH
+            if status is _OK:
+                if msg.timestamp < self._oldest:
+                    self._aged += 1  # checked, so the counter follows the stream; too old to use
+                    continue
+                entry.values = entry.decode(data)
+                entry.stamp = msg.timestamp
+                entry.fresh_read = cycle
+            elif status is _STALE:
+                # Two frames with one counter: one is old, so neither is this cycle's value.
+                entry.values = entry.held
+                entry.stamp = entry.held_stamp
+                entry.fresh_read = -1
+                entry.errors += 1
+            elif status is not _EARLY:  # EARLY alone is a burst after a stall: no error
+                entry.errors += 1
+        return budget
+
+    def _take_other(self, msg: can.Message) -> None:
+        """A frame that is no input: a command, its authentication, a heartbeat, or ignored."""
         if msg.is_remote_frame or msg.is_error_frame:
             return
         frame_id = msg.arbitration_id
         if frame_id == self._command_id:
             self._receive_command(bytes(msg.data))
-            return
-        if frame_id == self._auth_id:
+        elif frame_id == self._auth_id:
             self._receive_command_auth(bytes(msg.data))
-            return
-        if frame_id in self._heartbeats:
+        elif frame_id in self._heartbeats:
             self._heartbeat_seen[frame_id] = self._cycle
-            return
-        entry = self._inputs.get(frame_id)
-        if entry is None:
-            return
-        reception = entry.receiver.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
-        status = reception.status
-        if status is E2EStatus.OK:
-            entry.values = reception.values
-            entry.fresh = True
-        elif status is E2EStatus.STALE:
-            # Two frames with one counter: one is old, so neither is this cycle's value.
-            entry.values = entry.held
-            entry.fresh = False
-            entry.errors += 1
-        elif status is not E2EStatus.EARLY:  # EARLY alone is a burst after a stall: no error
-            entry.errors += 1
 
     def send_sync(self, cycle: int) -> None:
         """SYNC mode: the CANopen-style SYNC that asks the plant for this cycle's sensors."""
@@ -311,6 +408,9 @@ class CanIO:
 
     def feedback_valid(self, out: np.ndarray) -> np.ndarray:
         """Per output: a good feedback value exists (False where the DBC has none)."""
+        if self._fb_all:
+            out[:] = self._valid[len(self.io.inputs):]
+            return out
         for j, k in enumerate(self._fb_index):
             out[j] = False if k is None else self._valid[k]
         return out
@@ -320,17 +420,19 @@ class CanIO:
     def write(self, u: np.ndarray, modes, faults, cycle: int) -> None:
         """Send actuator frames for ``u``, the status frame and the heartbeat."""
         counter = self._tx_counter
-        for (codec, slots), values in zip(self._outputs, self._send_values):
-            for signal, index in slots:
-                values[signal] = float(u[index])
-            self._send(codec.frame_id, codec.encode(values, counter))
+        transmit = self._transmit
+        outputs = u.tolist()  # Python floats, as the frames were always encoded from
+        for frame_id, encode, pick in self._outputs:
+            transmit(frame_id, encode(pick(outputs), counter))
+        # Loops beyond the status frame's three are not reported there (the log has them).
         status = self._status_values
-        status["CycleCounter"] = cycle & 0xFFFF
+        status[self._status_cycle] = cycle & 0xFFFF
         for loop in range(min(len(modes), _MAX_STATUS_LOOPS)):
-            status[_MODE_KEYS[loop]] = int(modes[loop])
-            status[_FAULT_KEYS[loop]] = int(faults[loop])
-        self._send(self._status.frame_id, self._status.encode(status, counter))
-        self._send(self._heartbeat.frame_id, self._heartbeat.encode({"NodeState": NODE_OPERATIONAL}))
+            status[self._status_modes[loop]] = int(modes[loop])
+            status[self._status_faults[loop]] = int(faults[loop])
+        transmit(self._status.frame_id, self._status.encode(status, counter))
+        transmit(self._heartbeat_id, self._heartbeat_frame)
+        self._frames_tx += len(self._outputs) + 2
         self._tx_counter = (counter + 1) & 0xF
 
     def acknowledge(self, seq: int, result: Result) -> None:
@@ -345,8 +447,11 @@ class CanIO:
         self._ack_counter = (self._ack_counter + 1) & 0xF
 
     def _send(self, frame_id: int, data: bytes) -> None:
-        self._bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self._transmit(frame_id, data)
         self._frames_tx += 1
+
+    def _send_message(self, frame_id: int, data: bytes) -> None:
+        self._bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
     @property
     def output_grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -355,7 +460,7 @@ class CanIO:
 
     def counters(self) -> IoCounters:
         return IoCounters(self._frames_tx, self._frames_rx, self._integrity, self._timeouts,
-                          self._forged, self._replayed)
+                          self._forged, self._replayed, self._aged)
 
     @property
     def integrity_count(self) -> int:
@@ -394,9 +499,31 @@ def _command_verifier(db, command: MessageCodec,
     return verifier, auth.frame_id
 
 
-def _output_messages(db, outputs: tuple[str, ...]) -> list[tuple[MessageCodec, list[tuple[str, int]]]]:
-    grouped: dict[str, list[tuple[str, int]]] = {}
+def _position(codec: CompiledCodec, signal: str, field: str) -> int:
+    """Where ``signal`` sits in ``codec``'s value tuple; ConfigurationError naming ``field``."""
+    try:
+        return codec.signal_names.index(signal)
+    except ValueError:
+        raise ConfigurationError(field, f"message {codec.name} has no signal {signal!r}") from None
+
+
+def _output_messages(db, outputs: tuple[str, ...]) -> list[tuple[int, Callable, Callable[[list], Sequence]]]:
+    """Per actuator message: its frame ID, its encoder and the picker of its values (in codec
+    order) from the list of outputs: a slice where the outputs are consecutive, as they are
+    for the DBC's own order (cheaper than gathering them one by one)."""
+    grouped: dict[str, dict[str, int]] = {}
     for index, signal in enumerate(outputs):
         message, name = signal.split(".", 1)
-        grouped.setdefault(message, []).append((name, index))
-    return [(MessageCodec(db, message), slots) for message, slots in grouped.items()]
+        grouped.setdefault(message, {})[name] = index
+    result = []
+    for message, by_name in grouped.items():
+        codec = CompiledCodec(db, message)
+        missing = [s for s in codec.signal_names if s not in by_name]
+        if missing:
+            raise ConfigurationError("outputs", f"message {message}: signals {missing} are driven by no output")
+        indices = [by_name[s] for s in codec.signal_names]
+        consecutive = indices == list(range(indices[0], indices[0] + len(indices))) if indices else True
+        pick = (operator.itemgetter(slice(indices[0] if indices else 0, (indices[-1] + 1) if indices else 0))
+                if consecutive else operator.itemgetter(*indices))
+        result.append((codec.frame_id, codec.encode, pick))
+    return result

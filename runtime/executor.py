@@ -88,8 +88,6 @@ class Executor:
 
     def run(self, n_cycles: int) -> RunStats:
         """Run ``n_cycles`` deadlines (fewer cycles execute if some are skipped)."""
-        if self.log.rows + n_cycles > self.log.capacity:
-            raise ValueError(f"log capacity {self.log.capacity} < {self.log.rows + n_cycles} cycles")
         gc_was_enabled = gc.isenabled()
         if self.disable_gc and not self.clock.virtual:
             # A collection in the loop is a latency spike; collect before and after instead.
@@ -107,15 +105,28 @@ class Executor:
             self.clock.start()
         k = k0 = self.k
         n_cycles += k
+        stall_s = self.clock.wall_seconds(self.Ts)  # woken more than a period late: a stall
         try:
             while k < n_cycles and not (self._stop is not None and self._stop.is_set()):
                 deadline = k * self.Ts
                 lateness = self.clock.wait_until(deadline)
+                if lateness > stall_s:
+                    # Woken a whole period late: the process was away (paused, swapped,
+                    # starved). Drain what piled up meanwhile and resume at the next deadline
+                    # from the actuators' feedback (_resume_after_stall).
+                    resume = min(max(k + 1, math.ceil(self.clock.now() / self.Ts)), n_cycles)
+                    skipped += resume - k
+                    self.core.log_event("stall", f"missed {resume - k} deadlines ({lateness:.3f} s late); "
+                                        f"resuming at cycle {resume}")
+                    self._resume_after_stall(k)
+                    k = self.k = resume
+                    late_once = False
+                    continue
                 self._cycle(k, deadline, lateness)
                 next_k = k + 1
                 if not self.clock.virtual and self.clock.now() > next_k * self.Ts:
                     overruns += 1
-                    self.log.overrun[self.log.rows - 1] = True
+                    self.log.overrun[self.log.index(self.log.rows - 1)] = True
                     if self.policy is OverrunPolicy.LATE and not late_once:
                         late_once = True
                     else:
@@ -126,6 +137,7 @@ class Executor:
                             self.core.log_event("stall", f"missed {resume - next_k} deadlines "
                                                 f"({self.clock.now() - next_k * self.Ts:.3f} s of loop time "
                                                 f"behind); resuming at cycle {resume}")
+                            self._resume_after_stall(k)
                         next_k = resume
                         late_once = False
                 else:
@@ -148,6 +160,19 @@ class Executor:
             lateness_p99_s=float(np.percentile(late, 99)) if late.size else 0.0,
             lateness_max_s=float(late.max()) if late.size else 0.0,
         )
+
+    def _resume_after_stall(self, k: int) -> None:
+        """After a stall: read what piled up on the bus (its commands applied and answered), so
+        that the E2E checks follow the burst and the plant's next frames are this cycle's fresh
+        ones, not the backlog's oldest; then the supervisor starts again from the actuators'
+        feedback, where the plant's watchdog may have moved them (bumpless, at most du_max a
+        cycle from there: Supervisor.restart_from_feedback)."""
+        io, core = self.io, self.core
+        io.read(self._y, self._fb)
+        for seq, command in io.commands:
+            result = core.handle(command, k) if not isinstance(command, Exception) else core.malformed(command, k)
+            io.acknowledge(seq, result)
+        core.restart_from_feedback()
 
     def _presence(self) -> None:
         lost = frozenset(self.io.nodes_silent(self.heartbeat_cycles))
@@ -174,7 +199,7 @@ class Executor:
         io.write(u, core.modes, core.faults, k)
         t3 = time.perf_counter()
         log = self.log
-        r = log.rows
+        r = log.slot()
         log.k[r] = k
         log.t[r] = t
         log.lateness[r] = lateness
@@ -187,10 +212,12 @@ class Executor:
         log.u[r] = u
         log.mode[r] = core.modes
         log.faults[r] = core.faults
-        log.solver_status[r] = core.solver_status
-        log.solver_iterations[r] = core.solver_iterations
-        log.solve_time[r] = core.solve_time_s
-        log.rows = r + 1
+        if core.solver_figures or log.rows >= log.capacity:
+            # Else the figures are all zero and so is this row, never written (LTI: every cycle).
+            log.solver_status[r] = core.solver_status
+            log.solver_iterations[r] = core.solver_iterations
+            log.solve_time[r] = core.solve_time_s
+        log.rows += 1  # the row is complete: a CycleStream may take it now
         if k % self.heartbeat_cycles == 0:
             self._presence()
         if self.telemetry is not None:

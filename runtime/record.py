@@ -1,4 +1,9 @@
-"""The per-cycle record, preallocated for a run and written to CSV after it."""
+"""The per-cycle record: preallocated columns, a ring once a run outgrows them, and its CSV.
+
+The cycle thread writes row :meth:`CycleLog.slot` and then counts it (``rows``); nothing is
+allocated per row. A run longer than the log's ``capacity`` keeps its newest ``capacity`` rows
+(:meth:`CycleLog.view` returns them in order): memory is bounded for a run of any length, and
+:class:`runtime.cycle_stream.CycleStream` streams every row to disk meanwhile."""
 
 from __future__ import annotations
 
@@ -13,7 +18,8 @@ from protocol.errors import ConfigurationError
 from runtime.modes import Fault, LoopMode
 
 
-MAX_LOG_BYTES = 2 * 2**30  # a run's cycle log is preallocated: refuse one that would not fit
+MAX_LOG_BYTES = 2 * 2**30  # a cycle log is preallocated: refuse one that would not fit
+RING_BYTES = 256 * 2**20  # what a runtime keeps in memory of a long run (its newest cycles)
 
 
 def row_bytes(p: int, m: int) -> int:
@@ -21,16 +27,23 @@ def row_bytes(p: int, m: int) -> int:
     return 8 + 8 + 8 + 8 + 8 + 1 + p * (8 + 8 + 1 + 1) + m * (8 + 1 + 2 + 2 + 4 + 8)
 
 
+def ring_rows(cycles: int, p: int, m: int) -> int:
+    """Rows a runtime keeps in memory for a run of ``cycles``: all of them, or as many of the
+    newest as :data:`RING_BYTES` holds (at least one)."""
+    return max(1, min(cycles, RING_BYTES // row_bytes(p, m)))
+
+
 class CycleLog:
-    """Fixed-capacity columns; one row per executed cycle. No allocation per row."""
+    """Fixed-capacity columns; one row per executed cycle, the newest ``capacity`` kept. No
+    allocation per row. ``rows``: cycles recorded so far (it keeps counting past capacity)."""
 
     def __init__(self, capacity: int, input_names: list[str], output_names: list[str]):
         p, m = len(input_names), len(output_names)
         need = capacity * row_bytes(p, m)
         if need > MAX_LOG_BYTES:
             raise ConfigurationError("cycles", f"{capacity} cycles need a {need / 2**30:.1f} GiB cycle log, more than "
-                                               f"{MAX_LOG_BYTES / 2**30:.0f} GiB; run shorter (the log is kept in "
-                                               "memory for the run)")
+                                               f"{MAX_LOG_BYTES / 2**30:.0f} GiB; keep fewer in memory (a runtime "
+                                               "keeps the newest, runtime.record.ring_rows, and streams the rest)")
         self.capacity = capacity
         self.input_names, self.output_names = list(input_names), list(output_names)
         self.k = np.zeros(capacity, dtype=np.int64)
@@ -51,9 +64,43 @@ class CycleLog:
         self.solve_time = np.zeros((capacity, m))  # wall s
         self.rows = 0
 
+    def slot(self) -> int:
+        """The index the next row is written at."""
+        return self.rows % self.capacity
+
+    def index(self, row: int) -> int:
+        """The index of recorded row ``row`` (0-based over the run; it must still be kept)."""
+        return row % self.capacity
+
+    @property
+    def kept(self) -> int:
+        """Rows held: the newest ``min(rows, capacity)``."""
+        return min(self.rows, self.capacity)
+
+    @property
+    def first_row(self) -> int:
+        """The run's row number of the oldest row held."""
+        return self.rows - self.kept
+
     def view(self, name: str) -> np.ndarray:
-        """The filled part of a column."""
-        return getattr(self, name)[: self.rows]
+        """The rows held of a column, oldest first (a view until the ring wraps, then a copy)."""
+        column = getattr(self, name)
+        if self.rows <= self.capacity:
+            return column[: self.rows]
+        head = self.rows % self.capacity
+        return np.concatenate((column[head:], column[:head]))
+
+    def header(self) -> list[str]:
+        """The CSV column names (:meth:`write_csv`)."""
+        return [name for names, _, _ in self._blocks() for name in names]
+
+    def csv_rows(self, start: int, stop: int) -> list[list]:
+        """CSV cells of the run's rows ``start`` to ``stop`` (half open, all still held)."""
+        if not self.first_row <= start <= stop <= self.rows:
+            raise ValueError(f"rows {start}..{stop} are not held (held: {self.first_row}..{self.rows})")
+        rows = np.arange(start, stop) % self.capacity
+        blocks = [_cells(values[rows], cell) for _, values, cell in self._blocks()]
+        return [[c for part in row for c in part] for row in zip(*blocks)]
 
     def write_csv(self, path: str | Path) -> None:
         """Write the log as CSV: one header row, then one row per executed cycle.
@@ -79,12 +126,15 @@ class CycleLog:
         Floats are written shortest round-trip (``repr``): ``float(cell)`` gives back the
         logged value exactly.
         """
-        # Imported here: the QP package loads its solvers, and a log is written at most once.
-        from runtime.qp.base import QpStatus
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(self.header())
+            writer.writerows(self.csv_rows(self.first_row, self.rows))
 
-        qp_names = {int(status): status.name for status in QpStatus} | {0: "NONE"}
+    def _blocks(self) -> list[tuple[list[str], np.ndarray, Callable]]:
+        """Per group of columns: their names, the array (rows x columns) and its cell format."""
         ins, outs = self.input_names, self.output_names
-        blocks: list[tuple[list[str], np.ndarray, Callable]] = [  # column names, rows x columns, cell
+        return [
             (["k"], self.k, int), (["t_s"], self.t, repr), (["lateness_s"], self.lateness, repr),
             (["compute_s"], self.compute, repr), (["io_s"], self.io, repr), (["overrun"], self.overrun, int),
             ([f"y_{n}" for n in ins], self.y, repr), ([f"sp_{n}" for n in ins], self.setpoint, repr),
@@ -93,18 +143,21 @@ class CycleLog:
             ([f"u_{n}" for n in outs], self.u, repr),
             ([f"mode_{n}" for n in outs], self.mode, lambda v: _MODE_NAMES.get(v, str(v))),
             ([f"faults_{n}" for n in outs], self.faults, fault_names),
-            ([f"qp_status_{n}" for n in outs], self.solver_status, lambda v: qp_names.get(v, str(v))),
+            ([f"qp_status_{n}" for n in outs], self.solver_status, lambda v: _qp_names().get(v, str(v))),
             ([f"qp_iterations_{n}" for n in outs], self.solver_iterations, int),
             ([f"qp_time_s_{n}" for n in outs], self.solve_time, repr),
         ]
-        cells = [_cells(values[: self.rows], cell) for _, values, cell in blocks]
-        with open(path, "w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh)
-            writer.writerow([name for names, _, _ in blocks for name in names])
-            writer.writerows([c for part in row for c in part] for row in zip(*cells))
 
 
 _MODE_NAMES = {int(m): m.name for m in LoopMode}
+
+
+@functools.lru_cache(maxsize=1)
+def _qp_names() -> dict[int, str]:
+    # Imported when a log is first written, not at start-up: the QP package loads scipy.
+    from runtime.qp.base import QpStatus
+
+    return {int(status): status.name for status in QpStatus} | {0: "NONE"}
 
 
 @functools.lru_cache(maxsize=256)

@@ -27,7 +27,7 @@ from runtime.clock import Clock
 from runtime.config import SupervisorConfig
 from runtime.executor import Executor, OverrunPolicy, RunStats
 from runtime.io_map import RuntimeIo, runtime_io
-from runtime.record import CycleLog
+from runtime.record import CycleLog, ring_rows
 from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
 
@@ -75,7 +75,8 @@ class Runtime:
         """``bus``: a python-can bus, or a :data:`BusOpener` (anything callable) called once the
         link is open (plant I/O on the link's own session, :class:`runtime.zenoh_bus.ZenohBus`);
         a bus opened so is the runtime's, shut down by :meth:`close` before the link.
-        ``cycles``: the cycle log's capacity (the run's length). ``timeout_cycles``: the CAN
+        ``cycles``: the run's length; the cycle log keeps all of them, or the newest that
+        :data:`runtime.record.RING_BYTES` holds (:func:`runtime.record.ring_rows`). ``timeout_cycles``: the CAN
         adapter's input timeout, cycles (default: the supervision's detection timeout; a
         replay sets the recorded adapter's). ``can_command_key``: the key, or its file, that CAN
         commands must be authenticated with (:class:`runtime.can_io.CanIO`; None: unauthenticated)."""
@@ -84,7 +85,9 @@ class Runtime:
         self.supervisor = Supervisor(self.io_map, controllers, supervision,
                                      active=list(active) if active is not None else None, tracking=tracking)
         rio = self.io_map
-        self.log = CycleLog(cycles, _columns(rio.inputs), _columns(rio.outputs))
+        self.cycles = cycles
+        inputs, outputs = _columns(rio.inputs), _columns(rio.outputs)
+        self.log = CycleLog(ring_rows(cycles, len(inputs), len(outputs)), inputs, outputs)
         self.link = self._ring = self._publisher = None
         self.executor: Executor | None = None
         self._opened_bus: can.BusABC | None = None
@@ -95,7 +98,10 @@ class Runtime:
                 bus = self._opened_bus = bus(self.link.session if self.link is not None else None)
             self.bus = bus
             timeout = supervision.detection.timeout_cycles if timeout_cycles is None else timeout_cycles
-            self.io = CanIO(bus, db, rio, timeout_cycles=timeout, command_key=can_command_key)
+            # Two frames a cycle of every message the DBC has (64 at least): a large plant's frames
+            # are all read in their cycle, and a flood still costs bounded work.
+            self.io = CanIO(bus, db, rio, timeout_cycles=timeout, command_key=can_command_key,
+                            max_frames_per_cycle=max(64, 2 * len(db.messages)))
         except BaseException:
             self.close()  # what is open so far: the link, the bus it opened
             raise
@@ -117,12 +123,13 @@ class Runtime:
 
     def run(self, clock: Clock, cycles: int | None = None, policy: OverrunPolicy = OverrunPolicy.SKIP,
             sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True) -> RunStats:
-        """Run ``cycles`` cycles (default: the log's capacity) on ``clock``; see
+        """Run ``cycles`` cycles (default: the run's length given at construction) on ``clock``; see
         :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s``, ``stop`` and
         ``disable_gc`` (the garbage collector off inside a wall-time loop)."""
+        self.io.use_clock(clock, self.supervisor.Ts)  # in wall time, frames older than the timeout are stale
         self.executor = Executor(self.supervisor, self.io, clock, self.log, policy, disable_gc=disable_gc,
                                  telemetry=self._ring, sync=sync, input_wait_s=input_wait_s, stop=stop)
-        return self.executor.run(self.log.capacity if cycles is None else cycles)
+        return self.executor.run(self.cycles if cycles is None else cycles)
 
     def close(self) -> None:
         if self._publisher is not None:

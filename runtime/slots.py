@@ -37,7 +37,12 @@ class ControllerSlot:
         self.poisoned = np.zeros(len(self.out_idx), dtype=bool)
         self.raw = np.zeros(len(self.out_idx))
         self.bad_local = np.zeros(len(self.in_idx), dtype=bool)
+        self.repaired = False  # this cycle's repair restarted a state
         self.row = {int(j): local for local, j in enumerate(self.out_idx)}  # global loop -> local
+        # The dependency pattern as runtime (input, loop) pairs, and its pairs by local output.
+        out_local, in_local = np.nonzero(self.dep)
+        self.pair_in, self.pair_out = self.in_idx[in_local], self.out_idx[out_local]
+        self.pair_local = out_local
 
     def renumbered(self, uid: int) -> ControllerSlot:
         """This slot under a new ``uid`` (a controller reinstated by a rollback drives its loops
@@ -46,6 +51,7 @@ class ControllerSlot:
         original must no longer be in use (the buffers are shared too)."""
         clone = copy.copy(self)
         clone.uid = uid
+        clone.repaired = False
         for buffer in (clone.y, clone.r, clone.target, clone.poisoned, clone.raw, clone.bad_local):
             buffer.fill(0)
         return clone
@@ -103,24 +109,29 @@ def _reached_states(a: np.ndarray, sources: np.ndarray) -> np.ndarray:
 
 
 def groups(dep: np.ndarray, coeffs: CoefficientSet) -> list[list[int]]:
-    """Connected components of outputs sharing an input (or, for LTI, a state)."""
+    """Connected components of outputs sharing an input (or, for LTI, a state), each sorted,
+    in the order of their first output: a union-find over the non-zeros, linear in them."""
     m = dep.shape[0]
-    link = (dep.astype(int) @ dep.T.astype(int)) > 0
+    parent = list(range(m))
+
+    def root(j: int) -> int:
+        while parent[j] != j:
+            parent[j] = parent[parent[j]]
+            j = parent[j]
+        return j
+
+    columns = [dep]
     c = coeffs.controller
     if coeffs.kind == "lti" and c.A.shape[0]:
-        feeds = np.abs(c.C) > 0
-        link |= (feeds.astype(int) @ feeds.T.astype(int)) > 0
-    seen, groups = set(), []
-    for start in range(m):
-        if start in seen:
-            continue
-        stack, comp = [start], []
-        while stack:
-            j = stack.pop()
-            if j in seen:
-                continue
-            seen.add(j)
-            comp.append(j)
-            stack += [k for k in range(m) if link[j, k] and k not in seen]
-        groups.append(sorted(comp))
-    return groups
+        columns.append(np.abs(c.C) > 0)
+    for pattern in columns:
+        for col in pattern.T:  # the outputs sharing this input (or state) are one group
+            rows = np.flatnonzero(col).tolist()
+            for j in rows[1:]:
+                a, b = root(rows[0]), root(j)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    comps: dict[int, list[int]] = {}
+    for j in range(m):
+        comps.setdefault(root(j), []).append(j)
+    return list(comps.values())

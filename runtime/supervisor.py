@@ -57,16 +57,13 @@ from runtime.detection import FaultDetector
 from runtime.io_map import RuntimeIo
 from runtime.kernel import ControllerKernel
 from runtime.kernels import make_kernel
+from runtime.lti import LtiKernel
 from runtime.modes import Fault, LoopMode
 from runtime.slots import ControllerSlot
 from runtime.transitions import Request, decide
 
 _HOLD, _SAFE, _MANUAL = -1, -2, -3  # loop sources that are not a controller (those are >= 0)
 _AUTO_I, _FALLBACK_I = int(LoopMode.AUTO), int(LoopMode.FALLBACK)
-# The fault bits an input can carry, in the order of the per-input flag columns.
-_INPUT_BITS = np.array([int(Fault.SENSOR_TIMEOUT), int(Fault.INTEGRITY), int(Fault.OUT_OF_RANGE),
-                        int(Fault.STALE)], dtype=np.int64)
-_INPUT_BITS_U8 = _INPUT_BITS.astype(np.uint8)
 # Fault bits that make a loop unhealthy (FALLBACK). SAFE_MOVE and STALE are advisory: shown in
 # the status frame and logged, never a mode change. STALE is a heuristic (a value that stops
 # changing while its actuator moves), and a slow integrating loop can look exactly like that
@@ -205,12 +202,21 @@ class Supervisor:
         self._policies = [config.policy(name) for name in io.outputs]
         self._detector = FaultDetector(io, config, self.u)
         self._u_min, self._u_max, self._du_max = np.zeros(m), np.zeros(m), np.zeros(m)
-        self._feeds_T = np.zeros((m, p), dtype=np.uint8)
-        self._in_flags = np.zeros((p, len(_INPUT_BITS)), dtype=np.int64)
-        self._in_flags_b = np.zeros((p, len(_INPUT_BITS)), dtype=bool)
-        self._out_counts = np.zeros((m, len(_INPUT_BITS)), dtype=np.uint8)
-        self._out_bits = np.zeros(m, dtype=np.uint8)
+        # Which input feeds which loop under the current assignment, as (input, loop) pairs:
+        # sparse, so mapping input faults onto loops costs the pairs, not inputs x loops.
+        self._fed_in, self._fed_out = np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+        self._fed_bits = np.zeros(0, dtype=np.int64)
+        self._edge_uids: tuple[int, ...] = ()  # the slots whose pairs the detector has as edges
+        self._out_bits = np.zeros(m, dtype=np.int64)
         self._tmp_m = np.zeros(m, dtype=np.int64)
+        self._any_faults = False  # some loop has a fault bit (kept by _map_faults)
+        self._no_faults, self._all_m = bytes(8 * m), b"\x01" * m  # bytes of no faults, of all True
+        self._sources_dirty = True  # modes or the assignment changed: sources are recomputed
+        self._dynamic: list[int] = []  # FALLBACK loops whose substitute is judged every cycle
+        self._resuming = False  # restarting from the feedback after a stall
+        self._has_fallback = False  # some loop is in FALLBACK (kept by _refresh_sources)
+        self._any_manual = self._any_safe = False  # some loop's source is MANUAL / a safe value
+        self._solver_written = False  # some loop's solver figures are not zero
         self._ok_m = np.zeros(m, dtype=bool)
         self._need = np.zeros(m, dtype=bool)
         self._in_fallback = np.zeros(m, dtype=bool)
@@ -230,6 +236,7 @@ class Supervisor:
         self._safe_values = np.array([np.nan if p_.safe_value is None else p_.safe_value for p_ in self._policies])
         self._gather: list = []
         self._plan_sources = np.full(m, -99, dtype=np.int64)  # forces the first plan
+        self._all_by_runs = False  # kept by _plan
         self._lo, self._hi = np.zeros(m), np.zeros(m)
         self._quantum, self._offset = io.output_grid
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -302,11 +309,21 @@ class Supervisor:
         raise KeyError(f"no controller {name!r}; loaded: {', '.join(s.name for s in self._slots)}")
 
     @property
+    def solver_figures(self) -> bool:
+        """Whether this cycle's solver figures (:attr:`solver_status`, :attr:`solver_iterations`,
+        :attr:`solve_time_s`) hold anything but zeros."""
+        return self._solver_written
+
+    @property
     def controller_names(self) -> list[str]:
         return [s.name for s in self._slots]
 
     def controller(self, name: str) -> CoefficientSet:
         return self._slots[self._slot_index(name)].coeffs
+
+    def kernel(self, name: str) -> ControllerKernel:
+        """The loaded controller's kernel (read its counters between cycles, never drive it)."""
+        return self._slots[self._slot_index(name)].kernel
 
     # --- the cycle --------------------------------------------------------------------------
 
@@ -324,17 +341,29 @@ class Supervisor:
         self._report_faults(k)
         self._fault_transitions(k)
         self._refresh_sources()
-        with np.errstate(over="ignore", invalid="ignore"):
-            self._run_controllers(y)
-            if self._numerical_faults(k):
-                self._refresh_sources()
-                self._run_controllers(y, only_new=True)
-            self._compose()
+        switching = self._source_now.tobytes() != self._source.tobytes()  # cheaper than array_equal
+        if self._c_steps and not switching:
+            # Entering np.errstate costs more than a small cycle's arithmetic. Only C steps run
+            # here (no alignment: nothing switches) and the limits below see finite values only
+            # (non-finite raw outputs are replaced first), so no floating-point warning can arise.
+            self._control(k, y, switching)
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):
+                self._control(k, y, switching)
         self._report_faults(k)
-        np.copyto(self._source, self._source_now)
+        np.copyto(self._source, self._source_now)  # a numerical fault may have switched a loop after all
         det.record_applied(self.u)
         self._emit_state()  # what detection changed (modes) this cycle
         return self.u
+
+    def _control(self, k: int, y: np.ndarray, switching: bool) -> None:
+        """Step every controller, judge their outputs, compose the applied outputs."""
+        self._run_controllers(y, switching)
+        if self._numerical_faults(k):
+            self._refresh_sources()
+            with np.errstate(over="ignore", invalid="ignore"):  # a loop switches: alignment runs in numpy
+                self._run_controllers(y, self._source_now.tobytes() != self._source.tobytes(), only_new=True)
+        self._compose()
 
     def _start_from_feedback(self, fb: np.ndarray, fb_valid: np.ndarray) -> None:
         """Start from where the actuators are (a restarted runtime takes over a running plant
@@ -354,30 +383,46 @@ class Supervisor:
         self._source.fill(_HOLD)  # so the first cycle aligns each controller that drives a loop
         self._detector.record_applied(self.u)
         self._detector.record_applied(self.u)
-        self._event(self.cycle, "start", None, "outputs taken from the actuator feedback: "
+        kind, why = ("resume", "after a stall, ") if self._resuming else ("start", "")
+        self._resuming = False
+        self._event(self.cycle, kind, None, f"{why}outputs taken from the actuator feedback: "
                     + ", ".join(f"{self.io.loop_label(int(j))} {self.u[j]:.6g}" for j in np.flatnonzero(has)))
 
+    def restart_from_feedback(self) -> None:
+        """The runtime was away (a stall: deadlines missed, the plant's watchdog may have moved
+        the actuators to their safe values): the next cycles start again from the actuators'
+        measured positions, exactly as a start does (outputs set to the feedback, every driving
+        controller aligned to it, then at most ``du_max`` a cycle), with a ``resume`` event.
+        Called on the cycle thread, between cycles."""
+        self._resuming = self._resuming or self._started  # before the first start it is the start
+        self._started = False
+        self._start_wait = 0
+
     def _map_faults(self) -> None:
-        """Per loop: the input faults its assigned controller depends on (one boolean matrix
-        product over the fault bits), plus mismatch; NUMERICAL carries over from the last
-        cycle (it is re-judged after the controllers step)."""
-        bits, faults = self._detector.input_bits, self.faults
-        np.bitwise_and(bits[:, None], _INPUT_BITS, out=self._in_flags)
-        np.not_equal(self._in_flags, 0, out=self._in_flags_b)
-        np.matmul(self._feeds_T, self._in_flags_b.view(np.uint8), out=self._out_counts)
-        np.minimum(self._out_counts, 1, out=self._out_counts)
-        np.matmul(self._out_counts, _INPUT_BITS_U8, out=self._out_bits)  # sum of bits < 256
+        """Per loop: the input faults its assigned controller depends on (an OR over the fed
+        (input, loop) pairs, only when some input has a fault), plus mismatch; NUMERICAL carries
+        over from the last cycle (it is re-judged after the controllers step)."""
+        det, faults = self._detector, self.faults
         np.bitwise_and(faults, _NUMERICAL, out=faults)
-        np.bitwise_or(faults, self._out_bits, out=faults)
-        np.multiply(self._detector.mismatch, _MISMATCH, out=self._tmp_m)
-        np.bitwise_or(faults, self._tmp_m, out=faults)
-        np.bitwise_and(faults, _BLOCKING, out=self._tmp_m)
-        np.equal(self._tmp_m, 0, out=self._ok_m)
+        if det.any_bits and len(self._fed_in):
+            det.input_bits.take(self._fed_in, out=self._fed_bits)
+            self._out_bits.fill(0)
+            np.bitwise_or.at(self._out_bits, self._fed_out, self._fed_bits)
+            np.bitwise_or(faults, self._out_bits, out=faults)
+        if det.any_mismatch:
+            np.multiply(det.mismatch, _MISMATCH, out=self._tmp_m)
+            np.bitwise_or(faults, self._tmp_m, out=faults)
+        self._any_faults = faults.tobytes() != self._no_faults
         np.add(self._clean, 1, out=self._clean)
-        np.multiply(self._clean, self._ok_m, out=self._clean)
+        if self._any_faults:
+            np.bitwise_and(faults, _BLOCKING, out=self._tmp_m)
+            np.equal(self._tmp_m, 0, out=self._ok_m)
+            np.multiply(self._clean, self._ok_m, out=self._clean)
 
     def _fault_transitions(self, k: int) -> None:
         # Fast path: nothing to do unless an AUTO loop is faulty or a FALLBACK loop is due.
+        if not (self._any_faults or self._has_fallback or self._sources_dirty):
+            return
         np.bitwise_and(self.faults, _BLOCKING, out=self._tmp_m)
         np.not_equal(self._tmp_m, 0, out=self._ok_m)
         np.equal(self.modes, _AUTO_I, out=self._need)
@@ -386,9 +431,10 @@ class Supervisor:
         np.logical_and(self._ok_m, self._auto_recovery, out=self._ok_m)
         np.equal(self.modes, _FALLBACK_I, out=self._in_fallback)
         np.logical_and(self._ok_m, self._in_fallback, out=self._ok_m)
-        if not (self._need.any() or self._ok_m.any()):
-            return
-        for j in range(len(self.modes)):
+        np.logical_or(self._need, self._ok_m, out=self._need)
+        # Only these can act (a request moves its group, whose other members then cannot:
+        # a FAULT leaves a group with a blocking fault, a RECOVERED a healthy one).
+        for j in np.flatnonzero(self._need).tolist():
             mode = LoopMode(int(self.modes[j]))
             if mode is LoopMode.AUTO and self.faults[j] & _BLOCKING:
                 self._request(j, Request.FAULT, k, origin="detection")
@@ -398,9 +444,17 @@ class Supervisor:
                 self._request(j, Request.RECOVERED, k, origin="detection")
 
     def _refresh_sources(self) -> None:
-        """What drives each loop this cycle, from its mode and policy."""
-        for j in range(len(self.modes)):
-            mode = int(self.modes[j])
+        """What drives each loop this cycle, from its mode and policy: every loop after a change
+        of modes or assignment, else only the FALLBACK loops whose substitute is a controller
+        (whether it may drive depends on this cycle's inputs and outputs)."""
+        if not self._sources_dirty:
+            for j in self._dynamic:
+                self._source_now[j] = self._substitute(j, self._policies[j])
+            return
+        self._sources_dirty = False
+        self._dynamic = []
+        modes = self.modes.tolist()
+        for j, mode in enumerate(modes):
             policy = self._policies[j]
             if mode == LoopMode.AUTO:
                 src = self._slots[self.active[j]].uid if self.active[j] >= 0 else _HOLD
@@ -408,9 +462,12 @@ class Supervisor:
                 src = _MANUAL
             elif mode == LoopMode.FALLBACK:
                 src = self._substitute(j, policy)
+                if policy.substitute is Substitute.CONTROLLER:
+                    self._dynamic.append(j)
             else:  # OFF
                 src = _SAFE if policy.safe_value is not None else _HOLD
             self._source_now[j] = src
+        self._has_fallback = _FALLBACK_I in modes
 
     def _substitute(self, j: int, policy) -> int:
         if policy.substitute is Substitute.SAFE:
@@ -427,22 +484,24 @@ class Supervisor:
     def _slot_inputs_bad(self, slot: ControllerSlot, j: int) -> bool:
         return bool(np.any(self._detector.input_bad[slot.in_idx][slot.dep[slot.row[j]]]))
 
-    def _run_controllers(self, y: np.ndarray, only_new: bool = False) -> None:
-        bad = self._detector.input_bad
-        switching = self._source_now.tobytes() != self._source.tobytes()  # cheaper than array_equal
+    def _run_controllers(self, y: np.ndarray, switching: bool, only_new: bool = False) -> None:
+        """Step every slot (``only_new``: only those that start driving a loop this cycle);
+        ``switching``: some loop's source differs from last cycle's (slots may need aligning)."""
+        bad, any_bad = self._detector.input_bad, self._detector.any_bad
         for slot in self._slots:
             newly = switching and bool(np.any((self._source_now[slot.out_idx] == slot.uid)
                                               & (self._source[slot.out_idx] != slot.uid)))
             if only_new and not newly:
                 continue
-            np.take(y, slot.in_idx, out=slot.y)
-            np.take(self.setpoints, slot.in_idx, out=slot.r)
-            np.take(bad, slot.in_idx, out=slot.bad_local)
-            np.copyto(slot.y, slot.r, where=slot.bad_local)
+            y.take(slot.in_idx, out=slot.y)
+            self.setpoints.take(slot.in_idx, out=slot.r)
+            if any_bad:
+                bad.take(slot.in_idx, out=slot.bad_local)
+                np.copyto(slot.y, slot.r, where=slot.bad_local)
             if not only_new:
-                slot.kernel.repair(slot.poisoned)
+                slot.repaired = slot.kernel.repair(slot.poisoned)
             if newly and self._tracking:
-                np.take(self.u, slot.out_idx, out=slot.target)
+                self.u.take(slot.out_idx, out=slot.target)
                 residual = slot.kernel.align(slot.target, slot.y, slot.r)
                 if residual > 1e-9 * max(1.0, float(np.max(np.abs(slot.target)))):
                     self._event(self.cycle, "switch", None,
@@ -455,9 +514,10 @@ class Supervisor:
         """NUMERICAL while a loop's assigned controller gives a non-finite output (active or
         on standby); a loop it drives in AUTO goes to FALLBACK in this same cycle.
         SAFE_MOVE marks the loops whose driving controller fell back to its safe move."""
-        if all(not slot.kernel.safe_move and math.isfinite(sum(slot.raw.tolist())) and not slot.poisoned.any()
+        if all(not slot.kernel.safe_move and _finite(slot.raw) and not (slot.repaired and slot.poisoned.any())
                for slot in self._slots):
-            np.bitwise_and(self.faults, ~np.int64(_NUMERICAL | _SAFE_MOVE), out=self.faults)
+            if self._any_faults:
+                np.bitwise_and(self.faults, ~np.int64(_NUMERICAL | _SAFE_MOVE), out=self.faults)
             return False
         changed = False
         faults = self.faults
@@ -489,23 +549,36 @@ class Supervisor:
         u, desired, du = self.u, self._desired, self._du
         if self._source_now.tobytes() != self._plan_sources.tobytes():
             self._plan()
-        np.copyto(desired, u)  # hold, unless a source below says otherwise
-        np.copyto(du, self._du_max)
-        np.copyto(desired, self.manual, where=self._is_manual)
-        np.copyto(desired, self._safe_values, where=self._is_safe)
-        np.copyto(du, np.inf, where=self._is_safe)  # a safe value is applied at once: choose one safe to jump to
-        self.solver_status.fill(0)
-        self.solver_iterations.fill(0)
-        self.solve_time_s.fill(0.0)
-        for slot, local, loops in self._gather:
-            desired[loops] = slot.raw[local]
+        if not self._all_by_runs:  # else every loop is overwritten below by its controller's run
+            np.copyto(desired, u)  # hold, unless a source below says otherwise
+        if self._any_manual:
+            np.copyto(desired, self.manual, where=self._is_manual)
+        if self._any_safe:
+            np.copyto(du, self._du_max)
+            np.copyto(desired, self._safe_values, where=self._is_safe)
+            np.copyto(du, np.inf, where=self._is_safe)  # a safe value is applied at once: choose one safe to jump to
+        else:
+            du = self._du_max  # read only below
+        if self._solver_written:
+            self.solver_status.fill(0)
+            self.solver_iterations.fill(0)
+            self.solve_time_s.fill(0.0)
+            self._solver_written = False
+        for slot, local, loops, into in self._gather:
+            if into is not None:
+                np.copyto(into, slot.raw)  # the slot drives a run of loops, in its own order
+            else:
+                desired[loops] = slot.raw[local]
             kernel = slot.kernel
-            self.solver_status[loops] = kernel.solver_status  # per loop: its driving kernel's QP
-            self.solver_iterations[loops] = kernel.solver_iterations
-            self.solve_time_s[loops] = kernel.solve_time_s
+            if kernel.solver_status or kernel.solver_iterations or kernel.solve_time_s:
+                self.solver_status[loops] = kernel.solver_status  # per loop: its driving kernel's QP
+                self.solver_iterations[loops] = kernel.solver_iterations
+                self.solve_time_s[loops] = kernel.solve_time_s
+                self._solver_written = True
         np.isfinite(desired, out=self._ok_m)
-        np.logical_not(self._ok_m, out=self._ok_m)
-        np.copyto(desired, u, where=self._ok_m)  # a non-finite raw output holds (NUMERICAL)
+        if self._ok_m.tobytes() != self._all_m:
+            np.logical_not(self._ok_m, out=self._ok_m)
+            np.copyto(desired, u, where=self._ok_m)  # a non-finite raw output holds (NUMERICAL)
         np.subtract(u, du, out=self._lo)
         np.add(u, du, out=self._hi)
         np.maximum(desired, self._lo, out=desired)
@@ -519,7 +592,7 @@ class Supervisor:
         np.multiply(desired, self._quantum, out=desired)
         np.add(desired, self._offset, out=u)
         for slot in self._slots:
-            np.take(u, slot.out_idx, out=slot.target)
+            u.take(slot.out_idx, out=slot.target)
             if not self._tracking:  # naive: a standby controller believes its own output
                 np.copyto(slot.target, slot.raw, where=self._source_now[slot.out_idx] != slot.uid)
             slot.kernel.commit(slot.target)
@@ -529,11 +602,21 @@ class Supervisor:
         src = self._source_now
         np.equal(src, _MANUAL, out=self._is_manual)
         np.equal(src, _SAFE, out=self._is_safe)
+        self._any_manual = bool(np.count_nonzero(self._is_manual))
+        self._any_safe = bool(np.count_nonzero(self._is_safe))
         self._gather = []
+        covered = 0
         for slot in self._slots:
             loops = np.flatnonzero(src == slot.uid)
             if loops.size:
-                self._gather.append((slot, np.array([slot.row[int(j)] for j in loops]), loops))
+                local = np.array([slot.row[int(j)] for j in loops])
+                whole_run = (len(local) == len(slot.out_idx) and np.array_equal(local, np.arange(len(local)))
+                             and np.array_equal(loops, np.arange(loops[0], loops[0] + len(loops))))
+                into = self._desired[loops[0]:loops[0] + len(loops)] if whole_run else None
+                self._gather.append((slot, local, loops, into))
+                covered += len(loops) if whole_run else 0
+        # Every loop fed by a whole run of a slot's outputs: nothing holds, nothing else writes.
+        self._all_by_runs = covered == len(src)
         np.copyto(self._plan_sources, src)
 
     def _slot_by_uid(self, uid: int) -> ControllerSlot:
@@ -543,32 +626,40 @@ class Supervisor:
         raise KeyError(uid)
 
     def _update_limits(self) -> None:
-        """Per loop: the limits of its assigned controller; and which inputs drive which loop."""
-        feeds = self._detector.feeds
-        feeds.fill(False)
-        for j in range(len(self.io.outputs)):
-            s = self.active[j]
-            if s >= 0:
-                slot = self._slots[s]
-                feeds[slot.in_idx[slot.dep[slot.row[j]]], j] = True
-        io = self.io
-        for j in range(len(io.outputs)):
-            s = self.active[j]
-            if s >= 0:
-                slot = self._slots[s]
-                local = slot.row[j]
-                c = slot.coeffs
-                self._u_min[j], self._u_max[j], self._du_max[j] = c.u_min[local], c.u_max[local], c.du_max[local]
-            else:
-                self._u_min[j], self._u_max[j] = io.output_range[j]
-                self._du_max[j] = np.inf
+        """Per loop: the limits of its assigned controller; which inputs feed which loop (the
+        (input, loop) pairs of each assigned controller's dependency pattern); and, when the
+        loaded controllers changed, every pair any of them has, for the stale check's travel."""
+        io, active = self.io, self.active
+        np.copyto(self._u_min, io.output_range[:, 0])
+        np.copyto(self._u_max, io.output_range[:, 1])
+        self._du_max.fill(np.inf)
+        fed_in, fed_out = [np.zeros(0, dtype=np.intp)], [np.zeros(0, dtype=np.intp)]
+        for s, slot in enumerate(self._slots):
+            drives = active[slot.out_idx] == s  # per local output: this slot drives its loop
+            if not drives.any():
+                continue
+            loops, c = slot.out_idx[drives], slot.coeffs
+            self._u_min[loops], self._u_max[loops], self._du_max[loops] = c.u_min[drives], c.u_max[drives], c.du_max[drives]
+            keep = drives[slot.pair_local]
+            fed_in.append(slot.pair_in[keep])
+            fed_out.append(slot.pair_out[keep])
+        uids = tuple(slot.uid for slot in self._slots)
+        if uids != self._edge_uids:
+            m = len(io.outputs)
+            keys = np.unique(np.concatenate([slot.pair_in * m + slot.pair_out for slot in self._slots]))
+            self._detector.set_edges(keys // m, keys % m)
+            self._edge_uids = uids
+        self._fed_in, self._fed_out = np.concatenate(fed_in), np.concatenate(fed_out)
+        self._fed_bits = np.zeros(len(self._fed_in), dtype=np.int64)
+        self._detector.set_fed(self._fed_in, self._fed_out)
         np.subtract(self._u_max, self._u_min, out=self._detector.span)
-        np.copyto(self._feeds_T, feeds.T)
+        self._sources_dirty = True
+        self._c_steps = all(type(slot.kernel) is LtiKernel for slot in self._slots)
 
     def _report_faults(self, k: int) -> None:
-        np.not_equal(self.faults, self._reported, out=self._ok_m)
-        if not self._ok_m.any():
+        if self.faults.tobytes() == self._reported.tobytes():  # the usual cycle: no numpy call
             return
+        np.not_equal(self.faults, self._reported, out=self._ok_m)
         changed = np.flatnonzero(self._ok_m)
         for j in changed:
             new, old = int(self.faults[j]), int(self._reported[j])
@@ -613,6 +704,7 @@ class Supervisor:
                 if d.next_mode is LoopMode.MANUAL:
                     self.manual[i] = self.u[i]  # AUTO -> MANUAL starts where the output is
                 self.modes[i] = int(d.next_mode)
+                self._sources_dirty = True
                 self._event(k, "mode", self.io.loop_label(i), f"{old.name} -> {d.next_mode.name} ({request.value}, {origin})")
         return Result(True, k, "", Refusal.NONE, tuple(self.io.loop_label(i) for i in loops))
 
@@ -644,6 +736,9 @@ class Supervisor:
         return self._inbox.qsize()
 
     def _drain_inbox(self, k: int) -> None:
+        if self._inbox.empty():  # the usual cycle: no request (get_nowait would raise queue.Empty)
+            self._emit_state()
+            return
         answered = None  # allocated only on a cycle with requests
         while True:
             try:
@@ -912,6 +1007,7 @@ class Supervisor:
     def _restart_bookkeeping(self) -> None:
         """Detection, limits and sources for the assignment just restored."""
         self._detector = FaultDetector(self.io, self.config, self.u)
+        self._edge_uids = ()
         self._update_limits()
         self._refresh_sources()
         np.copyto(self._source, self._source_now)
@@ -939,6 +1035,12 @@ class Supervisor:
         coeffs = with_source(files[record.sha256], record.source)
         self.check_deployable(record.name, coeffs)
         return ControllerSlot(next(self._uids), record.name, coeffs, make_kernel(coeffs), self.io)
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Every value finite (for a few, a finite Python sum says so; numpy's sum could warn on
+    inf - inf outside np.errstate, its isfinite never does)."""
+    return math.isfinite(sum(a.tolist())) if len(a) <= 16 else bool(np.isfinite(a).all())
 
 
 def with_source(coeffs: CoefficientSet, source: str) -> CoefficientSet:

@@ -1,19 +1,27 @@
 """Plant I/O over Zenoh, behind python-can's bus interface: the same frames, other wires.
 
-``ZenohBus`` is what ``--io zenoh`` gives the runtime's CAN adapter and the plant node instead
-of a CAN bus, so neither changes: every frame a node sends is published as one sample per
-application signal on ``fieldloop/<bench>/<node>/<signal>`` (value, sequence, timestamp, CRC;
-protocol/zenoh_sample.py), and the samples of the other nodes' messages are reassembled into
-frames for ``recv``. The frame rebuilt from a complete, valid set of samples carries the
-sequence number as its E2E alive counter and a fresh E2E CRC, so the receiver's own checks
-(sequence, timeout, range) apply unchanged; a sample that fails its CRC or length check
-becomes a frame that fails its E2E CRC, so it is counted and its loop's INTEGRITY detection
-sees it exactly as on CAN.
+``ZenohBus`` is what ``--bus zenoh`` gives the runtime's CAN adapter and the plant node instead
+of a CAN bus, so neither changes: every frame a node sends is one Zenoh sample on
+``fieldloop/<bench>/<node>/<Message>`` (protocol.keys.frame_key) carrying the frame's bytes as
+its sender protected them (protocol.zenoh_sample: why bytes, not values), and every sample of
+another node's message is handed to ``recv`` as that frame. The receiver's E2E checks
+(CRC under the data ID, alive counter, timeout, freshness, signal ranges) therefore apply
+exactly as on CAN. A sample that fails its own check (size, CRC over key and payload, version,
+length, a frame ID that is not its key's message) is counted in ``bad_samples`` and, for an
+E2E-protected message, handed on as a frame of that message with no data, which the E2E check
+refuses as BAD_LENGTH: the receiver counts an integrity error on that message's loops, as for
+a damaged frame on CAN. A bad sample of an unprotected message (SYNC, heartbeat) is dropped.
+
+One publisher per message the node sends and one subscriber per message it receives, declared
+up front: no key is built, looked up or matched per frame. Plant I/O is published at
+``REAL_TIME`` priority, so the runtime's telemetry on the same session never queues ahead of
+it. The receive queue is bounded (:data:`QUEUE_FRAMES`): a flooding peer costs the oldest
+frames (``overflowed``), never the receiver's memory.
 
 Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
-peer, or mutual TLS with access control). The access control admits plant I/O by these keys:
-the plant's samples under ``fieldloop/<bench>/plant/``, the runtime's under
-``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.zenoh_link.SENDS).
+peer, or mutual TLS with access control), or as a client of a router. The access control admits
+plant I/O by these keys: the plant's frames under ``fieldloop/<bench>/plant/``, the runtime's
+under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.zenoh_link.SENDS).
 """
 
 from __future__ import annotations
@@ -23,65 +31,64 @@ import threading
 import time
 
 import can
+import zenoh
 
 from protocol import keys
-from protocol.codec import MessageCodec
-from protocol.database import E2E_SIGNALS, e2e_data_id
-from protocol.errors import ProtocolError
-from protocol.zenoh_sample import SampleError, decode_sample, encode_sample
+from protocol.database import e2e_data_id
+from protocol.zenoh_sample import MAX_SAMPLE_LENGTH, SampleError, decode_frame, encode_frame, key_crc
 
-_KEEP_SEQS = 4  # incomplete messages older than this many sequence numbers are dropped
+QUEUE_FRAMES = 1024  # about 170 cycles of the boiler's six frames: far more than a reader ever lags
 
 
 class _Outgoing:
-    def __init__(self, session, db, bench: str, node: str, message):
-        self.message = message
-        self.signals = [s.name for s in message.signals if s.name not in E2E_SIGNALS]
-        self.keys = [keys.key(bench, node, name) for name in self.signals]
-        self.publishers = [session.declare_publisher(k) for k in self.keys]
+    __slots__ = ("key", "prefix", "publisher", "seq")
+
+    def __init__(self, session: zenoh.Session, key: str):
+        self.key, self.prefix = key, key_crc(key)
+        self.publisher = session.declare_publisher(key, priority=zenoh.Priority.REAL_TIME)
         self.seq = 0
 
 
 class _Incoming:
-    def __init__(self, db, message):
-        self.message = message
+    __slots__ = ("key", "prefix", "frame_id", "extended", "protected", "last_seq")
+
+    def __init__(self, key: str, message):
+        self.key, self.prefix = key, key_crc(key)
+        self.frame_id, self.extended = message.frame_id, message.is_extended_frame
         self.protected = e2e_data_id(message) is not None
-        self.codec = MessageCodec(db, message.name) if self.protected else None
-        self.signals = [s.name for s in message.signals if s.name not in E2E_SIGNALS]
-        self.partial: dict[int, dict[str, float]] = {}
-        self.last_good: bytes | None = None
+        self.last_seq: int | None = None
 
 
 class ZenohBus:
     """One node's plant I/O over Zenoh (duck-types the parts of ``can.BusABC`` that CanIO and
     the plant node use: ``send``, ``recv``, ``shutdown``)."""
 
-    def __init__(self, session, db, bench: str, node: str):
+    def __init__(self, session: zenoh.Session, db, bench: str, node: str, wakeup: threading.Condition | None = None,
+                 wake_on: frozenset[int] | None = None):
         """``node``: this node's name in the DBC (``Plant``, ``Runtime``); it publishes the
-        messages the DBC says it sends and receives those every other node sends."""
-        self._session, self._db = session, db
+        messages the DBC says it sends and receives those every other node sends. ``wakeup``:
+        notified on every frame received (default: one of its own); buses sharing one let a
+        single thread wait for whichever of them has news. ``wake_on``: notify only for frames
+        with these IDs (None: every frame; what the others are, a waiter does not wait for)."""
         self.node = node
-        self._out = {m.frame_id: _Outgoing(session, db, bench, node.lower(), m)
-                     for m in db.messages if node in m.senders}
-        self._in_by_key: dict[str, tuple[_Incoming, str]] = {}
-        self._incoming: list[_Incoming] = []
-        for m in db.messages:
-            if node in m.senders or not m.senders:
-                continue
-            entry = _Incoming(db, m)
-            self._incoming.append(entry)
-            for signal in entry.signals:
-                key = keys.key(bench, m.senders[0].lower(), signal)
-                if key in self._in_by_key:
-                    raise ValueError(f"{key}: two messages of node {m.senders[0]} share signal {signal}")
-                self._in_by_key[key] = (entry, signal)
+        self._ready = wakeup if wakeup is not None else threading.Condition()
+        self._wake_on = wake_on
         self._queue: collections.deque[can.Message] = collections.deque()
-        self._ready = threading.Condition()
-        self._lock = threading.Lock()
-        self._subscribers = [session.declare_subscriber(keys.node_signals(bench, sender), self._on_sample)
-                             for sender in sorted({m.senders[0].lower() for m in (e.message for e in self._incoming)})]
-        self.bad_samples = 0
-        self.dropped_incomplete = 0
+        self._out: dict[int, _Outgoing] = {}
+        self._subscribers: list = []
+        self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
+        self.lost_samples = 0  # gaps in a sender's 32-bit counter
+        self.overflowed = 0  # frames dropped from a full receive queue
+        try:
+            for m in db.messages:
+                if node in m.senders:
+                    self._out[m.frame_id] = _Outgoing(session, keys.frame_key(bench, node.lower(), m.name))
+                for sender in (m.senders if node not in m.senders else ()):
+                    entry = _Incoming(keys.frame_key(bench, sender.lower(), m.name), m)
+                    self._subscribers.append(session.declare_subscriber(entry.key, self._receiver(entry)))
+        except BaseException:
+            self.shutdown()  # what was declared so far
+            raise
 
     # --- python-can side ----------------------------------------------------------------------
 
@@ -89,11 +96,12 @@ class ZenohBus:
         out = self._out.get(msg.arbitration_id)
         if out is None:
             raise can.CanError(f"{self.node} does not send frame 0x{msg.arbitration_id:X} in this DBC")
-        values = out.message.decode(bytes(msg.data), decode_choices=False)
         out.seq = (out.seq + 1) & 0xFFFFFFFF
-        t = time.time()
-        for name, key, publisher in zip(out.signals, out.keys, out.publishers):
-            publisher.put(encode_sample(key, float(values[name]), out.seq, t))
+        try:
+            payload = encode_frame(out.key, msg.arbitration_id, out.seq, bytes(msg.data), out.prefix)
+        except SampleError as exc:
+            raise can.CanError(str(exc)) from exc
+        out.publisher.put(payload)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         with self._ready:
@@ -101,58 +109,62 @@ class ZenohBus:
                 self._ready.wait_for(lambda: bool(self._queue), timeout)
             return self._queue.popleft() if self._queue else None
 
+    def holds(self, *frame_ids: int) -> bool:
+        """True if a frame of each of ``frame_ids`` is queued (not taken: ``recv`` still gets it)."""
+        with self._ready:
+            return all(any(m.arbitration_id == frame_id for m in self._queue) for frame_id in frame_ids)
+
+    def wait_frame(self, frame_id: int, timeout: float) -> bool:
+        """Wait up to ``timeout`` (wall, s) until a frame with ``frame_id`` is queued, and leave
+        it there for ``recv``: True if one is (a lock-stepped peer waits for the answer to its
+        last frames so)."""
+        with self._ready:
+            return self._ready.wait_for(lambda: self.holds(frame_id), timeout)
+
+    def matched(self) -> bool:
+        """True once every message this node sends has a subscriber somewhere (a peer that
+        starts exchanging before then loses its first frames)."""
+        return all(out.publisher.matching_status for out in self._out.values())
+
     def shutdown(self) -> None:
         for sub in self._subscribers:
             sub.undeclare()
         for out in self._out.values():
-            for publisher in out.publishers:
-                publisher.undeclare()
+            out.publisher.undeclare()
+        self._subscribers, self._out = [], {}
 
     # --- Zenoh side (its threads) -------------------------------------------------------------
 
-    def _on_sample(self, sample) -> None:
-        key = str(sample.key_expr)
-        found = self._in_by_key.get(key)
-        if found is None:
-            return
-        entry, signal = found
-        with self._lock:
+    def _receiver(self, entry: _Incoming):
+        def on_sample(sample: zenoh.Sample) -> None:
+            payload = sample.payload
             try:
-                s = decode_sample(key, sample.payload.to_bytes())
+                if len(payload) > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
+                    raise SampleError(entry.key, "size", f"sample of {len(payload)} bytes, at most "
+                                                         f"{MAX_SAMPLE_LENGTH}")
+                frame = decode_frame(entry.key, payload.to_bytes(), entry.frame_id, entry.prefix)
             except SampleError:
-                self.bad_samples += 1
-                self._emit(entry, self._corrupted(entry))
+                with self._ready:
+                    self.bad_samples += 1
+                    if entry.protected:
+                        self._put(entry, b"")
                 return
-            parts = entry.partial.setdefault(s.seq, {})
-            parts[signal] = s.value
-            if len(parts) == len(entry.signals):
-                del entry.partial[s.seq]
-                self._emit(entry, self._frame(entry, parts, s.seq))
-            stale = [q for q in entry.partial if (s.seq - q) & 0xFFFFFFFF > _KEEP_SEQS]
-            for q in stale:
-                del entry.partial[q]
-                self.dropped_incomplete += 1
+            with self._ready:
+                if entry.last_seq is not None:
+                    gap = (frame.seq - entry.last_seq) & 0xFFFFFFFF
+                    if 1 < gap < 0x80000000:
+                        self.lost_samples += gap - 1
+                entry.last_seq = frame.seq
+                self._put(entry, frame.data)
 
-    def _frame(self, entry: _Incoming, values: dict[str, float], seq: int) -> bytes:
-        try:
-            if entry.protected:
-                data = entry.codec.encode(values, seq & 0xF)
-            else:
-                data = entry.message.encode({k: int(v) if float(v).is_integer() else v for k, v in values.items()})
-        except (ProtocolError, ValueError, KeyError):
-            self.bad_samples += 1
-            return self._corrupted(entry)  # e.g. NaN or out of range: it cannot be a valid frame
-        entry.last_good = data
-        return data
+        return on_sample
 
-    def _corrupted(self, entry: _Incoming) -> bytes:
-        """A frame of this message whose E2E CRC fails (what a damaged frame looks like)."""
-        data = entry.last_good or bytes(entry.message.length)
-        return bytes((data[0] ^ 0xFF,)) + data[1:] if entry.protected else data
-
-    def _emit(self, entry: _Incoming, data: bytes) -> None:
-        msg = can.Message(arbitration_id=entry.message.frame_id, data=data, is_extended_id=False,
-                          timestamp=time.time())
-        with self._ready:
-            self._queue.append(msg)
-            self._ready.notify()
+    def _put(self, entry: _Incoming, data: bytes) -> None:
+        """Queue a frame (the caller holds ``_ready``)."""
+        if len(self._queue) >= QUEUE_FRAMES:
+            self._queue.popleft()
+            self.overflowed += 1
+        self._queue.append(can.Message(arbitration_id=entry.frame_id, data=data, is_extended_id=entry.extended,
+                                       timestamp=time.time()))
+        if self._wake_on is None or entry.frame_id in self._wake_on:
+            self._ready.notify_all()

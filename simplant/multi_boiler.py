@@ -24,10 +24,20 @@ and the firing-rate limits of :data:`CO_FIRING_LIMITS`, which the bus node enfor
 burner's own limits. Sign conventions: a rising header load lowers the header pressure; more
 firing raises drum pressure, steam flow and header pressure.
 
+Fuel: the CO boilers burn coker off-gas, a by-product with a finite, time-varying supply
+(the second disturbance, pu of one CO boiler's design fuel flow; :class:`OffGasSupply`): what
+they do not burn is flared, and when their fuel demand exceeds it their dual-fuel burners
+make up the difference with natural gas (the fuel dynamics are the same whichever gas feeds
+them). Purchased natural gas is the utility boilers' gas plus that co-firing
+(:meth:`MultiBoilerHeader.fuel_use`). At the nominal point the supply equals the CO boilers'
+use: nothing flared, nothing co-fired.
+
 Outputs: header pressure (MPa); per boiler drum level (m), steam temperature (degC) and
 steam-line flow ``w`` (kg/s); per utility boiler the natural-gas flow ``x5 / FUEL_GAIN`` in
 per unit of the design fuel flow (1 = the steady fuel flow at firing rate 1), so its time
-integral is the gas used in design-fuel-flow seconds.
+integral is the gas used in design-fuel-flow seconds; the off-gas surplus (available minus
+the CO boilers' fuel, pu: above 0 flared, below 0 co-fired gas); the CO1 - CO2 steam split
+(kg/s); per boiler the drum pressure ``p_d`` (MPa).
 """
 
 from __future__ import annotations
@@ -74,6 +84,39 @@ class FiringLimits:
 
 # The CO boilers' burners fire 0.25..1 and move at most 0.16 per minute.
 CO_FIRING_LIMITS = FiringLimits(minimum=0.25, maximum=1.0, rate_per_s=0.16 / 60.0)
+
+
+@dataclass(frozen=True)
+class OffGasSupply:
+    """The coker off-gas the cokers send to the CO boilers over plant time: a by-product, so
+    what is not burned is flared and a shortfall is made up by co-firing natural gas.
+
+    ``points``: ``(t_s, pu)`` pairs, plant time in s strictly increasing, availability in pu
+    of one CO boiler's design fuel flow (both boilers together; the nominal point burns
+    0.661), linear between points and constant beyond the ends. Empty: the nominal point's
+    use at all times (neither flared nor short).
+    """
+
+    points: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self):
+        if len(self.points) > OFFGAS_POINTS_MAX:
+            raise ValueError(f"offgas.points: at most {OFFGAS_POINTS_MAX} points, got {len(self.points)}")
+        for k, point in enumerate(self.points):
+            if len(point) != 2 or not all(isinstance(v, (int, float)) and np.isfinite(v) for v in point):
+                raise ValueError(f"offgas.points[{k}]: expected (t_s, pu), two finite numbers, got {point!r}")
+            if point[1] < 0:
+                raise ValueError(f"offgas.points[{k}]: availability must be >= 0 pu, got {point[1]}")
+            if k and not point[0] > self.points[k - 1][0]:
+                raise ValueError(f"offgas.points[{k}]: times must increase strictly, got {point[0]} after "
+                                 f"{self.points[k - 1][0]}")
+
+    def available(self, t: float, nominal: float) -> float:
+        """Off-gas available at plant time ``t`` s, pu; ``nominal`` when no profile is declared."""
+        if not self.points:
+            return nominal
+        times = [p[0] for p in self.points]
+        return float(np.interp(t, times, [p[1] for p in self.points]))
 
 
 @dataclass(frozen=True)
@@ -159,12 +202,20 @@ def _signals() -> tuple[tuple[Signal, ...], tuple[Signal, ...], tuple[Signal, ..
             Signal(f"{b}_steam_temperature", "degC", f"{b} superheated steam temperature"),
             Signal(f"{b}_steam_flow", "kg/s", f"{b} steam-line flow into the header"),
         )
-    ) + tuple(Signal(f"{b}_gas_flow", "pu", f"{b} natural-gas flow, 1 = design fuel flow") for b in UTILITY_BOILERS)
+    ) + tuple(Signal(f"{b}_gas_flow", "pu", f"{b} natural-gas flow, 1 = design fuel flow") for b in UTILITY_BOILERS) + (
+        Signal("offgas_surplus", "pu", "off-gas available minus the CO boilers' fuel flow: > 0 flared, < 0 co-fired gas"),
+        Signal("co_steam_split", "kg/s", "CO1 minus CO2 steam-line flow"),
+    ) + tuple(Signal(f"{b}_drum_pressure", "MPa", f"{b} drum pressure (x1 + x4 + x12)") for b in BOILERS)
     return states, inputs, outputs
 
 
 STATES, INPUTS, OUTPUTS = _signals()
-DISTURBANCES = (Signal("header_load", "kg/s", "steam draw of the 900# header"),)
+DISTURBANCES = (
+    Signal("header_load", "kg/s", "steam draw of the 900# header"),
+    Signal("offgas_available", "pu", "coker off-gas the cokers send to the CO boilers, 1 = one boiler's design fuel flow"),
+)
+FUEL_USE = ("ub_natural_gas", "co_natural_gas", "offgas_burned", "offgas_flared")  # pu, :meth:`MultiBoilerHeader.fuel_use`
+OFFGAS_POINTS_MAX = 10_000
 OUTPUT_NAMES = tuple(s.name for s in OUTPUTS)
 INPUT_NAMES = tuple(s.name for s in INPUTS)
 HEADER_STATE = len(STATES) - 1
@@ -244,12 +295,31 @@ class MultiBoilerHeader(ContinuousModel):
             y[1 + 3 * i] = printed[0]
             y[2 + 3 * i] = printed[2]
             y[3 + 3 * i] = _line_flow(xb, ph)
-        y[1 + 3 * len(BOILERS) :] = self.gas_flows(x)
+        k = 1 + 3 * len(BOILERS)
+        y[k : k + len(UTILITY_BOILERS)] = self.gas_flows(x)
+        k += len(UTILITY_BOILERS)
+        y[k] = float(d[1]) - float(self.co_fuel_flows(x).sum())
+        y[k + 1] = y[3 + 3 * BOILERS.index("co1")] - y[3 + 3 * BOILERS.index("co2")]
+        y[k + 2 :] = [_drum_pressure(x[BOILER_STATES * i : BOILER_STATES * (i + 1)]) for i in range(len(BOILERS))]
         return y
 
     def gas_flows(self, x: np.ndarray) -> np.ndarray:
         """Natural-gas flow of each utility boiler, per unit of the design fuel flow."""
         return np.array([x[BOILER_STATES * i + 4] for i in range(len(UTILITY_BOILERS))]) / FUEL_GAIN
+
+    def co_fuel_flows(self, x: np.ndarray) -> np.ndarray:
+        """Fuel flow of each CO boiler (off-gas and co-fired gas together), pu of design fuel flow."""
+        n = len(UTILITY_BOILERS)
+        return np.array([x[BOILER_STATES * (n + j) + 4] for j in range(len(CO_BOILERS))]) / FUEL_GAIN
+
+    def fuel_use(self, x: np.ndarray, available: float) -> np.ndarray:
+        """Fuel flows now, pu, in the order of :data:`FUEL_USE`: the utility boilers' natural
+        gas, the CO boilers' co-fired natural gas (their fuel beyond the off-gas available),
+        the off-gas burned (at most ``available``) and the off-gas flared (the rest of it).
+        Purchased natural gas is the first two; total fuel energy the first three."""
+        co = float(self.co_fuel_flows(x).sum())
+        burned = min(co, available)
+        return np.array((float(self.gas_flows(x).sum()), co - burned, burned, available - burned))
 
     def operating_point(self) -> OperatingPoint:
         return self._nominal
@@ -292,8 +362,13 @@ class _Constants:
     header: float  # C_h, kg/MPa
 
 
+def _drum_pressure(xb: np.ndarray) -> float:
+    """The printed drum pressure x1 + x4 with the added storage pressure x12, MPa."""
+    return float(xb[0] + xb[3] + xb[11])
+
+
 def _line_flow(xb: np.ndarray, ph: float) -> float:
-    pd = float(xb[0] + xb[3] + xb[11])
+    pd = _drum_pressure(xb)
     # Non-return valve on each steam lead: no flow back from the header into a drum.
     return LINE_COEFFICIENT * float(np.sqrt(max(pd * pd - ph * ph, 0.0)))
 
@@ -323,23 +398,28 @@ def _solve(
         u[[3 * i + 1 for i in co_rows]] = z[n + 2 * nb : n + 2 * nb + len(co_rows)]
         return x, u, (extra if load is None else load)
 
+    def disturbance(x: np.ndarray, ld: float) -> np.ndarray:
+        # The off-gas available is what the CO boilers burn here: neither flared nor short.
+        return np.array((ld, float(model.co_fuel_flows(x).sum())))
+
     def residual(z: np.ndarray) -> np.ndarray:
         x, u, ld = unpack(z)
-        y = model.h(x, u, np.array((ld,)))
+        d = disturbance(x, ld)
+        y = model.h(x, u, d)
         levels = y[1 : 1 + 3 * nb : 3] - ub.level_target_m
         temps = y[2 : 2 + 3 * nb : 3] - ub.steam_temp_target_c
         flows = y[[3 + 3 * i for i in co_rows]] - np.array(co_flows)
         header = (y[0] - ub.header_target_mpa,)
-        return np.concatenate((model.f(x, u, np.array((ld,))), header, levels, temps, flows))
+        return np.concatenate((model.f(x, u, d), header, levels, temps, flows))
 
     sol = root(residual, _initial_guess(model, guess, load), method="hybr", options={"xtol": 1e-14})
     res = float(np.max(np.abs(residual(sol.x))))
     if not sol.success or res > 1e-9:
         raise RuntimeError(f"multi_boiler operating point not found: {sol.message} (residual {res:g})")
     x, u, ld = unpack(sol.x)
-    d = np.array((ld,))
+    d = disturbance(x, ld)
     return OperatingPoint(
-        x=tuple(x.tolist()), u=tuple(u.tolist()), d=(ld,),
+        x=tuple(x.tolist()), u=tuple(u.tolist()), d=tuple(d.tolist()),
         y=tuple(model.h(x, u, d).tolist()),
         residual=float(np.max(np.abs(model.f(x, u, d)))),
     )

@@ -15,10 +15,15 @@ the applied firing rate slews toward the command at most 0.16 per minute and sta
 reports. Every drive takes its command at the start of each integration step (not at the
 exchange), the burners through their limits.
 
-Natural gas: :meth:`MultiBoilerNode.natural_gas_used` is the time integral of each utility
-boiler's gas flow since plant time 0 (per unit of design fuel flow times seconds), by the
-trapezoid rule on every integration step, so it needs no sampling by the caller;
-``history_gas`` holds it at every exchange next to ``history_t`` and ``history_y``.
+Fuel: :meth:`MultiBoilerNode.natural_gas_used` is the time integral of each utility
+boiler's gas flow since plant time 0 (per unit of design fuel flow times seconds), and
+:meth:`MultiBoilerNode.fuel_used` that of every flow of :data:`simplant.multi_boiler.FUEL_USE`
+(UB gas, CO co-fired gas, off-gas burned, off-gas flared), both by the trapezoid rule on every
+integration step, so they need no sampling by the caller; ``history_gas`` and ``history_fuel``
+hold them at every exchange next to ``history_t`` and ``history_y``, ``history_offgas`` the
+off-gas available (pu). The off-gas available follows the node's
+:class:`~simplant.multi_boiler.OffGasSupply` (held over each integration step, as the inputs
+are) and is reported on ``OffGasSensors.Available``.
 """
 
 from __future__ import annotations
@@ -38,11 +43,13 @@ from simplant.multi_boiler import (
     BOILERS,
     CO_BOILERS,
     CO_FIRING_LIMITS,
+    FUEL_USE,
     INPUT_NAMES,
     OUTPUT_NAMES,
     UTILITY_BOILERS,
     FiringLimits,
     MultiBoilerHeader,
+    OffGasSupply,
     input_index,
 )
 from simplant.node import Scenario
@@ -53,6 +60,7 @@ DBC_FILE = "multi_boiler.dbc"
 HEARTBEAT_MESSAGE = "Heartbeat_Plant"
 SYNC_MESSAGE = "Sync"
 LOAD_SIGNAL = "HeaderSensors.HeaderLoad"
+OFFGAS_SIGNAL = "OffGasSensors.Available"
 
 
 def load_multi_boiler_database():
@@ -80,6 +88,8 @@ def _sensor_signals() -> tuple[SensorSignal, ...]:
         ]
         if b in UTILITY_BOILERS:
             out.append(SensorSignal(f"{msg}.GasFlow", f"{b}_gas_flow"))
+    out += [SensorSignal("OffGasSensors.Surplus", "offgas_surplus"),
+            SensorSignal("OffGasSensors.SteamSplit", "co_steam_split", 1.0 / KPPH_TO_KG_S)]
     return tuple(out)
 
 
@@ -118,7 +128,7 @@ def _wiring() -> NodeWiring:
         sensors=tuple(SensorWire(s.signal, OUTPUT_NAMES.index(s.output), s.signal, s.scale) for s in SENSOR_SIGNALS),
         # ACTUATOR_SIGNALS lists the inputs in model order, as the wiring needs them.
         actuators=tuple(ActuatorWire(signal, signal, feedback[name]) for signal, name in ACTUATOR_SIGNALS),
-        disturbances=(LOAD_SIGNAL,),
+        disturbances=(LOAD_SIGNAL, OFFGAS_SIGNAL),
         heartbeat=HEARTBEAT_MESSAGE,
         sync=SYNC_MESSAGE,
     )
@@ -150,32 +160,50 @@ class MultiBoilerNode(FixedStepNode):
         faults: FaultSchedule | None = None,
         watchdog_s: float | None = None,
         safe_u: dict[str, float] | None = None,
+        offgas: OffGasSupply = OffGasSupply(),
     ):
-        """``safe_u``: qualified actuator signal -> value on watchdog trip (absent: hold last)."""
+        """``safe_u``: qualified actuator signal -> value on watchdog trip (absent: hold last);
+        ``offgas``: the off-gas the cokers send (default: the nominal point's use throughout)."""
         self.model = model or MultiBoilerHeader()
         self.scenario = scenario
+        self.offgas = offgas
         self.co_limits = co_limits
         op = self.model.operating_point()
         self.x = np.array(op.x)
-        self._load0 = op.d[0]
+        self._load0, self._offgas0 = op.d
         self._co_firing = [input_index(b, "firing_rate") for b in CO_BOILERS]
         self._gas_used = np.zeros(len(UTILITY_BOILERS))
+        self._fuel_used = np.zeros(len(FUEL_USE))
         self._limited = 0
-        # Truth, for reports, beside the base's: the cumulative gas use at every exchange.
+        # Truth, for reports, beside the base's: the cumulative fuel use at every exchange.
         self.history_gas: list[np.ndarray] = []
+        self.history_fuel: list[np.ndarray] = []
+        self.history_offgas: list[float] = []
         super().__init__(bus, db, WIRING, op.u, step_s, faults, watchdog_s, safe_u)
 
     def header_load(self, t: float | None = None) -> float:
         """Header demand at ``t`` (default now), kg/s."""
         return self.scenario.header_load(self.t if t is None else t, self._load0)
 
+    def offgas_available(self, t: float | None = None) -> float:
+        """Off-gas available at ``t`` (default now), pu."""
+        return self.offgas.available(self.t if t is None else t, self._offgas0)
+
+    def disturbances(self, t: float | None = None) -> np.ndarray:
+        """The model's disturbance vector at ``t`` (default now): header load kg/s, off-gas pu."""
+        return np.array((self.header_load(t), self.offgas_available(t)))
+
     def outputs(self) -> np.ndarray:
         """Model outputs now, in the order of ``simplant.multi_boiler.OUTPUT_NAMES``."""
-        return self.model.h(self.x, self.u, np.array((self.header_load(),)))
+        return self.model.h(self.x, self.u, self.disturbances())
 
     def natural_gas_used(self) -> np.ndarray:
         """Per utility boiler, the integral of its gas flow since t = 0, pu s."""
         return self._gas_used.copy()
+
+    def fuel_used(self) -> np.ndarray:
+        """The integral since t = 0 of every flow of :data:`simplant.multi_boiler.FUEL_USE`, pu s."""
+        return self._fuel_used.copy()
 
     def counters(self) -> MultiBoilerCounters:
         c = super().counters()
@@ -186,10 +214,13 @@ class MultiBoilerNode(FixedStepNode):
 
     def _step(self, h: float) -> None:
         self._drive(h)
-        d = np.array((self.header_load(),))
-        gas0 = self.model.gas_flows(self.x)
+        d = self.disturbances()
+        gas0, fuel0 = self.model.gas_flows(self.x), self.model.fuel_use(self.x, float(d[1]))
         self.x = rk4_step(self.model, self.x, self.u, d, h)
+        # The off-gas at the step's end for the accounting: burned never exceeds what is there.
+        fuel1 = self.model.fuel_use(self.x, self.offgas_available(self.t + h))
         self._gas_used += 0.5 * h * (gas0 + self.model.gas_flows(self.x))
+        self._fuel_used += 0.5 * h * (fuel0 + fuel1)
 
     def _drive(self, h: float) -> None:
         """Inputs for the next ``h`` seconds: the commands, the CO firing through its burner."""
@@ -204,8 +235,10 @@ class MultiBoilerNode(FixedStepNode):
         self._limited += int(limited)
 
     def _disturbance_readings(self) -> tuple[float, ...]:
-        return (self.header_load() / KPPH_TO_KG_S,)
+        return (self.header_load() / KPPH_TO_KG_S, self.offgas_available())
 
     def _record_truth(self, y: np.ndarray) -> None:
         super()._record_truth(y)
         self.history_gas.append(self._gas_used.copy())
+        self.history_fuel.append(self._fuel_used.copy())
+        self.history_offgas.append(self.offgas_available())

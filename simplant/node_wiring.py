@@ -60,27 +60,35 @@ class NodeWiring:
 
 @dataclass(frozen=True)
 class SensorMessage:
-    """One sensor frame: its codec, (signal, sensor index) and (signal, disturbance index)."""
+    """One sensor frame: its codec, (signal, sensor index) and (signal, disturbance index).
+    ``order``: per signal in codec order, its index in the readings followed by the
+    disturbances (what :meth:`CompiledCodec.encode` takes, no dict per frame)."""
 
     codec: MessageCodec
     sensors: tuple[tuple[str, int], ...]
     disturbances: tuple[tuple[str, int], ...]
+    order: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
 class FeedbackMessage:
-    """One feedback frame: its codec and (signal, model input index)."""
+    """One feedback frame: its codec and (signal, model input index). ``order``: the model
+    input index per signal in codec order; ``ranges``: (low, high) per signal in that order."""
 
     codec: MessageCodec
     inputs: tuple[tuple[str, int], ...]
+    order: tuple[int, ...] = ()
+    ranges: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
 class ActuatorMessage:
-    """One command frame: its E2E receiver and (signal, model input index)."""
+    """One command frame: its E2E receiver and (signal, model input index). ``positions``:
+    (position in the decoded tuple, model input index) per bound signal."""
 
     receiver: Receiver
     inputs: tuple[tuple[str, int], ...]
+    positions: tuple[tuple[int, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -157,10 +165,12 @@ def _sensor_messages(db: Database, wiring: NodeWiring) -> tuple[SensorMessage, .
             resolve_signal(db, f"{message}.{signal}")  # names a missing signal
         codec = MessageCodec(db, message)
         _complete(codec, [s for _, s, _ in slots], "sensor")
+        pool = {s: (i if kind == "sensor" else len(wiring.sensors) + i) for kind, s, i in slots}
         out.append(SensorMessage(
             codec,
             tuple((s, i) for kind, s, i in slots if kind == "sensor"),
             tuple((s, k) for kind, s, k in slots if kind == "disturbance"),
+            tuple(pool[s] for s in codec.signal_names),
         ))
     return tuple(out)
 
@@ -173,7 +183,10 @@ def _feedback_messages(db: Database, wiring: NodeWiring) -> tuple[FeedbackMessag
             resolve_signal(db, f"{message}.{signal}")
         codec = MessageCodec(db, message)
         _complete(codec, [s for _, s, _ in slots], "feedback")
-        out.append(FeedbackMessage(codec, tuple((s, j) for _, s, j in slots)))
+        by_name = {s: j for _, s, j in slots}
+        out.append(FeedbackMessage(codec, tuple((s, j) for _, s, j in slots),
+                                   tuple(by_name[s] for s in codec.signal_names),
+                                   tuple(_range(db, f"{message}.{s}") for s in codec.signal_names)))
     return tuple(out)
 
 
@@ -184,5 +197,7 @@ def _actuator_messages(db: Database, wiring: NodeWiring) -> dict[int, ActuatorMe
         for _, signal, _ in slots:
             resolve_signal(db, f"{message}.{signal}")
         receiver = Receiver(MessageCodec(db, message), timeout_cycles=_NEVER)
-        out[receiver.codec.frame_id] = ActuatorMessage(receiver, tuple((s, j) for _, s, j in slots))
+        names = receiver.codec.signal_names
+        out[receiver.codec.frame_id] = ActuatorMessage(receiver, tuple((s, j) for _, s, j in slots),
+                                                       tuple((names.index(s), j) for _, s, j in slots))
     return out

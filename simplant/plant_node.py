@@ -240,15 +240,16 @@ class PlantBusNode(ABC):
         entry = self._plan.actuators.get(msg.arbitration_id)
         if entry is None:
             return
-        reception = entry.receiver.receive(bytes(msg.data))  # wrong length is BAD_LENGTH
-        if reception.status is not E2EStatus.OK:
+        data = bytes(msg.data)
+        if entry.receiver.checker.check(data) is not E2EStatus.OK:  # wrong length is BAD_LENGTH
             self._bad += 1
             return
+        values = entry.receiver.codec.compiled.decode(data)
         self._last_command_t = self.t
-        for signal, j in entry.inputs:
+        for position, j in entry.positions:
             name = self._actuator_names[j]
             if not self.faults.actuator_held(name, self.t):
-                self.command[j] = reception.values[signal]
+                self.command[j] = values[position]
             else:
                 stuck = self.faults.stuck_position(name, self.t)
                 if stuck is not None:
@@ -265,13 +266,13 @@ class PlantBusNode(ABC):
         faults, t = self.faults, self.t
         if not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
             frozen = faults.frame_frozen(t)
+            pool = readings + disturbances  # sensor readings, then disturbances: SensorMessage.order
             for message in self._plan.sensors:
-                values = {s: readings[i] for s, i in message.sensors}
-                values.update((s, disturbances[k]) for s, k in message.disturbances)
-                self._send_sensor_frame(message.codec, values, frozen)
+                self._send_sensor_frame(message.codec, [pool[k] for k in message.order], frozen)
+            u = self.u.tolist()
             for fb in self._plan.feedback:
-                values = {s: self._clamp_feedback(fb.codec.name, s, float(self.u[j])) for s, j in fb.inputs}
-                self._send(fb.codec.frame_id, fb.codec.encode(values, self._counter))
+                values = [min(max(u[j], lo), hi) for j, (lo, hi) in zip(fb.order, fb.ranges)]
+                self._send(fb.codec.frame_id, fb.codec.compiled.encode(values, self._counter))
         if self._plan.heartbeat is not None:
             hb = self._plan.heartbeat
             self._send(hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
@@ -294,22 +295,19 @@ class PlantBusNode(ABC):
         self._last_readings = {w.name: v for w, v in zip(self.wiring.sensors, readings)}
         return readings
 
-    def _send_sensor_frame(self, codec: MessageCodec, values: dict[str, float], frozen: bool) -> None:
+    def _send_sensor_frame(self, codec: MessageCodec, values: list[float], frozen: bool) -> None:
+        """``values`` in the codec's signal order."""
         last = self._last_frames.get(codec.frame_id)
         if frozen and last is not None:
             self._send(codec.frame_id, last)  # a hung gateway repeats the last frame byte for byte
             return
-        frame = codec.encode(values, self._counter)
+        frame = codec.compiled.encode(values, self._counter)
         self._last_frames[codec.frame_id] = frame
         rate = self.faults.corruption_rate(self.t)
         if rate > 0 and self._fault_rng.random() < rate:
             frame = _flip_bit(frame, int(self._fault_rng.integers(8, 8 * len(frame))))
             self._corrupted += 1
         self._send(codec.frame_id, frame)
-
-    def _clamp_feedback(self, message: str, signal: str, value: float) -> float:
-        lo, hi = self._plan.feedback_ranges[f"{message}.{signal}"]
-        return min(max(value, lo), hi)
 
     def _saturate(self, value: float, span: tuple[float, float]) -> float:
         reading, saturated = transmitter_reading(value, *span)

@@ -1,11 +1,13 @@
-"""bench/mpc_qp.py in quick mode: it runs every solver on the same QPs and prints its table
-(behaviour, never speed)."""
+"""bench/mpc_qp.py in quick mode: it runs every solver on the same QPs and prints its table; bench/mpc_cycle.py
+times the kernel (C and numpy) and the bare DAQP solve on the same QPs (behaviour, never speed)."""
 
 import io
 
 import numpy as np
+import pytest
 
-from bench import mpc_qp
+from bench import mpc_cycle, mpc_qp
+from runtime.mpc import COMPILED_STEP
 from runtime.qp import QpStatus
 
 
@@ -55,3 +57,26 @@ def test_quick_mode_prints_the_table_for_1_and_2_inputs_and_every_solver():
             assert r["ratio_median"] == 1.0 and r["safe_moves"] == 0
         if r["solver"] == "quadprog":  # an exact active-set method: the same moves as DAQP
             assert r["max_move_diff"] < 1e-6
+
+
+# --- bench/mpc_cycle.py: the kernel against the bare warm DAQP solve --------------------------
+
+
+def test_the_cycle_bench_times_both_kernels_and_the_bare_solve_on_the_same_qps():
+    row = mpc_cycle.measure_case(1, 3, cycles=20, repeat=1)
+    assert row["cycles"] == 20 and row["daqp_us"] > 0 and row["numpy_us"] > 0
+    assert row["target_us"] == 1.5 * row["daqp_us"] + 5.0
+    assert row["max_move_diff"] < 1e-9 and row["bare_x_diff"] < 1e-9  # the same QPs, the same answers
+    if COMPILED_STEP is not None:
+        assert row["C_us"] > 0 and row["C_over_target"] == row["C_us"] / row["target_us"]
+    else:
+        assert np.isnan(row["C_us"])
+    table = mpc_cycle.format_table([row])
+    assert "| inputs | N per input | n_eta | constraint rows | bare DAQP median us (p99) | target 1.5 t_daqp + 5 us" in table
+    assert table.count("\n") == 2
+
+
+def test_the_cycle_bench_refuses_a_sequence_too_short_for_the_load_step():
+    with pytest.raises(SystemExit):
+        mpc_cycle.parse_args(["--cycles", "5"])
+    assert (mpc_cycle.parse_args(["--quick"]).cycles, mpc_cycle.parse_args([]).repeat) == (40, 5)

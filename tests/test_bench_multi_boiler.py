@@ -54,7 +54,8 @@ def test_every_kernel_is_timed_alone(quick):
     _, result = quick
     kernels = result["kernels"]["PI without CO loops + Laguerre MPC"]
     assert [k["kernel"].split(":")[0] for k in kernels] == ["pi", "mpc"]
-    assert kernels[1]["kernel"].startswith("mpc: laguerre_mpc (2 in, 2 out)")
+    # The MPC's inputs: its two controlled variables and the four banded CO measurements.
+    assert kernels[1]["kernel"].startswith("mpc: laguerre_mpc (6 in, 2 out)")
     assert all(k["us_per_cycle"] > 0 for k in kernels)
 
 

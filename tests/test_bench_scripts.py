@@ -164,9 +164,10 @@ def test_hil_speed_quick_runs_the_hour_and_prints_speed_profile_and_components()
     result = hil_speed.main(["--quick", "--top", "5"], out=out)
     text = out.getvalue()
     _common_header(text, "bench.hil_speed")
-    (speed,) = result["speed"]
-    assert speed["plant_s"] == pytest.approx(3600.0) and speed["cycles"] == 601
-    assert speed["x_best"] > 0 and speed["wall_best_s"] > 0
+    assert [row["run"] for row in result["speed"]] == ["60 min, inproc", "60 min, virtual"]
+    for speed in result["speed"]:
+        assert speed["plant_s"] == pytest.approx(3600.0) and speed["cycles"] == 601
+        assert speed["x_best"] > 0 and speed["wall_best_s"] > 0
     assert "| run | runs | cycles | frames | plant s |" in text
     assert "Only the single boiler + header HIL is measured here" in text
     names = {name for name, _ in result["categories"]}

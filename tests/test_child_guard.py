@@ -56,6 +56,8 @@ def test_a_guarded_can_server_ends_when_its_parent_is_killed(tmp_path):
         while _alive(child) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _alive(child), "the CAN server outlived its killed parent"
+        while not port_is_free(port) and time.monotonic() < deadline:  # the kernel closes it as the process goes
+            time.sleep(0.05)
         assert port_is_free(port)
     finally:
         if _alive(child):

@@ -113,3 +113,72 @@ def test_a_log_too_large_for_memory_is_refused_naming_the_cycles():
     with pytest.raises(ConfigurationError, match="cycles: 10000000001 cycles need a") as info:
         CycleLog(10_000_000_001, ["DrumLevel"], ["FeedwaterFlow"])
     assert info.value.field == "cycles"
+
+
+def _record(log: CycleLog, k: int) -> None:
+    """One cycle as the executor writes it: the row at the log's slot, then counted."""
+    r = log.slot()
+    log.k[r], log.t[r] = k, 6.0 * k
+    log.rows += 1
+
+
+def test_a_run_longer_than_the_log_keeps_its_newest_cycles_in_order(tmp_path):
+    log = CycleLog(5, INPUTS, OUTPUTS)
+    for k in range(12):
+        _record(log, k)
+    assert log.rows == 12 and log.kept == 5 and log.first_row == 7
+    assert log.view("k").tolist() == [7, 8, 9, 10, 11]
+    assert [int(row["k"]) for row in _rows(log, tmp_path)] == [7, 8, 9, 10, 11]
+
+
+def test_a_runtime_of_any_length_keeps_a_bounded_log():
+    from runtime.record import RING_BYTES, row_bytes, ring_rows
+
+    rows = ring_rows(10**15, len(INPUTS), len(OUTPUTS))  # --minutes 1e9 at 1 kHz and more
+    assert rows * row_bytes(len(INPUTS), len(OUTPUTS)) <= RING_BYTES
+    assert ring_rows(601, len(INPUTS), len(OUTPUTS)) == 601  # a run that fits is kept whole
+
+
+def _streamed(path) -> list[str]:
+    return [row["k"] for row in csv.DictReader(line for line in open(path, encoding="utf-8")
+                                               if not line.startswith("#"))]
+
+
+def test_the_stream_has_every_cycle_on_disk_within_a_second_while_the_run_goes_on(tmp_path):
+    import time
+
+    from runtime.cycle_stream import CycleStream
+
+    log = CycleLog(1000, INPUTS, OUTPUTS)
+    with CycleStream(log, tmp_path / "cycles.csv") as stream:
+        for k in range(50):
+            _record(log, k)
+        deadline = time.monotonic() + 1.0 + 2.0  # the promise, plus slack for a loaded machine
+        while len(_streamed(stream.path)) < 50 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _streamed(stream.path) == [str(k) for k in range(50)]  # on disk before close
+    assert stream.lost == 0
+
+
+def test_a_writer_that_falls_a_ring_behind_counts_and_notes_what_it_missed(tmp_path):
+    from runtime.cycle_stream import CycleStream
+
+    log = CycleLog(8 * 64, INPUTS, OUTPUTS)
+    stream = CycleStream(log, tmp_path / "cycles.csv", flush_s=3600.0)  # it never wakes by itself
+    for k in range(3000):
+        _record(log, k)
+    stream.close()
+    written = [int(k) for k in _streamed(stream.path)]
+    assert stream.lost == 3000 - len(written) > 0
+    assert written == list(range(3000 - len(written), 3000))  # the newest, in order, none twice
+    assert "cycles not written" in (tmp_path / "cycles.csv").read_text()
+
+
+def test_a_run_that_fits_its_log_is_streamed_whole_however_short(tmp_path):
+    from runtime.cycle_stream import CycleStream
+
+    log = CycleLog(3, INPUTS, OUTPUTS)
+    with CycleStream(log, tmp_path / "cycles.csv") as stream:
+        for k in range(3):
+            _record(log, k)
+    assert _streamed(stream.path) == ["0", "1", "2"] and stream.lost == 0

@@ -12,7 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 from fieldloop.timing_drill import PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS
+from fieldloop.timing_plant import PlantProcess, PlantSetup
 from fieldloop_cli.drill import drill
+from protocol.errors import ConfigurationError
 from runtime import realtime as rt
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -20,7 +22,7 @@ SETTINGS = ("pm_qos", "scheduler", "affinity", "timer_slack", "gc")
 
 
 def _drill(tmp_path, *args):
-    result = CliRunner().invoke(drill, ["timing", "--quick", "--rate", "200", "--out", str(tmp_path), "--json", *args])
+    result = CliRunner().invoke(drill, ["timing", "--quick", "--rate", "500", "--out", str(tmp_path), "--json", *args])
     assert result.exit_code == 0, result.output
     return json.loads(result.stdout.strip().splitlines()[-1])
 
@@ -43,6 +45,8 @@ def _check_report(report, tmp_path):
         assert {"requested", "granted", "value", "detail"} <= set(report["realtime"][name])
     assert isinstance(report["realtime"]["refusals"], list)
     assert report["runtime"]["frames_tx"] > 0 and report["runtime"]["frames_rx"] > 0
+    assert report["plant"]["frames_tx"] > 0 and report["plant"]["frames_rx"] > 0  # frames flowed both ways
+    assert report["plant"]["exchanges"] > 0 and report["plant"]["alive_after"] is False
     assert report["runtime"]["plant_errors"] == []
     assert len(report["runtime"]["gc_collections"]) == 3
     assert {"busy_pct", "own_pct", "load_pct", "other_pct", "steal_pct"} <= set(report["machine"])
@@ -53,10 +57,25 @@ def _check_report(report, tmp_path):
     assert (tmp_path / "cycles.csv").read_text().count("\n") == report["cycles"] + 1
 
 
-def test_quick_drill_reports_the_documented_keys_and_writes_the_histogram(tmp_path):
-    report = _drill(tmp_path)
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.fixture(scope="module")
+def default_drill(tmp_path_factory):
+    """One quick drill with no options (the plant in its own process), read by several tests."""
+    out = tmp_path_factory.mktemp("drill")
+    return _drill(out), out
+
+
+def test_quick_drill_reports_the_documented_keys_and_writes_the_histogram(default_drill):
+    report, tmp_path = default_drill
     _check_report(report, tmp_path)
-    assert report["rate_hz"] == 200 and report["spin_us"] == 0 and report["gc_in_loop"] is False
+    assert report["rate_hz"] == 500 and report["spin_us"] == 0 and report["gc_in_loop"] is False
     assert report["realtime"]["gc"]["granted"] is True  # the runtime's default in wall time
     for name in ("pm_qos", "scheduler", "affinity", "timer_slack"):
         assert report["realtime"][name]["requested"] is None
@@ -77,6 +96,50 @@ def test_privileged_settings_are_granted_or_reported_never_fatal(tmp_path):
     # The settings do not outlive the drill (it ran in this process).
     assert rt.current_scheduler()[0] != "SCHED_FIFO"
     assert gc.isenabled()
+
+
+def test_the_plant_runs_in_its_own_process_on_the_unix_bus_and_is_gone_afterwards(default_drill):
+    plant = default_drill[0]["plant"]
+    assert plant["where"] == "process" and plant["interface"] == "unix"
+    assert plant["pid"] != plant["runtime_pid"] == os.getpid()
+    assert plant["exit_code"] == 0 and _gone(plant["pid"])
+    assert plant["bus"]["runtime_side"]["frames_rx"] > 0 and plant["bus"]["plant_side"]["frames_rx"] > 0
+    assert not os.path.exists(plant["channel"])  # the bus directory is removed with the child
+
+
+def test_the_in_thread_plant_stays_available_for_comparison(tmp_path):
+    report = _drill(tmp_path, "--plant-thread")
+    _check_report(report, tmp_path)
+    assert report["plant"]["where"] == "thread" and report["plant"]["pid"] == os.getpid()
+    assert report["plant"]["interface"] == "virtual"
+
+
+def test_a_plant_child_that_never_gets_its_epoch_leaves_at_once(tmp_path):
+    child = PlantProcess(PlantSetup(str(tmp_path / "bus"), 6.0, 100.0, 60.0), tmp_path / "plant.stderr")
+    child.start()
+    report = child.finish(timeout_s=30.0)
+    assert report["alive_after"] is False and _gone(report["pid"])
+    assert report["exchanges"] == 0 and report["errors"] == []
+
+
+@pytest.mark.parametrize("line, field", [
+    (b'{"channel": "d"}\n', "setup"),
+    (b"not json\n", "setup"),
+    (b'{"channel": "d", "Ts": 6' + b" " * 70000 + b"}\n", "setup"),
+    (b'{"channel": "", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": []}\n', "setup.channel"),
+    (b'{"channel": "d", "Ts": -6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": []}\n', "setup.Ts"),
+    (b'{"channel": "d", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": [[1]]}\n',
+     "setup.load_steps"),
+])
+def test_the_plant_childs_setup_line_is_bounded_and_refused_by_field(line, field):
+    with pytest.raises(ConfigurationError) as err:
+        PlantSetup.from_line(line)
+    assert err.value.field == field
+
+
+def test_the_plant_childs_setup_line_round_trips():
+    setup = PlantSetup("/tmp/d", 6.0, 1000.0, 600.0, 0.5, ((600.0, 30.0),))
+    assert PlantSetup.from_line(setup.to_line()) == setup
 
 
 def test_a_missing_bench_file_is_refused_by_name():

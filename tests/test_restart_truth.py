@@ -26,7 +26,8 @@ from tests.conftest import BASELINE, REPO
 HIGH = REPO / "examples" / "boiler_pi_high_load.json"
 FIRING = REPO / "examples" / "boiler_mpc_firing.json"  # a single-loop controller (FiringRate)
 SEED = 20240611
-KILLS = 5
+KILLS = 20
+RATE_HZ = 20
 
 
 def _free_port() -> int:
@@ -42,11 +43,14 @@ def _run_args(state: Path, *extra: str, coeffs: Path = BASELINE) -> list[str]:
 class _Runtime:
     """One life of `fieldloop run` with a Zenoh link, and a client to it."""
 
-    def __init__(self, state: Path, port: int, channel: str, log: Path):
+    def __init__(self, state: Path, port: int, channel: str, log: Path, capture: Path | None = None):
         self.port = port
+        self.capture = capture
+        extra = ("--capture-dir", str(capture)) if capture is not None else ()
         with open(log, "ab") as out:
             self.proc = subprocess.Popen(_run_args(state, "--zenoh", f"tcp/127.0.0.1:{port}", "--bench", "truth",
-                                                   "--channel", channel, "--rate", "20", "--minutes", "600"),
+                                                   "--channel", channel, "--rate", str(RATE_HZ), "--minutes", "600",
+                                                   *extra),
                                          cwd=REPO, stdout=out, stderr=subprocess.STDOUT)
         assert wait_for_port("127.0.0.1", port, 60.0), log.read_text()
         self.client = RuntimeClient("truth", connect=[f"tcp/127.0.0.1:{port}"], timeout_s=10.0)
@@ -110,13 +114,20 @@ def _configuration(status: dict) -> dict:
             "loops": [{k: loop[k] for k in ("loop", "mode", "controller")} for loop in status["loops"]]}
 
 
-@pytest.mark.slow  # six process lives in wall time: 15 to 30 s
+def _last_streamed_cycle(capture: Path) -> int:
+    """The last cycle whose row reached cycles.csv (a row cut by the kill does not count)."""
+    lines = (capture / "cycles.csv").read_text(encoding="utf-8").splitlines()
+    complete = [line for line in lines[1:] if line.count(",") == lines[0].count(",")]
+    return int(complete[-1].split(",", 1)[0]) if complete else -1
+
+
+@pytest.mark.slow  # 21 process lives in wall time: 40 to 80 s
 def test_a_runtime_killed_at_random_cycles_comes_back_exactly_as_it_was(tmp_path):
     rng = random.Random(SEED)
-    cuts = sorted(rng.sample(range(len(SCRIPT) + 1), KILLS - 1))  # the script's ops done in each life
+    cuts = sorted(rng.choices(range(len(SCRIPT) + 1), k=KILLS - 1))  # the script's ops done in each life
     chunks = [SCRIPT[a:b] for a, b in zip([0, *cuts], [*cuts, len(SCRIPT)])]
     state, port = tmp_path / "state", _free_port()
-    rt = _Runtime(state, port, f"truth-{os.getpid()}", tmp_path / "runtime.log")
+    rt = _Runtime(state, port, f"truth-{os.getpid()}", tmp_path / "runtime.log", tmp_path / "life-0")
     try:
         for life, chunk in enumerate(chunks):
             for what, request, accepted in chunk:
@@ -125,7 +136,10 @@ def test_a_runtime_killed_at_random_cycles_comes_back_exactly_as_it_was(tmp_path
                 assert answer["persisted"] is True, (what, answer)  # on disk before the reply
             before = rt.wait_cycle(rt.client.status()["cycle"] + rng.randrange(1, 30))  # a random kill cycle
             rt.kill()
-            rt = _Runtime(state, port, f"truth-{os.getpid()}-{life}", tmp_path / "runtime.log")
+            # The streamed log lost at most one second: the cycles of the last second before the kill.
+            assert _last_streamed_cycle(rt.capture) >= before["cycle"] - RATE_HZ, f"life {life}"
+            rt = _Runtime(state, port, f"truth-{os.getpid()}-{life}", tmp_path / "runtime.log",
+                          tmp_path / f"life-{life + 1}")
             assert _configuration(rt.status) == _configuration(before), f"life {life}, after {[c[0] for c in chunk]}"
         final = _configuration(rt.status)
         assert [c["name"] for c in final["controllers"]] == ["pid"] and final["history"] == []

@@ -98,7 +98,7 @@ def test_signing_keeps_the_sha256_so_nothing_is_resealed(signed):
 
 def test_a_tampered_and_resealed_file_is_refused_as_tampered(tmp_path, signed, keys):
     document = json.loads(signed.read_text())
-    document["controller"]["D"][0][0] *= 2  # a gain, then the hash recomputed as the loader does
+    document["controller"]["D"][0][0] *= 1.05  # a gain, then the hash recomputed as the loader does
     tampered = _write(tmp_path / "tampered.json", seal(document))
     assert load_coefficients(tampered).sha256  # intact as far as the hash can tell
     assert "tampered" in _refusal(tampered, keys[1]).reason

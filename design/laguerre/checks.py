@@ -5,8 +5,9 @@ The plant loop: the discrete plant ``x+ = An x + Bn u``, sampled output
 closes no algebraic loop), and the unconstrained MPC exactly as the runtime runs it:
 estimator, ``du = -K (xa(k|k) - [0; r])``, ``u = u(k-1) + du``. States
 ``[x; xa(k|k-1); u(k-1)]``. Its eigenvalues must lie inside the unit circle, and its
-steady-state gain from ``r`` to ``y`` must be the identity (offset-free tracking), both
-computed here from scratch.
+steady-state gain from ``r`` to ``y`` must be the identity (offset-free tracking) on the
+tracked outputs (an output with tracking weight 0 is only predicted), both computed here from
+scratch.
 """
 
 from __future__ import annotations
@@ -37,8 +38,9 @@ def plant_loop(plant: MpcPlant, K: np.ndarray, Kf: np.ndarray, Ca: np.ndarray, A
     return Acl, Bcl, y_z
 
 
-def plant_loop_checks(plant: MpcPlant, K, Kf, Ca, Aa, Ba) -> dict:
-    """Spectral radius and steady-state tracking error of the plant loop; ``refused`` is None
+def plant_loop_checks(plant: MpcPlant, K, Kf, Ca, Aa, Ba, tracked=None) -> dict:
+    """Spectral radius and steady-state tracking error of the plant loop (on the ``tracked``
+    output indices; None: all); ``refused`` is None
     or why the loop is not asymptotically stable (with the margin of
     :data:`design.closed_loop.SCHUR_MARGIN`; such a loop has no steady-state gain, and its
     ``dc_gain_error`` is inf)."""
@@ -50,6 +52,8 @@ def plant_loop_checks(plant: MpcPlant, K, Kf, Ca, Aa, Ba) -> dict:
         checks["refused"] = schur_refusal("the plant loop (plant with estimator and unconstrained MPC)", rho)
         return checks
     gain = Ccl @ np.linalg.solve(np.eye(Acl.shape[0]) - Acl, Bcl)
+    if tracked is not None:
+        gain = gain[np.ix_(list(tracked), list(tracked))]
     checks["dc_gain_error"] = float(np.max(np.abs(gain - np.eye(gain.shape[0]))))
     return checks
 
@@ -68,6 +72,24 @@ def operating_point_checks(points, K, Kf, Ca, Aa, Ba) -> list[dict]:
             f"the plant loop linearized at operating point {label}", rho)
         out.append({"label": str(label), "spectral_radius": rho, "refused": refused})
     return out
+
+
+def predicted_only_states(A: np.ndarray, K: np.ndarray, n: int) -> np.ndarray:
+    """Augmented output states that feed back nowhere: an output with tracking weight 0 has a
+    zero column of ``K`` (its ``Psi`` column is exactly 0) and the unit column of ``A``'s
+    integrating output block. Each adds an eigenvalue 1 to ``A - B K`` that is the output's own
+    level, not a mode of the loop (the plant loop, where the estimator corrects it, is stable)."""
+    na = A.shape[0]
+    cols = [j for j in range(n, na) if not np.any(K[:, j]) and np.array_equal(A[:, j], np.eye(na)[:, j])]
+    return np.array(cols, dtype=int)
+
+
+def closed_loop_spectral(A: np.ndarray, B: np.ndarray, K: np.ndarray, n: int) -> tuple[float, list[list[float]]]:
+    """:func:`spectral` of the unconstrained loop ``A - B K`` without the predicted-only
+    output states (:func:`predicted_only_states`): deleting a row and column ``j`` whose column
+    is ``e_j`` removes exactly one eigenvalue 1."""
+    keep = np.setdiff1d(np.arange(A.shape[0]), predicted_only_states(A, K, n))
+    return spectral((A - B @ K)[np.ix_(keep, keep)])
 
 
 def _pairs(eig: np.ndarray) -> list[list[float]]:

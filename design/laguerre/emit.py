@@ -7,13 +7,16 @@ from importlib import metadata as _metadata
 
 import numpy as np
 
+from design.laguerre.output_constraints import BandRows
 from design.laguerre.synthesis import MpcDesign
 from protocol.coefficients import FORMAT_V2
 
 
-def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict | None = None) -> dict:
+def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict | None = None,
+                 bands: BandRows | None = None) -> dict:
     """The (unsealed) document. ``fields``: operating point, limits and bindings for the
-    design's MVs (outputs) and CVs (inputs), e.g. :func:`design.plants.boiler_mpc.boiler_mpc_fields`."""
+    design's MVs (outputs) and CVs (inputs), e.g. :func:`design.plants.boiler_mpc.boiler_mpc_fields`;
+    ``bands``: the output bands (:func:`design.laguerre.output_constraints.design_bands`), None: none."""
     t = design.tuning
     record = {
         "mvs": list(design.plant.mv_names), "cvs": list(design.plant.cv_names),
@@ -21,6 +24,8 @@ def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict
         "a": list(t.a), "N": list(t.N), "Np": t.Np, "R": list(t.R), "q_weights": list(t.q_weights),
         "Q": "C' diag(q_weights) C on the augmented state", "RL": "blockdiag(R_j I_Nj)",
         "instants": list(t.instants),
+        **({} if bands is None else {"band_instants": list(bands.instants),
+                                     "band_rows_check_error": bands.check_error}),
         "kalman_noise": t.noise.record(),
         "checks": _plain(design.checks),
         **(design_record or {}),
@@ -37,6 +42,7 @@ def mpc_document(design: MpcDesign, Ts: float, fields: dict, design_record: dict
             "Omega": design.Omega.tolist(), "Psi": design.Psi.tolist(), "K": design.K.tolist(),
             "instants": list(t.instants),
             "M_du": design.M_du.tolist(), "M_u": design.M_u.tolist(),
+            **({} if bands is None else {"output_constraints": bands.document()}),
         },
         **fields,
         "metadata": {

@@ -24,10 +24,12 @@ from typing import Sequence
 import numpy as np
 
 from design.closed_loop import schur_stable
-from design.laguerre.checks import plant_loop_checks, spectral
+from design.laguerre.checks import closed_loop_spectral, plant_loop_checks, spectral
 from design.laguerre.plant import MpcPlant
 from design.laguerre.prediction import augment
-from design.laguerre.synthesis import DC_GAIN_TOL, MpcCheckError, MpcDesign, MpcDesignError, MpcTuning, design_laguerre_mpc
+from design.laguerre.synthesis import (
+    DC_GAIN_TOL, MpcCheckError, MpcDesign, MpcDesignError, MpcTuning, design_laguerre_mpc, tracked_outputs,
+)
 
 _AGREE = 1e-9  # spectral radii of the scaled and the mapped-back loops
 
@@ -63,9 +65,9 @@ def design_scaled_mpc(plant: MpcPlant, tuning: MpcTuning, output_scale: Sequence
     checks = dict(scaled.checks)
     checks["output_scale"] = s.tolist()
     checks["unscaled_model_error"] = model_error
-    rho_cl, eig_cl = spectral(model.A - model.B @ K)
+    rho_cl, eig_cl = closed_loop_spectral(model.A, model.B, K, n)
     rho_est, _ = spectral(model.A @ (np.eye(model.n_states) - Kf @ model.C))
-    loop = plant_loop_checks(plant, K, Kf, model.C, model.A, model.B)
+    loop = plant_loop_checks(plant, K, Kf, model.C, model.A, model.B, tracked_outputs(scaled.tuning))
     checks["unscaled_closed_loop_spectral_radius"] = rho_cl
     checks["unscaled_estimator_spectral_radius"] = rho_est
     checks["unscaled_plant_loop_spectral_radius"] = loop["spectral_radius"]

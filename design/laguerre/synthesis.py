@@ -1,12 +1,14 @@
 """Design a Laguerre MPC on an :class:`~design.laguerre.plant.MpcPlant`, checked before it is returned.
 
 Weights: ``Q = C' diag(w) C`` on the augmented state (``w`` per controlled output; default
-all 1, i.e. ``Q = C'C`` as the thesis intends), ``RL = blockdiag(R_j I_{N_j})``.
+all 1, i.e. ``Q = C'C`` as the thesis intends; ``w = 0`` for a measured output that is only
+predicted, e.g. for an output band, :mod:`design.laguerre.output_constraints`, and then not
+tracked), ``RL = blockdiag(R_j I_{N_j})``.
 Checks (every one must pass, else :class:`MpcCheckError`): each network's orthonormality
 identity to 1e-12, ``Omega`` positive definite with ``cond(Omega) <= 1e12``, the
 unconstrained closed loop ``A - B K`` and the estimator ``A (I - Kf C)`` inside the unit
 circle, the plant loop of :mod:`design.laguerre.checks` stable with unit steady-state gain
-(to 1e-6), and stable too with the plant linearized at every other operating point given.
+(to 1e-6) on the tracked outputs (``w > 0``), and stable too with the plant linearized at every other operating point given.
 With ``MpcTuning.noise_bound`` (the sensors' resolution and the rate limits), also the moves
 the sensor noise causes (:mod:`design.laguerre.noise`), the estimator's process noise fitted
 to it unless the bound says only check. Both exist because a check on the noise-free linear
@@ -23,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from design.closed_loop import schur_refusal, schur_stable
-from design.laguerre.checks import operating_point_checks, plant_loop_checks, spectral
+from design.laguerre.checks import closed_loop_spectral, operating_point_checks, plant_loop_checks
 from design.laguerre.constraints import constraint_matrices
 from design.laguerre.estimator import EstimatorError, NoiseModel, kalman_gain
 from design.laguerre.network import LaguerreError, LaguerreNetwork
@@ -105,8 +107,10 @@ def _check_tuning(plant: MpcPlant, t: MpcTuning) -> MpcTuning:
             raise MpcDesignError("R", f"R[{j}] must be a finite number >= 0, got {r!r}")
     w = (1.0,) * q if t.q_weights is None else _per(t.q_weights, q, "q_weight", "CV")
     for i, v in enumerate(w):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise MpcDesignError("q_weight", f"q_weight[{i}] must be a finite number > 0, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise MpcDesignError("q_weight", f"q_weight[{i}] must be a finite number >= 0, got {v!r}")
+    if not any(v > 0 for v in w):
+        raise MpcDesignError("q_weight", "at least one CV must be tracked (q_weight > 0)")
     if isinstance(t.Np, bool) or not isinstance(t.Np, (int, np.integer)) or not 1 <= t.Np <= NP_MAX:
         raise MpcDesignError("Np", f"prediction horizon must be an integer in 1..{NP_MAX}, got {t.Np!r}")
     inst = tuple(t.instants)
@@ -122,6 +126,11 @@ def _check_tuning(plant: MpcPlant, t: MpcTuning) -> MpcTuning:
     return MpcTuning(a=tuple(float(v) for v in a), N=tuple(int(v) for v in N), Np=int(t.Np),
                      R=tuple(float(v) for v in R), instants=tuple(int(i) for i in inst),
                      q_weights=tuple(float(v) for v in w), noise=t.noise, noise_bound=t.noise_bound)
+
+
+def tracked_outputs(tuning: MpcTuning) -> tuple[int, ...]:
+    """The CVs with a tracking weight (the others are only predicted)."""
+    return tuple(i for i, w in enumerate(tuning.q_weights) if w > 0)
 
 
 def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning, operating_points: Sequence = ()) -> MpcDesign:
@@ -173,7 +182,7 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning, operating_points: Se
             f"{checks['omega_condition_number']:.3g} > {COND_MAX:g}): raise R or lower N", checks)
 
     K = unconstrained_gain(Omega, Psi, networks)
-    rho, eig = spectral(model.A - model.B @ K)
+    rho, eig = closed_loop_spectral(model.A, model.B, K, model.n_plant_states)
     checks["closed_loop_spectral_radius"], checks["closed_loop_eigenvalues"] = rho, eig
     if not schur_stable(rho):
         raise MpcCheckError(schur_refusal("the unconstrained closed loop A - B K", rho), checks)
@@ -191,7 +200,7 @@ def design_laguerre_mpc(plant: MpcPlant, tuning: MpcTuning, operating_points: Se
     except EstimatorError as exc:
         raise MpcCheckError(str(exc), checks) from exc
     checks["estimator_spectral_radius"] = rho_est
-    loop = plant_loop_checks(plant, K, Kf, model.C, model.A, model.B)
+    loop = plant_loop_checks(plant, K, Kf, model.C, model.A, model.B, tracked_outputs(tuning))
     checks["plant_loop_spectral_radius"] = loop["spectral_radius"]
     checks["plant_loop_dc_gain_error"] = loop["dc_gain_error"]
     checks["plant_loop_eigenvalues"] = loop["eigenvalues"]

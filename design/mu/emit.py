@@ -18,7 +18,7 @@ import numpy as np
 
 from design.closed_loop import SCHUR_MARGIN, closed_loop_matrix, schur_stable
 from design.discretize import discretize
-from design.lti_emit import EmitError, anti_windup_gain, discrete_document, lti_document
+from design.lti_emit import EmitError, anti_windup_gain, discrete_document, lti_document, with_design_plant
 from design.mu.blocks import LoopBlocks
 from design.mu.certificate import certify, certify_work, loops_from_controller, zoh
 from design.mu.frequency import StateSpace
@@ -62,7 +62,8 @@ def independent_document(G: StateSpace, names: Sequence[str], fields: dict, plan
     document["metadata"]["design"]["certificate"] = certificate.report()
     document["metadata"]["design"]["loop_states"] = [list(r) for r in design.loop_states]
     document["metadata"]["design"]["loop_blocks"] = design.blocks.as_list()
-    return document, design
+    Gd = zoh(G, Ts)
+    return with_design_plant(document, (Gd.A, Gd.B, Gd.C, Gd.D)), design
 
 
 def _unstable_document(G: StateSpace, sysd, Ts: float, fields: dict, plant: str, report: dict) -> dict:

@@ -58,7 +58,7 @@ from design.linearize import LinearModel, linearize
 from design.lmi.common import NominalPlant, Partition, SynthesisCheckError, SynthesisResult
 from design.lmi.dof import certificate_residual, controller_pattern, dynamic_output_feedback
 from design.lmi.regions import PoleRegion
-from design.lti_emit import lti_document
+from design.lti_emit import lti_document, with_design_plant
 from design.plant_model import BOILER_SUBSYSTEMS
 from simplant.boiler_header import BoilerHeader
 
@@ -473,4 +473,5 @@ def checked_boiler_document(controller: dict, Ts: float, discretization: str, de
     if not schur_stable(rho):
         raise SynthesisCheckError(schur_refusal(f"{design_method}: the discrete closed loop at Ts = {Ts:g} s", rho))
     document["metadata"]["design"]["discrete_closed_loop_spectral_radius"] = rho
-    return document
+    Ad, Bd, Cd, Dd, _ = cont2discrete((lin.A, lin.B, lin.C, lin.D), Ts, method="zoh")
+    return with_design_plant(document, (Ad, Bd, Cd, Dd))

@@ -21,7 +21,7 @@ from design.plants.boiler_io import LOOPS, boiler_fields
 from design.closed_loop import closed_loop_matrix, from_error_form, schur_stable
 from design.discretize import discretize
 from design.linearize import linearize
-from design.lti_emit import lti_document
+from design.lti_emit import lti_document, with_design_plant
 from design.mu.centralized import centralized_lqg
 from design.mu.emit import independent_document
 from design.mu.independent import IndependentDesign
@@ -61,7 +61,7 @@ def centralized_document(Ts: float = TS, rho: float = 1.0, w_I: float = 0.005) -
     if not schur_stable(rho_cl):
         raise ValueError(f"the centralized controller does not stabilize the discrete plant (spectral radius {rho_cl:.6g})")
     document["metadata"]["design"]["checks"] = {"closed_loop_spectral_radius": rho_cl}
-    return document
+    return with_design_plant(document, (plant["A"], plant["B"], plant["C"], plant["D"]))
 
 
 def discrete_plant(Ts: float = TS) -> dict:

@@ -22,6 +22,8 @@ loop's own integrator and the plant's level integrator stay on the unit circle.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.signal import cont2discrete
 
@@ -43,7 +45,8 @@ def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
     """The coefficient document (unsealed) for the given per-loop tunings at period ``Ts``."""
     model = BoilerHeader()
     ctrl = decentralized_pid([tunings[name] for name in LOOPS], Ts)
-    checks = closed_loop_checks(model, ctrl, Ts)
+    plant = sampled_plant(model, Ts)
+    checks = closed_loop_checks(plant, ctrl)
     if not schur_stable(checks["closed_loop_spectral_radius"]):
         raise ValueError(
             f"the closed loop is unstable on the linearized plant "
@@ -57,13 +60,27 @@ def build_boiler_pid_document(tunings: dict[str, PidTuning], Ts: float) -> dict:
     return discrete_document(
         ctrl.A, ctrl.B, ctrl.C, ctrl.D, ctrl.Kaw, "Hanus conditioning, Kaw = B D^-1 per loop", Ts,
         boiler_fields(model, Ts), plant=model.name, design_method="pid", design=design,
+        design_plant=plant.matrices,
     )
 
 
-def closed_loop_checks(model: BoilerHeader, ctrl, Ts: float) -> dict:
-    """Spectral radius of the discrete closed loop, all loops and each loop opened."""
+@dataclass(frozen=True)
+class SampledPlant:
+    """The plant linearized at its operating point, ZOH-sampled at the controller's period."""
+
+    matrices: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # discrete A, B, C, D
+    linearization_step_error: float
+
+
+def sampled_plant(model: BoilerHeader, Ts: float) -> SampledPlant:
     lin = linearize(model)
     Ad, Bd, Cd, Dd, _ = cont2discrete((lin.A, lin.B, lin.C, lin.D), Ts, method="zoh")
+    return SampledPlant((Ad, Bd, Cd, Dd), lin.jacobian_step_error)
+
+
+def closed_loop_checks(plant: SampledPlant, ctrl) -> dict:
+    """Spectral radius of the discrete closed loop, all loops and each loop opened."""
+    Ad, Bd, Cd, Dd = plant.matrices
 
     def eigenvalues(held):
         k = from_error_form(ctrl.A, ctrl.B, ctrl.C, ctrl.D, held)
@@ -78,7 +95,7 @@ def closed_loop_checks(model: BoilerHeader, ctrl, Ts: float) -> dict:
     return {
         "closed_loop_spectral_radius": float(np.max(np.abs(eigenvalues(None)))),
         "unstable_poles_with_loop_opened": opened,
-        "linearization_step_error": lin.jacobian_step_error,
+        "linearization_step_error": plant.linearization_step_error,
     }
 
 

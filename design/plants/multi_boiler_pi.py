@@ -6,14 +6,17 @@ Thirteen loops, Ts = 6 s, on the plant of :mod:`simplant.multi_boiler`:
   tuned as the single boiler's (``design.plants.boiler_pi``);
 - the utility boilers: one header-pressure master PI whose output moves the three firing
   rates by the same amount (equal participation, so equal load shares on identical boilers);
-- the CO boilers: firing rate -> own steam flow (kpph), holding 375 kpph each, within the
-  burners' 0.25..1 and 0.16 per minute.
-
-Without the CO steam-flow loops (``co_steam_flow=False``, ``examples/multi_boiler_pi_ub.json``)
-the set is eleven loops and leaves the ``COFiring`` frame to another controller (the
-fuel-economy scenario's MPC firing-rate master, :mod:`design.plants.multi_boiler_mpc`); its checks
-hold the CO firing at the operating point, i.e. what the plant sees while that controller is
-out of service.
+- the CO boilers (``co_loops``), within the burners' 0.25..1 and 0.16 per minute:
+  ``"steam_flow"`` (the baseline, ``examples/multi_boiler_pi.json``): firing rate -> own
+  steam flow (kpph), holding 375 kpph each; ``"offgas"`` (the classical supervisory scheme,
+  ``examples/multi_boiler_pi_offgas.json``): one off-gas master PI on
+  ``OffGasSensors.Surplus`` whose output moves both CO firing rates alike, so the CO boilers
+  burn what the cokers send (at :data:`OFFGAS_SURPLUS_SETPOINT`) and share it equally, the
+  utility boilers' header master taking the rest; ``"none"``
+  (``examples/multi_boiler_pi_ub.json``, eleven loops): the ``COFiring`` frame is left to
+  another controller (the fuel-economy scenario's MPC, :mod:`design.plants.multi_boiler_mpc`);
+  its checks hold the CO firing at the operating point, i.e. what the plant sees while that
+  controller is out of service.
 
 One master rather than three PIs on the same header pressure: three integrators fed by one
 error leave the differences between them uncontrolled (eigenvalues at 1), and the rounding
@@ -47,9 +50,12 @@ from simplant.multi_boiler import (
     INPUT_NAMES,
     OUTPUT_NAMES,
     UTILITY_BOILERS,
+    DISTURBANCES,
     MultiBoilerHeader,
     input_index,
 )
+
+DISTURBANCE_NAMES = tuple(s.name for s in DISTURBANCES)
 
 TS = 6.0
 BASELINE = {
@@ -57,8 +63,16 @@ BASELINE = {
     "steam_temperature": PidTuning(Kp=0.012, Ti=200.0),
     "header_pressure": PidTuning(Kp=0.4, Ti=500.0),
     "co_steam_flow": PidTuning(Kp=1e-4, Ti=20.0),
+    # e = r - surplus; more CO firing lowers the surplus, hence Kp < 0 (docs/fuel_economy.md: the grid).
+    "offgas_surplus": PidTuning(Kp=-0.12, Ti=60.0),
 }
+CO_LOOPS = {"steam_flow": "co_steam_flow", "offgas": "offgas_surplus", "none": None}
+# The economic setpoint of the off-gas balance, pu: burn all the off-gas, with a small
+# co-firing margin so that noise and small transients flare nothing (co-fired natural gas
+# replaces the utility boilers' gas one for one; flared off-gas is lost).
+OFFGAS_SURPLUS_SETPOINT = -0.005
 LOAD_STEP_KPPH = 100.0
+OFFGAS_STEP_PU = -0.1  # the linear off-gas check: a 0.1 pu shortfall
 _RESPONSE_SAMPLES = 400  # 40 min of the linear load-step response
 
 # Per boiler input: DBC message of the command, actuator limits and rate per minute. Utility
@@ -82,14 +96,22 @@ class Loop:
     tuning: PidTuning
 
 
-def loop_kinds(co_steam_flow: bool = True) -> tuple[str, ...]:
-    """The tuning keys a set needs: all four, or without ``co_steam_flow``."""
-    return tuple(k for k in BASELINE if co_steam_flow or k != "co_steam_flow")
+def _co_kind(co_loops: str) -> str | None:
+    if co_loops not in CO_LOOPS:
+        raise ValueError(f"co_loops: expected one of {sorted(CO_LOOPS)}, got {co_loops!r}")
+    return CO_LOOPS[co_loops]
 
 
-def loops(tunings: dict[str, PidTuning], co_steam_flow: bool = True) -> tuple[Loop, ...]:
-    """The thirteen loops in controller-input order (eleven without the CO steam-flow loops)."""
-    kinds = loop_kinds(co_steam_flow)
+def loop_kinds(co_loops: str = "steam_flow") -> tuple[str, ...]:
+    """The tuning keys a set needs: the three common ones and that of ``co_loops``."""
+    own = _co_kind(co_loops)
+    return tuple(k for k in BASELINE if k not in CO_LOOPS.values() or k == own)
+
+
+def loops(tunings: dict[str, PidTuning], co_loops: str = "steam_flow") -> tuple[Loop, ...]:
+    """The loops in controller-input order: thirteen with the CO steam-flow loops, twelve with
+    the off-gas master, eleven without CO firing loops."""
+    kinds = loop_kinds(co_loops)
     unknown = set(tunings) - set(kinds)
     missing = set(kinds) - set(tunings)
     if unknown or missing:
@@ -104,9 +126,12 @@ def loops(tunings: dict[str, PidTuning], co_steam_flow: bool = True) -> tuple[Lo
                         (input_index(b, "feedwater_flow"),), tunings["drum_level"]))
         out.append(Loop(f"{b}_steam_temperature", f"{msg}.SteamTemp", 1.0,
                         (input_index(b, "spray_flow"),), tunings["steam_temperature"]))
-        if b in CO_BOILERS and co_steam_flow:
+        if b in CO_BOILERS and co_loops == "steam_flow":
             out.append(Loop(f"{b}_steam_flow", f"{msg}.SteamFlow", 1.0 / KPPH_TO_KG_S,
                             (input_index(b, "firing_rate"),), tunings["co_steam_flow"]))
+    if co_loops == "offgas":
+        out.append(Loop("offgas_surplus", "OffGasSensors.Surplus", 1.0,
+                        tuple(input_index(b, "firing_rate") for b in CO_BOILERS), tunings["offgas_surplus"]))
     return tuple(out)
 
 
@@ -170,13 +195,15 @@ def assemble(plant_loops: tuple[Loop, ...], Ts: float) -> DiscreteLti:
 
 @dataclass(frozen=True)
 class DiscretePlant:
-    """ZOH model at Ts from plant inputs and header load (kg/s) to the controller inputs."""
+    """ZOH model at Ts from plant inputs and the disturbances (header load kg/s, off-gas pu)
+    to the controller inputs; ``F``: the disturbances' direct effect on them."""
 
     A: np.ndarray
     B: np.ndarray
     E: np.ndarray
     C: np.ndarray
     D: np.ndarray
+    F: np.ndarray
     linearization_step_error: float
 
 
@@ -184,12 +211,12 @@ def discrete_plant(model: MultiBoilerHeader, plant_loops: tuple[Loop, ...], Ts: 
     lin = linearize(model)
     rows = [OUTPUT_NAMES.index(loop.name) for loop in plant_loops]
     scale = np.array([loop.scale for loop in plant_loops])[:, None]
-    C, D = scale * lin.C[rows], scale * lin.D[rows]
+    C, D, F = scale * lin.C[rows], scale * lin.D[rows], scale * lin.F[rows]
     m = lin.B.shape[1]
     Ad, BEd, Cd, _, _ = cont2discrete(
-        (lin.A, np.hstack((lin.B, lin.E)), C, np.hstack((D, np.zeros((len(rows), 1))))), Ts, method="zoh"
+        (lin.A, np.hstack((lin.B, lin.E)), C, np.hstack((D, np.zeros((len(rows), lin.E.shape[1]))))), Ts, method="zoh"
     )
-    return DiscretePlant(Ad, BEd[:, :m], BEd[:, m:], Cd, D, lin.jacobian_step_error)
+    return DiscretePlant(Ad, BEd[:, :m], BEd[:, m:], Cd, D, F, lin.jacobian_step_error)
 
 
 def closed_loop_checks(plant: DiscretePlant, ctrl: DiscreteLti, plant_loops: tuple[Loop, ...], Ts: float) -> dict:
@@ -213,29 +240,34 @@ def closed_loop_checks(plant: DiscretePlant, ctrl: DiscreteLti, plant_loops: tup
         "unstable_poles_with_loop_opened": opened,
         "linearization_step_error": plant.linearization_step_error,
         "load_step": load_step_response(plant, M, k, plant_loops, Ts),
+        "offgas_step": load_step_response(plant, M, k, plant_loops, Ts, disturbance=1, size=OFFGAS_STEP_PU),
     }
 
 
-def load_step_response(plant: DiscretePlant, M: np.ndarray, k: dict, plant_loops: tuple[Loop, ...], Ts: float) -> dict:
-    """The linear closed loop for _RESPONSE_SAMPLES samples after a LOAD_STEP_KPPH step:
+def load_step_response(plant: DiscretePlant, M: np.ndarray, k: dict, plant_loops: tuple[Loop, ...], Ts: float,
+                       disturbance: int = 0, size: float = LOAD_STEP_KPPH * KPPH_TO_KG_S) -> dict:
+    """The linear closed loop for _RESPONSE_SAMPLES samples after a step of ``size`` in
+    disturbance ``disturbance`` (default: LOAD_STEP_KPPH of header load; 1: off-gas, pu):
     header deviation (MPa), each loop's IAE (its unit times s) and each output's largest
     move per sample over its rate limit (above 1: the rate limiter would act)."""
     nx, m = plant.A.shape[0], plant.B.shape[1]
-    e = np.concatenate((plant.E[:, 0] * LOAD_STEP_KPPH * KPPH_TO_KG_S, np.zeros(M.shape[0] - nx)))
-    F = np.linalg.inv(np.eye(m) - k["Dk"] @ plant.D)  # u = F (Dk C x + Ck xk)
+    F = np.linalg.inv(np.eye(m) - k["Dk"] @ plant.D)  # u = F (Dk (C x + f) + Ck xk)
+    f = plant.F[:, disturbance] * size  # what the disturbance adds to the measurements directly
+    u_f = F @ k["Dk"] @ f
+    e = np.concatenate((plant.E[:, disturbance] * size + plant.B @ u_f, k["Bk"] @ (f + plant.D @ u_f)))
     z = np.zeros(M.shape[0])
     ys, us = [], [np.zeros(m)]
     for _ in range(_RESPONSE_SAMPLES):
         z = M @ z + e
         x, xk = z[:nx], z[nx:]
-        u = F @ (k["Dk"] @ plant.C @ x + k["Ck"] @ xk)
-        ys.append(plant.C @ x + plant.D @ u)
+        u = F @ (k["Dk"] @ (plant.C @ x + f) + k["Ck"] @ xk)
+        ys.append(plant.C @ x + plant.D @ u + f)
         us.append(u)
     y, moves = np.array(ys), np.abs(np.diff(np.array(us), axis=0)).max(axis=0)
     du_max = np.array(actuator_limits(Ts)["du_max"])
     header = y[:, [loop.name for loop in plant_loops].index("header_pressure")]
     return {
-        "step_kpph": LOAD_STEP_KPPH,
+        "disturbance": DISTURBANCE_NAMES[disturbance], "size": size,
         "header_peak_deviation_mpa": float(header[np.argmax(np.abs(header))]),
         "header_final_deviation_mpa": float(header[-1]),
         "iae": {loop.name: float(np.sum(np.abs(y[:, i])) * Ts) for i, loop in enumerate(plant_loops)},
@@ -244,17 +276,18 @@ def load_step_response(plant: DiscretePlant, M: np.ndarray, k: dict, plant_loops
 
 
 def build_multi_boiler_pi_document(
-    tunings: dict[str, PidTuning] | None = None, Ts: float = TS, co_steam_flow: bool = True,
+    tunings: dict[str, PidTuning] | None = None, Ts: float = TS, co_loops: str = "steam_flow",
 ) -> dict:
     """The coefficient document (unsealed); ValueError if the linear closed loop is unstable.
 
-    ``co_steam_flow=False``: without the CO steam-flow loops and without the CO firing
-    outputs (module docstring); the checks then run with the CO firing held."""
+    ``co_loops`` (module docstring): ``"none"`` leaves out the CO firing outputs; the checks
+    then run with the CO firing held."""
     if tunings is None:
-        tunings = {k: BASELINE[k] for k in loop_kinds(co_steam_flow)}
+        tunings = {k: BASELINE[k] for k in loop_kinds(co_loops)}
     tunings = dict(tunings)
     model = MultiBoilerHeader()
-    plant_loops = loops(tunings, co_steam_flow)
+    plant_loops = loops(tunings, co_loops)
+    co_firing = co_loops != "none"
     ctrl = assemble(plant_loops, Ts)  # every plant input; the CO firing rows are zero without its loops
     checks = closed_loop_checks(discrete_plant(model, plant_loops, Ts), ctrl, plant_loops, Ts)
     rho = checks["closed_loop_spectral_radius"]
@@ -264,8 +297,9 @@ def build_multi_boiler_pi_document(
     y = np.array(point.y)
     ub = model.utility
     targets = {"header_pressure": ub.header_target_mpa, "drum_level": ub.level_target_m,
-               "steam_temperature": ub.steam_temp_target_c, "steam_flow": model.co_steam_flow_kpph}
-    owned = controller_outputs(co_firing=co_steam_flow)
+               "steam_temperature": ub.steam_temp_target_c, "steam_flow": model.co_steam_flow_kpph,
+               "offgas_surplus": OFFGAS_SURPLUS_SETPOINT}
+    owned = controller_outputs(co_firing=co_firing)
     fields = {
         "operating_point": {
             "u0": [point.u[i] for i in owned],
@@ -284,11 +318,13 @@ def build_multi_boiler_pi_document(
             for name, t in tunings.items()
         },
         "header_master_participation": {b: 1.0 for b in UTILITY_BOILERS},
+        "co_loops": co_loops,
         "discretization": "backward rectangle integral, backward-difference filtered derivative",
         "checks": checks,
     }
-    if not co_steam_flow:
-        design["co_steam_flow_loops"] = False
+    if co_loops == "offgas":
+        design["offgas_master_participation"] = {b: 1.0 for b in CO_BOILERS}
+    if not co_firing:
         design["co_firing"] = "not driven by this set: COFiring is left to another controller; the checks hold it"
     rows = list(owned)
     return discrete_document(
@@ -299,4 +335,4 @@ def build_multi_boiler_pi_document(
 
 
 def _kind(name: str) -> str:
-    return name if name == "header_pressure" else name.partition("_")[2]
+    return name if name in ("header_pressure", "offgas_surplus") else name.partition("_")[2]

@@ -42,11 +42,13 @@ class QpConfig:
             raise QpSetupError(f"unknown fallback {self.fallback!r}; known: {', '.join(FALLBACKS)}")
 
 
-def make_solver(config: QpConfig, H, A) -> QpSolver:
-    """The configured solver for ``min 1/2 x'Hx + f'x, lo <= A x <= hi``."""
+def make_solver(config: QpConfig, H, A, soft_weight=None) -> QpSolver:
+    """The configured solver for ``min 1/2 x'Hx + f'x, lo <= A x <= hi``; ``soft_weight``: per
+    row, 0 hard, > 0 the exact-penalty weight of a soft row (:mod:`runtime.qp.base`)."""
     if config.solver == "daqp":
-        return DaqpSolver(H, A, iteration_limit=config.iteration_limit, budget_s=config.budget_s)
-    return HildrethSolver(H, A, max_sweeps=config.max_sweeps, tolerance=config.tolerance)
+        return DaqpSolver(H, A, iteration_limit=config.iteration_limit, budget_s=config.budget_s,
+                          soft_weight=soft_weight)
+    return HildrethSolver(H, A, max_sweeps=config.max_sweeps, tolerance=config.tolerance, soft_weight=soft_weight)
 
 
 __all__ = ["FALLBACKS", "DaqpSolver", "HildrethSolver", "QpConfig", "QpSetupError", "QpSolver", "QpStatus", "SOLVERS", "make_solver"]

@@ -16,12 +16,15 @@ vectorized column update per coordinate that moves. The coordinate decisions the
 sequential (that is Gauss-Seidel), so they stay a Python loop: about 1 us per coordinate
 here, which is why this solver is the thesis-faithful reference and DAQP the default.
 A sweep cap reached is ``ITERATION_LIMIT``; the kernel then applies its safe move.
+
+Soft rows (exact penalty ``w v``, :mod:`runtime.qp.base`): the dual of the penalty is a box,
+``0 <= lambda_i <= w_i``, so a coordinate step is clipped at ``w_i`` as well as at 0; nothing
+else changes. (DAQP adds a negligible quadratic term, ``runtime.qp.daqp_solver.SOFT_RHO``.)
 """
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from runtime.qp.base import QpSetupError, QpSolver, QpStatus
 
@@ -35,8 +38,9 @@ class HildrethSolver(QpSolver):
 
     name = "hildreth"
 
-    def __init__(self, H, A, max_sweeps: int = THESIS_SWEEPS, tolerance: float = THESIS_TOLERANCE):
-        super().__init__(H, A)
+    def __init__(self, H, A, max_sweeps: int = THESIS_SWEEPS, tolerance: float = THESIS_TOLERANCE,
+                 soft_weight=None):
+        super().__init__(H, A, soft_weight)
         if isinstance(max_sweeps, bool) or not isinstance(max_sweeps, int) or max_sweeps < 1:
             raise QpSetupError(f"max_sweeps must be an integer >= 1, got {max_sweeps!r}")
         if not (isinstance(tolerance, (int, float)) and tolerance > 0):
@@ -44,6 +48,10 @@ class HildrethSolver(QpSolver):
         self.max_sweeps, self.tolerance = max_sweeps, float(tolerance)
         r = self.n_constraints
         M = np.vstack([self.A, -self.A])
+        # Imported at set-up, never per cycle: scipy costs a third of a second at start-up, and
+        # only a Hildreth run needs it (a cycle log names QP statuses, which loads this package).
+        import scipy.linalg
+
         H_inv = scipy.linalg.cho_solve(scipy.linalg.cho_factor(self.H), np.eye(self.n))
         self._M = M
         self._H_inv = H_inv
@@ -56,6 +64,8 @@ class HildrethSolver(QpSolver):
         self._coords = [int(i) for i in np.flatnonzero(live)]
         self._inv_d = [1.0 / float(d[i]) for i in self._coords]
         self._cols = [self._P[i] for i in self._coords]  # P symmetric: row i is column i
+        cap = np.concatenate([self.soft_weight, self.soft_weight])  # one-sided rows: [upper; lower]
+        self._caps = [float(cap[i]) if cap[i] > 0 else float("inf") for i in self._coords]
         self._xu = np.zeros(self.n)
         self._b = np.zeros(2 * r)
         self._K = np.zeros(2 * r)
@@ -83,7 +93,7 @@ class HildrethSolver(QpSolver):
             return _OPTIMAL
         g, lam, tmp = self._g, self._lam, self._tmp
         np.copyto(g, self._K)
-        coords, inv_d, cols = self._coords, self._inv_d, self._cols
+        coords, inv_d, cols, caps = self._coords, self._inv_d, self._cols, self._caps
         sweeps, converged = 0, False
         while sweeps < self.max_sweeps:
             sweeps += 1
@@ -93,6 +103,8 @@ class HildrethSolver(QpSolver):
                 new = old - g.item(i) * inv_d[k]
                 if new < 0.0:
                     new = 0.0
+                elif new > caps[k]:
+                    new = caps[k]
                 if new != old:
                     lam[i] = new
                     np.multiply(cols[k], new - old, out=tmp)

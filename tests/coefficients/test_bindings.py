@@ -15,6 +15,14 @@ def _baseline():
     return json.loads(BASELINE.read_text())
 
 
+def _reshaped_baseline():
+    """The shipped PI without its design plant, for variants that change the controller's shape
+    (the design plant would no longer fit it; the binding rules, not the closed loop, are under test)."""
+    doc = _baseline()
+    doc.pop("design_plant")
+    return doc
+
+
 def _rejected(tmp_path, document, path_prefix, match=None):
     f = tmp_path / "c.json"
     f.write_text(json.dumps(seal(document)))
@@ -58,7 +66,7 @@ def test_an_output_must_be_a_command_the_runtime_sends(tmp_path, signal, match):
 
 
 def test_a_controller_may_own_only_some_commands_of_a_frame(tmp_path):
-    doc = _baseline()
+    doc = _reshaped_baseline()
     # Drop the spray loop entirely: a 2x2 controller that leaves SprayFlow unbound.
     c = doc["controller"]
     c["A"] = [row[:2] for row in c["A"][:2]]
@@ -112,7 +120,7 @@ def test_the_thesis_printed_k22_declared_stable_is_rejected(tmp_path):
     from scipy.signal import tf2ss
 
     A22, B22, C22, D22 = tf2ss([0.0003238, -0.0009514, 0.0009314, -0.0003039], [1, -2.97, 2.941, -0.9708])
-    doc = _baseline()
+    doc = _reshaped_baseline()
     n = 3
     # Loop 2 (firing <- header pressure) gets K22; loops 1 and 3 keep a pure gain.
     A = A22.tolist()

@@ -42,3 +42,13 @@ def test_the_mpc_names_a_missing_pi_file(tmp_path):
                                       "-o", str(tmp_path / "mpc.json")])
     assert result.exit_code != 0 and "none.json" in result.output
     assert not (tmp_path / "mpc.json").exists()
+
+
+def test_the_offgas_master_set_goes_to_its_own_file(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "examples").mkdir()
+    result = CliRunner().invoke(cli, ["design", "multi-boiler-pi", "--co-loops", "offgas"])
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith("wrote examples/multi_boiler_pi_offgas.json (sha256 ")
+    document = json.loads((tmp_path / "examples" / "multi_boiler_pi_offgas.json").read_text(encoding="utf-8"))
+    assert "OffGasSensors.Surplus" in [b["signal"] for b in document["bindings"]["inputs"]]

@@ -8,7 +8,7 @@ from scipy.signal import cont2discrete
 
 from design.closed_loop import closed_loop_matrix, from_error_form
 from design.linearize import linearize
-from design.plants.multi_boiler_pi import BASELINE, TS, assemble, build_multi_boiler_pi_document, loops
+from design.plants.multi_boiler_pi import BASELINE, TS, assemble, build_multi_boiler_pi_document, loop_kinds, loops
 from design.pid import PidTuning
 from protocol.coefficients import load_coefficients
 from simplant.boiler_header import KPPH_TO_KG_S
@@ -88,19 +88,23 @@ def test_linear_load_step_stays_inside_the_documented_bound_and_the_rate_limits(
 
 
 def test_emitter_refuses_a_tuning_that_destabilizes_the_linear_plant():
-    tunings = dict(BASELINE)
+    tunings = {k: BASELINE[k] for k in loop_kinds()}
     tunings["header_pressure"] = PidTuning(Kp=6.0, Ti=60.0)  # the single boiler's: too fast here
     with pytest.raises(ValueError, match="unstable"):
         build_multi_boiler_pi_document(tunings)
 
 
-def test_tunings_must_name_exactly_the_four_loop_kinds():
+def test_tunings_must_name_exactly_the_loop_kinds_of_the_set():
     with pytest.raises(ValueError, match="missing"):
         loops({"drum_level": PidTuning(1.0)})
+    with pytest.raises(ValueError, match=r"unknown \['offgas_surplus'\]"):
+        loops(dict(BASELINE))  # the baseline set has no off-gas master
+    with pytest.raises(ValueError, match="co_loops"):
+        loop_kinds("both")
 
 
 def test_a_loop_with_one_output_is_the_plain_pi_section():
-    plant_loops = loops(dict(BASELINE))
+    plant_loops = loops({k: BASELINE[k] for k in loop_kinds()})
     ctrl = assemble(plant_loops, TS)
     i = [loop.name for loop in plant_loops].index("co1_steam_flow")
     j = input_index("co1", "firing_rate")

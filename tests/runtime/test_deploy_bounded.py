@@ -78,7 +78,8 @@ def _variant(setpoint: float, method: str = "pid") -> bytes:
 def _big(n: int, seed: int = 0) -> bytes:
     """A dense, stable ``n``-state controller on the boiler's three loops (every output on every input)."""
     doc = json.loads(PI.read_text())
-    doc.pop("sha256")
+    for unsealed in ("sha256", "design_plant"):  # a random controller, not the designed one
+        doc.pop(unsealed)
     rng = np.random.default_rng(seed)
     A = 0.6 * np.eye(n) + rng.uniform(0.0, 0.3 / n, (n, n))  # spectral radius about 0.75
     doc["controller"] = {

@@ -158,7 +158,8 @@ def _one_loop(j):
     """Loop ``j`` of the PI file alone (parsed without the DBC: the loader's rule that a
     controller binds every signal of its actuator frame is checked elsewhere)."""
     doc = json.loads(PI.read_text())
-    doc.pop("sha256")
+    for unsealed in ("sha256", "design_plant"):  # one loop alone is not the designed 3-loop controller
+        doc.pop(unsealed)
     c = doc["controller"]
     doc["controller"] = {"A": [[c["A"][j][j]]], "B": [[c["B"][j][j]]], "C": [[c["C"][j][j]]],
                          "D": [[c["D"][j][j]]], "Kaw": [[c["Kaw"][j][j]]], "declared_stable": False}
@@ -191,6 +192,7 @@ def test_a_selection_that_would_split_a_mimo_group_is_refused(db, rio):
 def test_a_controller_numerical_fault_falls_back_in_the_same_cycle_and_spares_the_others(db, rio):
     doc = json.loads(PI.read_text())
     doc.pop("sha256")
+    doc.pop("design_plant")  # with it the loader refuses this controller; the runtime's own guard is under test
     doc["controller"]["B"][0][0] = 1e308  # the level integrator overflows within a few cycles
     sup = Supervisor(rio, {"huge": parse_coefficients(seal(doc), db=db)})
     y, *_ = _healthy_inputs(sup)

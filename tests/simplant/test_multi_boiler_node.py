@@ -22,7 +22,7 @@ from simplant.multi_boiler_node import (
 from simplant.node import LoadStep, Scenario
 
 PROTECTED = [
-    "HeaderSensors", "UB1Sensors", "UB2Sensors", "UB3Sensors", "CO1Sensors", "CO2Sensors",
+    "HeaderSensors", "UB1Sensors", "UB2Sensors", "UB3Sensors", "CO1Sensors", "CO2Sensors", "OffGasSensors",
     "UB1ActuatorFeedback", "UB2ActuatorFeedback", "UB3ActuatorFeedback", "CO1ActuatorFeedback",
     "CO2ActuatorFeedback", "UB1Actuators", "UB2Actuators", "UB3Actuators", "CO1Actuators",
     "CO2Actuators", "COFiring", "RuntimeStatus", "RuntimeCommand", "CommandAck",
@@ -90,7 +90,7 @@ def test_every_actuator_has_a_feedback_signal_and_the_runtime_sees_all_of_them(d
     assert {links[a] for a, _ in ACTUATOR_SIGNALS} == {f for f, _ in FEEDBACK_SIGNALS}
     rio = runtime_io(db)
     assert set(rio.outputs) == set(links)
-    assert set(rio.inputs) == {s.signal for s in SENSOR_SIGNALS} | {"HeaderSensors.HeaderLoad"}
+    assert set(rio.inputs) == {s.signal for s in SENSOR_SIGNALS} | {"HeaderSensors.HeaderLoad", "OffGasSensors.Available"}
 
 
 def test_node_at_the_operating_point_stays_there_and_sends_every_frame(db, buses):
@@ -100,7 +100,7 @@ def test_node_at_the_operating_point_stays_there_and_sends_every_frame(db, buses
     node.advance_to(60.0)
     assert node.outputs() == pytest.approx(y0, rel=1e-9, abs=1e-9)
     frames = _frames(other)
-    assert len(frames) == 6 + 5 + 1  # sensors, actuator feedback, heartbeat
+    assert len(frames) == 7 + 5 + 1  # sensors (the off-gas frame too), actuator feedback, heartbeat
     header = MessageCodec(db, "HeaderSensors")
     values = header.decode(bytes(next(f for f in frames if f.arbitration_id == header.frame_id).data))
     assert values["HeaderPressure"] == pytest.approx(6.306, abs=1e-4)
