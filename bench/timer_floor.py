@@ -237,7 +237,7 @@ def techniques(spin_s: float, affinity_cpu: int) -> list[Technique]:
         Technique("+ timer slack 1 ns", plain + ("--timer-slack", "1"), False),
         Technique("all", allset, True),
         Technique("all but spin", allset[2:], True),
-        Technique("all but spin, plant thread", allset[2:] + ("--plant-thread",), True),
+        Technique("all but spin + plant thread", allset[2:] + ("--plant-thread",), True),
         Technique("all, gc enabled", allset + ("--gc-in-loop",), True),
         Technique("all + load", allset + ("--load",), True),
     ]

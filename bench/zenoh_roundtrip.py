@@ -171,7 +171,7 @@ class _Bare:
         return out
 
     def matched(self) -> bool:
-        return self._ping.matching_status
+        return self._ping.matching_status.matching
 
     def close(self) -> None:
         self._sub.undeclare()

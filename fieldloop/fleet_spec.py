@@ -13,10 +13,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
-from protocol.strict_json import read_bounded
+from protocol.strict_json import parse_strict_json, read_bounded
 
 MAX_SPEC_BYTES = 256 * 1024  # a 1000-boiler plant process's spec is about 20 KiB
 MAX_BOILERS = 1000
+MAX_CYCLES = 10**8  # exchanges a node may plan (minutes * 60 / Ts): a year at 0.3 s
 ROLES = ("router", "plant", "runtime")
 
 
@@ -67,8 +68,8 @@ class NodeSpec:
 def read_spec(path: str | Path) -> NodeSpec:
     """The spec at ``path``, or ConfigurationError naming the field."""
     try:
-        doc = json.loads(read_bounded(path, MAX_SPEC_BYTES))
-    except (OSError, ValueError) as exc:  # StrictJsonError, JSONDecodeError, UnicodeDecodeError
+        doc = parse_strict_json(read_bounded(path, MAX_SPEC_BYTES))  # depth-bounded, no duplicate keys
+    except (OSError, ValueError) as exc:  # StrictJsonError, UnicodeDecodeError
         raise ConfigurationError(str(path), f"not a fleet node spec: {exc}") from exc
     if not isinstance(doc, dict):
         raise ConfigurationError("$", "a fleet node spec is a JSON object")
@@ -79,7 +80,7 @@ def read_spec(path: str | Path) -> NodeSpec:
     if role not in ROLES:
         raise ConfigurationError("role", f"{role!r} is not one of {', '.join(ROLES)}")
     get = doc.get
-    return NodeSpec(
+    spec = NodeSpec(
         role=role, index=_count(get("index"), "index"), fleet=_text(get("fleet"), "fleet"),
         router=_text(get("router"), "router"), report=_text(get("report"), "report"),
         ready=_text(get("ready"), "ready"), epoch=_text(get("epoch"), "epoch"),
@@ -95,6 +96,9 @@ def read_spec(path: str | Path) -> NodeSpec:
                           for i, (n, v) in enumerate(_pairs(get("safe_values", []), "safe_values", 64))),
         rate_hz=None if get("rate_hz") is None else _positive(get("rate_hz"), "rate_hz"),
         answer_timeout_s=_positive(get("answer_timeout_s", 30.0), "answer_timeout_s"))
+    if not spec.minutes * 60.0 / spec.Ts <= MAX_CYCLES:
+        raise ConfigurationError("Ts", f"{spec.minutes:g} min at Ts = {spec.Ts:g} s is more than {MAX_CYCLES} exchanges")
+    return spec
 
 
 def _text(value, field: str) -> str:

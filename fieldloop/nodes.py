@@ -331,8 +331,11 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
             epoch = _epoch(config.epoch_ns, config.rendezvous)
             clock = WallClock(time_scale=first.Ts * config.rate_hz, spin_s=config.spin_s, epoch_ns=epoch)
             with _cycle_stream(runtime.log, config.capture_dir):  # on disk as the run goes: SIGKILL loses <= 1 s
+                # A python-can-remote server stamps frames on its own host's clock, which may not
+                # be this one's: their age is not judged (the E2E counter and timeout still are).
                 stats = runtime.run(clock, sync=config.sync,
-                                    input_wait_s=0.5 / config.rate_hz if config.sync else 0.0, stop=stop)
+                                    input_wait_s=0.5 / config.rate_hz if config.sync else 0.0, stop=stop,
+                                    judge_age=bus.interface != "remote")
     finally:
         if writer is not None:
             writer.close()  # what the last cycles changed, on disk before the process ends

@@ -36,6 +36,7 @@ import secrets
 import select
 import socket
 import stat
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,13 @@ DEFAULT_REFRESH_S = 0.5
 _SUN_PATH_MAX = 107  # sun_path is 108 bytes with the terminating NUL (Linux)
 _GONE = (errno.ECONNREFUSED, errno.ENOENT, errno.ENOTDIR)  # nobody bound there any more
 _RECV_SIZE = FD_SIZE + 1  # one byte more than the largest frame: a longer datagram is seen as too long
+# Linux's SO_TIMESTAMP (socket(7)), which Python's socket module does not name: the kernel stamps
+# each datagram as it is queued, so a frame that waited in the queue (the reader stalled) shows
+# its age. The control message carries a struct timeval.
+_SO_TIMESTAMP = 29
+_TIMEVAL = struct.Struct("@ll")
+_ANC_SIZE = socket.CMSG_SPACE(_TIMEVAL.size)
+_MAX_MALFORMED_PER_TAKE = 1024  # a flood of malformed datagrams costs a reader bounded work
 
 
 @dataclass(frozen=True)
@@ -116,12 +124,18 @@ class UnixDatagramBus(can.BusABC):
         self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         try:
             directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+            _check_private(directory)
             self._sock.bind(str(own))
-        except OSError:
+        except (OSError, ConfigurationError):
             self._sock.close()
             self._is_shutdown = True
             raise
         self._sock.setblocking(False)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMP, 1)
+            self.kernel_stamps = True  # msg.timestamp: when the kernel queued the frame
+        except OSError:
+            self.kernel_stamps = False  # not Linux: msg.timestamp is when the reader took it
 
     @property
     def path(self) -> Path:
@@ -229,10 +243,10 @@ class UnixDatagramBus(can.BusABC):
 
     def _take(self) -> can.Message | None:
         """The next well-formed frame waiting, or None; malformed datagrams are counted and skipped."""
-        recv = self._sock.recv
-        while True:
+        recvmsg = self._sock.recvmsg
+        for _ in range(_MAX_MALFORMED_PER_TAKE):
             try:
-                datagram = recv(_RECV_SIZE)
+                datagram, ancillary, _, _ = recvmsg(_RECV_SIZE, _ANC_SIZE)
             except BlockingIOError:
                 return None
             try:
@@ -243,7 +257,7 @@ class UnixDatagramBus(can.BusABC):
             self._rx += 1
             flags = frame.flags
             return can.Message(
-                timestamp=time.time(), arbitration_id=frame.arbitration_id, is_extended_id=bool(flags & FLAG_EXTENDED),
+                timestamp=_received_at(ancillary), arbitration_id=frame.arbitration_id, is_extended_id=bool(flags & FLAG_EXTENDED),
                 is_remote_frame=bool(flags & FLAG_REMOTE), is_error_frame=bool(flags & FLAG_ERROR),
                 channel=self._channel, dlc=frame.length, data=frame.data, is_fd=bool(flags & FLAG_FD), is_rx=True,
                 bitrate_switch=bool(flags & FLAG_BRS), error_state_indicator=bool(flags & FLAG_ESI),
@@ -257,3 +271,23 @@ class UnixDatagramBus(can.BusABC):
             except OSError:
                 pass
         super().shutdown()
+
+
+def _received_at(ancillary) -> float:
+    """The kernel's receive stamp of a datagram (s since the epoch, as time.time()), or now."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMP and len(data) >= _TIMEVAL.size:
+            seconds, microseconds = _TIMEVAL.unpack_from(data)
+            return seconds + microseconds * 1e-6
+    return time.time()
+
+
+def _check_private(directory: Path) -> None:
+    """Refuse a bus directory another user could reach: whoever can create a socket file in it
+    can put frames on the bus."""
+    info = os.lstat(directory)
+    if stat.S_ISLNK(info.st_mode) or not stat.S_ISDIR(info.st_mode):
+        raise ConfigurationError("channel", f"{directory}: must be a directory, not a link")
+    if info.st_uid != os.getuid() or info.st_mode & 0o077:
+        raise ConfigurationError("channel", f"{directory}: must belong to this user and be closed to others "
+                                            f"(mode 0700; it is {stat.S_IMODE(info.st_mode):o})")

@@ -137,6 +137,9 @@ def cli() -> None:
                    "Laguerre MPC) on a compressed plant day with an off-gas shortfall and on the thesis's "
                    "100 kpph step (docs/fuel_economy.md). fleet: --boilers boilers as plant and runtime "
                    "processes on Zenoh, each runtime owning its boilers' loops (docs/scale.md).")
+@click.option("--day-hours", type=click.FloatRange(min=0.5, max=24.0), default=None,
+              help="--scenario fuel-economy: plant hours the 24-hour day runs in [default: 4, compressed; "
+                   "24: the whole day, about a minute per strategy].")
 @click.option("--boilers", type=click.IntRange(min=1, max=1000), default=100, show_default=True,
               help="--scenario fleet: boilers (three loops each).")
 @click.option("--runtimes", type=click.IntRange(min=1), default=4, show_default=True,
@@ -159,7 +162,7 @@ def cli() -> None:
 @zenoh_options("runtime")
 def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, channel, clock, rate_hz,
         spin_s, overrun_policy, out_dir, no_plot, html_dir, as_json, zenoh_listen, bench, freeze_output, accept_marginal,
-        trusted_dir, scenario, boilers, runtimes, plant_processes, kill_runtime, processes, bench_file, plant_file, dbc,
+        trusted_dir, scenario, day_hours, boilers, runtimes, plant_processes, kill_runtime, processes, bench_file, plant_file, dbc,
         bindings, steps, disturbances, zenoh_config, certs_dir) -> None:
     """A plant + coefficient file over CAN in one process: the boiler (the main job), or your own
     plant with --plant-file."""
@@ -216,7 +219,7 @@ def hil(coeffs_path, minutes, load_step_kpph, load_step_minute, interface, chann
     if scenario == "fuel-economy":
         from fieldloop.fuel_economy import format_table, run_fuel_economy
 
-        fuel = run_fuel_economy(out_dir=out_dir, minutes=minutes)
+        fuel = run_fuel_economy(out_dir=out_dir, minutes=minutes, day_hours=day_hours)
         click.echo(json.dumps(fuel.as_dict(), indent=2) if as_json else
                    f"{format_table(fuel)}\n\nwrote {', '.join(fuel.files.values())}")
         return

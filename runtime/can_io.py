@@ -218,19 +218,22 @@ class CanIO:
 
     # --- read ----------------------------------------------------------------------------
 
-    def read(self, y: np.ndarray, fb: np.ndarray, wait_s: float = 0.0) -> None:
+    def read(self, y: np.ndarray, fb: np.ndarray, wait_s: float = 0.0, max_frames: int | None = None) -> None:
         """Drain the bus: latest good value per input into ``y``, per feedback into ``fb``,
         update the flags, and collect this cycle's operator commands in :attr:`commands`.
 
         ``wait_s`` > 0 (SYNC mode): after draining, wait up to that long (wall) for every
-        input message to have arrived fresh this cycle (the plant's answer to the SYNC)."""
+        input message to have arrived fresh this cycle (the plant's answer to the SYNC).
+        ``max_frames``: this read's frame budget instead of one cycle's (after a stall, the
+        whole backlog a bus queue holds, so the next cycle's frames are fresh ones)."""
         self._oldest = -math.inf if self._now is None else self._now() - self._max_age
         if self.commands:
             self.commands.clear()
-        budget = self._drain(self._max_frames, None)
+        allowed = self._max_frames if max_frames is None else max_frames
+        budget = self._drain(allowed, None)
         if wait_s > 0:
             budget = self._drain(budget, time.monotonic() + wait_s)
-        self._frames_rx += self._max_frames - budget
+        self._frames_rx += allowed - budget
         self._close_inputs()
         if self._pending is not None and self._pending_cycle < self._cycle:
             self._forged += 1  # its authentication did not come within a cycle: never applied

@@ -3,7 +3,8 @@
 A thread of its own takes the rows the cycle thread has completed (:class:`runtime.record.
 CycleLog` counts a row only once it is written), formats them and appends them to the file,
 then flushes it to the operating system: a process killed with SIGKILL loses at most the
-rows of the last ``flush_s``; nothing in the cycle thread waits for the disk. The formatting
+rows of the last ``flush_s`` and the newest one (held back a drain, as the executor marks a
+row's overrun after counting it); nothing in the cycle thread waits for the disk. The formatting
 is cut into chunks with a pause between them, so the cycle thread never waits long for the
 interpreter lock. Should the writer fall a whole ring behind (the disk stalls for longer
 than the log holds), the rows it missed are counted in ``lost`` and noted in the file as a
@@ -51,10 +52,11 @@ class CycleStream:
         while not self._stop.wait(self.flush_s):
             self._drain()
 
-    def _drain(self) -> None:
-        """Write every completed row not written yet, then flush."""
+    def _drain(self, final: bool = False) -> None:
+        """Write every completed row not written yet, then flush. The newest row waits for the
+        next drain unless ``final``: the executor marks an overrun on a row after counting it."""
         log = self.log
-        stop = log.rows
+        stop = log.rows if final else log.rows - 1
         # Rows this close to being overwritten may change while a chunk is formatted: skip them.
         margin = log.capacity // 8
         while self.written < stop:
@@ -77,5 +79,5 @@ class CycleStream:
             return
         self._stop.set()
         self._thread.join()
-        self._drain()
+        self._drain(final=True)
         self._file.close()

@@ -27,6 +27,10 @@ from runtime.realtime import timer_slack
 from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 
+# Frames one read may drain after a stall: more than any receive queue holds (the in-process
+# bus keeps 4096 a receiver, Zenoh plant I/O 1024), so the backlog is gone in one read.
+BACKLOG_FRAMES = 8192
+
 
 class OverrunPolicy(enum.Enum):
     SKIP = "skip"
@@ -106,11 +110,14 @@ class Executor:
         k = k0 = self.k
         n_cycles += k
         stall_s = self.clock.wall_seconds(self.Ts)  # woken more than a period late: a stall
+        # A stall needs a cycle before it: the first deadline of a run, and the one a stall
+        # resumes at, run however late they are (an overloaded machine still runs cycles).
+        may_stall = False
         try:
             while k < n_cycles and not (self._stop is not None and self._stop.is_set()):
                 deadline = k * self.Ts
                 lateness = self.clock.wait_until(deadline)
-                if lateness > stall_s:
+                if lateness > stall_s and may_stall:
                     # Woken a whole period late: the process was away (paused, swapped,
                     # starved). Drain what piled up meanwhile and resume at the next deadline
                     # from the actuators' feedback (_resume_after_stall).
@@ -121,7 +128,9 @@ class Executor:
                     self._resume_after_stall(k)
                     k = self.k = resume
                     late_once = False
+                    may_stall = False
                     continue
+                may_stall = True
                 self._cycle(k, deadline, lateness)
                 next_k = k + 1
                 if not self.clock.virtual and self.clock.now() > next_k * self.Ts:
@@ -168,7 +177,7 @@ class Executor:
         feedback, where the plant's watchdog may have moved them (bumpless, at most du_max a
         cycle from there: Supervisor.restart_from_feedback)."""
         io, core = self.io, self.core
-        io.read(self._y, self._fb)
+        io.read(self._y, self._fb, max_frames=BACKLOG_FRAMES)
         for seq, command in io.commands:
             result = core.handle(command, k) if not isinstance(command, Exception) else core.malformed(command, k)
             io.acknowledge(seq, result)

@@ -164,6 +164,7 @@ class NumpyStep:
 
 #: The arithmetic kernels use unless told otherwise: the compiled one when it is built.
 DEFAULT_STEP = COMPILED_STEP or NumpyStep
+C_STEP_MAX_DIM = 4096  # runtime/_mpc_step.c's MAX_DIM: the largest size the C step accepts
 
 
 class MpcKernel(ControllerKernel):
@@ -245,7 +246,11 @@ class MpcKernel(ControllerKernel):
         # The plan: eta of this step and of the last committed cycle, and its shift S eta_plan.
         self._eta = np.zeros(2 * n_eta)
         self._eta_step, self._eta_plan = self._eta[:n_eta], self._eta[n_eta:]
-        arithmetic = arithmetic or DEFAULT_STEP
+        if arithmetic is None:
+            # The C step bounds every size at C_STEP_MAX_DIM; a larger file (the loader allows
+            # more bound rows) runs the same arithmetic in numpy.
+            sizes = (n, q, m, n_eta, 2 * half)
+            arithmetic = DEFAULT_STEP if max(sizes) <= C_STEP_MAX_DIM else NumpyStep
         # Holds views of the buffers above (not copies): numpy and C see the same state.
         self._arith = arithmetic(n, q, m, n_eta, 2 * half, nbr, self._G, self._T, self._b0, self._AB, self._L0,
                                  self._y0, self._limits, self._P_y, self._z, self._w, self._bounds, self._u_prev,

@@ -122,11 +122,16 @@ class Runtime:
         self._publisher = TelemetryPublisher(self.link.session, options.bench, self.io_map, self._ring)
 
     def run(self, clock: Clock, cycles: int | None = None, policy: OverrunPolicy = OverrunPolicy.SKIP,
-            sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True) -> RunStats:
+            sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True,
+            judge_age: bool = True) -> RunStats:
         """Run ``cycles`` cycles (default: the run's length given at construction) on ``clock``; see
         :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s``, ``stop`` and
-        ``disable_gc`` (the garbage collector off inside a wall-time loop)."""
-        self.io.use_clock(clock, self.supervisor.Ts)  # in wall time, frames older than the timeout are stale
+        ``disable_gc`` (the garbage collector off inside a wall-time loop). ``judge_age``: in
+        wall time, frames older than the detection timeout by their receive stamp are stale
+        (:meth:`runtime.can_io.CanIO.use_clock`); False where the bus stamps frames on another
+        host's clock (a python-can-remote server elsewhere)."""
+        if judge_age:
+            self.io.use_clock(clock, self.supervisor.Ts)
         self.executor = Executor(self.supervisor, self.io, clock, self.log, policy, disable_gc=disable_gc,
                                  telemetry=self._ring, sync=sync, input_wait_s=input_wait_s, stop=stop)
         return self.executor.run(self.cycles if cycles is None else cycles)

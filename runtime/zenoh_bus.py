@@ -124,7 +124,7 @@ class ZenohBus:
     def matched(self) -> bool:
         """True once every message this node sends has a subscriber somewhere (a peer that
         starts exchanging before then loses its first frames)."""
-        return all(out.publisher.matching_status for out in self._out.values())
+        return all(out.publisher.matching_status.matching for out in self._out.values())
 
     def shutdown(self) -> None:
         for sub in self._subscribers:

@@ -61,3 +61,16 @@ def test_any_json_is_read_or_refused_with_a_configuration_error(scratch, doc):
         read_spec(scratch)
     except ConfigurationError:
         pass
+
+
+def test_a_deeply_nested_file_is_refused_as_a_spec_not_a_recursion_error(tmp_path):
+    path = tmp_path / "spec.json"
+    path.write_text("[" * 100_000)
+    with pytest.raises(ConfigurationError, match="not a fleet node spec"):
+        read_spec(path)
+
+
+def test_a_period_too_small_for_the_run_is_refused_naming_ts(tmp_path):
+    with pytest.raises(ConfigurationError) as info:
+        read_spec(_written(tmp_path, {**asdict(SPEC), "Ts": 1e-300}))
+    assert info.value.field == "Ts"

@@ -3,7 +3,6 @@ plant is unstable or its gain exceeds the declared bound; the design tools write
 
 import copy
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -79,11 +78,9 @@ def test_a_design_plant_of_the_wrong_shape_is_refused_naming_the_matrix():
 
 def test_a_design_plant_beyond_the_state_limit_is_refused_before_it_is_walked():
     doc = _doc()
-    doc["design_plant"]["A"] = [[0.0]] * (MAX_STATES + 1)
-    t0 = time.perf_counter()
+    doc["design_plant"]["A"] = [[0.0]] * (MAX_STATES + 1)  # rows of the wrong width: only the count is read
     error = _refusal(doc)
     assert error.field == "$.design_plant.A" and f"{MAX_STATES + 1} states" in str(error)
-    assert time.perf_counter() - t0 < 5.0  # bounded work: nothing was walked or hashed first (generous)
 
 
 def test_an_mpc_file_takes_no_design_plant():

@@ -84,7 +84,7 @@ def test_an_unknown_or_missing_band_field_is_refused(document):
 
 _JUNK = st.one_of(st.none(), st.booleans(), st.integers(-5, 100), st.floats(allow_nan=False, allow_infinity=False),
                   st.text(max_size=5), st.lists(st.integers(-3, 70), max_size=6),
-                  st.lists(st.lists(st.floats(-1, 1), max_size=3), max_size=3), st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
+                  st.lists(st.lists(st.floats(-1, 1), max_size=3), max_size=3), st.dictionaries(st.text(max_size=3), st.integers(-2**53 + 1, 2**53 - 1), max_size=2))  # JSON-safe: sealable
 
 
 @settings(max_examples=60, deadline=None)

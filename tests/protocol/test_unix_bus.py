@@ -262,3 +262,23 @@ def test_python_cans_bus_factory_opens_it_by_the_interface_name(channel, monkeyp
         assert isinstance(a, UnixDatagramBus)
         a.send(can.Message(arbitration_id=7, data=b"ok", is_extended_id=False))
         assert bytes(b.recv(timeout=1.0).data) == b"ok"
+
+
+def test_a_frame_carries_when_the_kernel_queued_it_so_a_stalled_reader_sees_its_age(pair):
+    import time
+
+    a, b = pair
+    a.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
+    time.sleep(0.3)  # the reader away: the frame waits in the kernel's queue
+    msg = b.recv(timeout=1.0)
+    assert b.kernel_stamps
+    assert time.time() - msg.timestamp >= 0.25  # its age, not the moment it was read
+
+
+def test_a_bus_directory_others_can_write_is_refused_naming_the_channel(tmp_path):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    with pytest.raises(ConfigurationError) as info:
+        UnixDatagramBus(channel=str(shared))
+    assert info.value.field == "channel" and "closed to others" in str(info.value)

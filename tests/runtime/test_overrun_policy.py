@@ -46,7 +46,7 @@ class NullIO:
         self.input_timeout = np.zeros(p, dtype=bool)
         self._y = rio.input_range.mean(axis=1)  # mid-range: never OUT_OF_RANGE
 
-    def read(self, y, fb, wait_s=0.0):
+    def read(self, y, fb, wait_s=0.0, max_frames=None):
         y[:] = self._y
 
     def nodes_silent(self, cycles):
@@ -95,3 +95,20 @@ def test_late_policy_skips_when_the_late_cycle_overruns_too(db, baseline_coeffs)
     assert stats.overruns == 2
     assert stats.skipped_deadlines == 1
     assert log.view("k").tolist() == [0, 1, 2, 3, 4, 6, 7, 8, 9]
+
+
+class OverloadedClock(ScriptedClock):
+    """Every wake-up comes two periods after its deadline: a machine too busy for the rate."""
+
+    def wait_until(self, t):
+        self.t = max(self.t, t + 2.0 * self.Ts)
+        self.cycle += 1
+        return self.t - t
+
+
+def test_an_overloaded_runtime_still_runs_cycles_after_each_stall(db, baseline_coeffs):
+    rio = runtime_io(db)
+    log = CycleLog(40, list(rio.inputs), list(rio.outputs))
+    Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), OverloadedClock(baseline_coeffs.Ts, {}), log,
+             OverrunPolicy.SKIP).run(40)
+    assert log.rows > 0  # a stall skips to the next deadline, which then runs however late it is

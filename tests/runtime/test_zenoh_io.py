@@ -103,7 +103,7 @@ def test_corrupted_samples_become_integrity_errors_on_their_loop(db, sessions):
 def _put_once_heard(session, key, payload):
     """``payload`` on ``key`` once a subscriber for it is known (a put before is lost)."""
     publisher = session.declare_publisher(key)
-    _until(lambda: publisher.matching_status)
+    _until(lambda: publisher.matching_status.matching)
     publisher.put(payload)
     publisher.undeclare()
 
@@ -161,7 +161,7 @@ def test_a_flooding_peer_costs_the_oldest_frames_never_the_receivers_memory(db, 
         flood = QUEUE_FRAMES + 200
         # BLOCK: Zenoh itself drops none of the flood on a loaded machine, so every frame reaches the queue.
         publisher = sessions[0].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-        _until(lambda: publisher.matching_status)
+        _until(lambda: publisher.matching_status.matching)
         for seq in range(1, flood + 1):
             publisher.put(encode_frame(key, 0x100, seq, bytes(8)))
         _until(lambda: bus.overflowed + QUEUE_FRAMES >= flood, timeout_s=20.0)
