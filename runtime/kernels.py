@@ -3,14 +3,11 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from protocol.coefficients import CoefficientSet
 from runtime.kernel import ControllerKernel
 from runtime.lti import LtiKernel
-
-if TYPE_CHECKING:  # the MPC kernel and its QP solvers load scipy: only an MPC run needs them
-    from runtime.qp import QpConfig
+from runtime.mpc import MpcKernel
+from runtime.qp import QpConfig
 
 
 def make_kernel(coeffs: CoefficientSet, qp: QpConfig | None = None) -> ControllerKernel:
@@ -19,7 +16,5 @@ def make_kernel(coeffs: CoefficientSet, qp: QpConfig | None = None) -> Controlle
     if coeffs.kind == "lti":
         return LtiKernel(coeffs)
     if coeffs.kind == "laguerre_mpc":
-        from runtime.mpc import MpcKernel  # here, not at import: see above
-
         return MpcKernel(coeffs, qp)
     raise ValueError(f"no runtime kernel for coefficient kind {coeffs.kind!r}")

@@ -16,6 +16,7 @@ import numpy as np
 
 from protocol.errors import ConfigurationError
 from runtime.modes import Fault, LoopMode
+from runtime.qp.base import QpStatus
 
 
 MAX_LOG_BYTES = 2 * 2**30  # a cycle log is preallocated: refuse one that would not fit
@@ -143,21 +144,14 @@ class CycleLog:
             ([f"u_{n}" for n in outs], self.u, repr),
             ([f"mode_{n}" for n in outs], self.mode, lambda v: _MODE_NAMES.get(v, str(v))),
             ([f"faults_{n}" for n in outs], self.faults, fault_names),
-            ([f"qp_status_{n}" for n in outs], self.solver_status, lambda v: _qp_names().get(v, str(v))),
+            ([f"qp_status_{n}" for n in outs], self.solver_status, lambda v: _QP_NAMES.get(v, str(v))),
             ([f"qp_iterations_{n}" for n in outs], self.solver_iterations, int),
             ([f"qp_time_s_{n}" for n in outs], self.solve_time, repr),
         ]
 
 
 _MODE_NAMES = {int(m): m.name for m in LoopMode}
-
-
-@functools.lru_cache(maxsize=1)
-def _qp_names() -> dict[int, str]:
-    # Imported when a log is first written, not at start-up: the QP package loads scipy.
-    from runtime.qp.base import QpStatus
-
-    return {int(status): status.name for status in QpStatus} | {0: "NONE"}
+_QP_NAMES = {int(status): status.name for status in QpStatus} | {0: "NONE"}
 
 
 @functools.lru_cache(maxsize=256)

@@ -17,6 +17,10 @@ from fieldloop_cli.drill import drill
 from protocol.errors import ConfigurationError
 from runtime import realtime as rt
 
+# One xdist worker runs this whole module (README line 2: --dist loadgroup): two real-time
+# drills at once, each pinning a SCHED_FIFO loop, can starve each other's SCHED_OTHER plant child
+pytestmark = pytest.mark.xdist_group("realtime")
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SETTINGS = ("pm_qos", "scheduler", "affinity", "timer_slack", "gc")
 

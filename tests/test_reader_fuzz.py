@@ -44,14 +44,19 @@ def test_any_bench_document_is_a_bench_or_a_bench_error(doc):
         assert exc.field and exc.reason
 
 
+def _mangled(original: bytes, edits, path):
+    """``original`` with each (position, bytes) edit replacing one byte, written to ``path``."""
+    data = bytearray(original)
+    for at, new in edits:
+        data[at % len(data):at % len(data) + 1] = new
+    path.write_bytes(bytes(data))
+    return path
+
+
 @settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=st.lists(st.tuples(st.integers(0, len(GOOD) - 1), st.binary(max_size=3)), min_size=1, max_size=4))
 def test_a_mangled_drill_file_is_a_drill_or_a_drill_error(tmp_path, edits):
-    data = bytearray(GOOD.encode())
-    for at, new in edits:
-        data[at:at + 1] = new
-    path = tmp_path / "mangled.toml"
-    path.write_bytes(bytes(data))
+    path = _mangled(GOOD.encode(), edits, tmp_path / "mangled.toml")
     try:
         load_drill(path)
     except DrillError as exc:
@@ -61,11 +66,7 @@ def test_a_mangled_drill_file_is_a_drill_or_a_drill_error(tmp_path, edits):
 @settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=st.lists(st.tuples(st.integers(0, 900), st.binary(max_size=3)), min_size=1, max_size=4))
 def test_a_mangled_bench_file_is_a_bench_or_a_bench_error(tmp_path, edits):
-    data = bytearray((REPO / "examples" / "benches" / "one_host.toml").read_bytes())
-    for at, new in edits:
-        data[at % len(data):at % len(data) + 1] = new
-    path = tmp_path / "mangled.toml"
-    path.write_bytes(bytes(data))
+    path = _mangled((REPO / "examples" / "benches" / "one_host.toml").read_bytes(), edits, tmp_path / "mangled.toml")
     try:
         load_bench_file(path)
     except BenchFileError as exc:

@@ -1,85 +1,26 @@
 """Hot deployment and status over real Zenoh (peer, 127.0.0.1) into a loop in virtual time."""
 
 import json
-import socket
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fieldloop.remote import RuntimeClient
 from protocol.coefficients import seal
-from runtime.can_io import CanIO
-from runtime.clock import VirtualClock
 from runtime.commands import Rollback, SetMode
-from runtime.executor import Executor
-from runtime.io_map import runtime_io
 from runtime.modes import LoopMode
-from runtime.record import CycleLog
-from runtime.supervisor import Supervisor
-from runtime.zenoh_link import ZenohLink
 from protocol.coefficients import load_coefficients
-from simplant.node import LoadStep, PlantNode, Scenario
-import can
+from tests.runtime.deploy_bench import DeployBench
 
 REPO = Path(__file__).resolve().parents[2]
 PI = REPO / "examples" / "boiler_pi.json"
 HIGH = REPO / "examples" / "boiler_pi_high_load.json"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Bench:
-    """Plant + runtime over a virtual CAN bus, stepped cycle by cycle, with a Zenoh link."""
-
-    def __init__(self, db, channel, cycles=400, zenoh=True):
-        self.db = db
-        self.buses = [can.Bus(interface="virtual", channel=channel) for _ in range(2)]
-        self.plant = PlantNode(self.buses[0], db, scenario=Scenario((LoadStep(600.0, 30.0),)))
-        rio = runtime_io(db)
-        self.sup = Supervisor(rio, {"pi": load_coefficients(PI, db=db)})
-        io = CanIO(self.buses[1], db, rio)
-        self.log = CycleLog(cycles, [n.split(".", 1)[1] for n in rio.inputs], list(rio.outputs))
-        self.executor = Executor(self.sup, io, VirtualClock(self.plant.advance_to), self.log)
-        self.link = self.client = None
-        if zenoh:
-            port = _free_port()
-            self.link = ZenohLink(self.sup, db, "test", listen=[f"tcp/127.0.0.1:{port}"])
-            self.client = RuntimeClient("test", connect=[f"tcp/127.0.0.1:{port}"], timeout_s=10.0)
-
-    def step(self, n=1):
-        self.executor.run(n)
-
-    def ask_during_cycles(self, request):
-        """Send a request that needs the loop (from a thread); step exactly one cycle once it
-        has arrived, so the cycle of its effect is deterministic."""
-        answer = {}
-        thread = threading.Thread(target=lambda: answer.update(request()))
-        thread.start()
-        while self.sup.pending() == 0 and thread.is_alive():
-            thread.join(0.001)
-        if thread.is_alive():
-            self.step(1)
-        thread.join(10.0)
-        return answer
-
-    def close(self):
-        if self.client:
-            self.client.close()
-            self.link.close()
-        for bus in self.buses:
-            bus.shutdown()
-
-
 @pytest.fixture
 def bench(db, request):
-    b = Bench(db, f"deploy-{request.node.name}")
+    b = DeployBench(db, f"deploy-{request.node.name}")
     yield b
     b.close()
 
@@ -109,8 +50,8 @@ def _broken_files():
 
 
 def test_a_series_of_broken_files_never_disturbs_the_loop(db, request):
-    reference = Bench(db, f"ref-{request.node.name}", zenoh=False)
-    deployed = Bench(db, f"dep-{request.node.name}")
+    reference = DeployBench(db, f"ref-{request.node.name}", zenoh=False)
+    deployed = DeployBench(db, f"dep-{request.node.name}")
     try:
         reference.step(300)
         answers = {}
@@ -178,7 +119,7 @@ def test_the_active_configuration_can_be_queried_at_any_time(bench):
 def test_every_cycle_is_published_as_telemetry(db, request):
     from runtime.telemetry import TelemetryPublisher, TelemetryRing, telemetry_key
 
-    b = Bench(db, f"tel-{request.node.name}")
+    b = DeployBench(db, f"tel-{request.node.name}")
     try:
         ring = TelemetryRing(b.sup.io, capacity=64)
         b.executor.telemetry = ring

@@ -8,12 +8,10 @@ import contextlib
 import dataclasses
 import json
 import random
-import socket
 import threading
 import time
 from pathlib import Path
 
-import can
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
@@ -21,16 +19,13 @@ from hypothesis import given, strategies as st
 import runtime.slots as slots
 from fieldloop.remote import RuntimeClient
 from protocol.coefficients import Binding, LtiController, load_coefficients, seal
-from runtime.can_io import CanIO
-from runtime.clock import VirtualClock
 from runtime.commands import Rollback
-from runtime.executor import Executor
 from runtime.io_map import runtime_io
 from runtime.kernels import make_kernel
-from runtime.record import CycleLog
 from runtime.supervisor import MAX_EVENTS, MAX_SLOTS, Deployment, Supervisor
 from runtime.zenoh_link import ZenohLink
-from simplant.node import PlantNode, Scenario
+from simplant.node import Scenario
+from tests.runtime.deploy_bench import DeployBench, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 PI = REPO / "examples" / "boiler_pi.json"
@@ -58,12 +53,6 @@ def _with_matrices(base, A, B, C, D):
     return dataclasses.replace(base, kind="lti", controller=ctrl,
                                inputs=tuple(Binding(f"i{i}", f"M.I{i}") for i in range(p)),
                                outputs=tuple(Binding(f"o{j}", f"M.O{j}") for j in range(m)))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _variant(setpoint: float, method: str = "pid") -> bytes:
@@ -120,44 +109,10 @@ def _cycling(sup: Supervisor, gaps=(0.01,), seed: int = 0):
         thread.join(10.0)
 
 
-class _Bench:
-    """Plant and runtime over a virtual CAN bus in virtual time, stepped by the test, with a
-    Zenoh link on a free loopback port."""
-
-    def __init__(self, db, channel: str, cycles: int = 200):
-        self.buses = [can.Bus(interface="virtual", channel=channel) for _ in range(2)]
-        self.plant = PlantNode(self.buses[0], db, scenario=Scenario(()))
-        rio = runtime_io(db)
-        self.sup = Supervisor(rio, {"pid": load_coefficients(PI, db=db)})
-        self.log = CycleLog(cycles, [n.split(".", 1)[1] for n in rio.inputs], list(rio.outputs))
-        self.executor = Executor(self.sup, CanIO(self.buses[1], db, rio), VirtualClock(self.plant.advance_to),
-                                 self.log)
-        port = _free_port()
-        self.link = ZenohLink(self.sup, db, "bounded", listen=[f"tcp/127.0.0.1:{port}"])
-        self.client = RuntimeClient("bounded", connect=[f"tcp/127.0.0.1:{port}"], timeout_s=30.0)
-
-    def ask_during_cycles(self, request) -> dict:
-        """Send a request from a thread; step one cycle once it is queued (prepared)."""
-        answer = {}
-        thread = threading.Thread(target=lambda: answer.update(request()))
-        thread.start()
-        while self.sup.pending() == 0 and thread.is_alive():
-            thread.join(0.001)
-        if thread.is_alive():
-            self.executor.run(1)
-        thread.join(30.0)
-        return answer
-
-    def close(self) -> None:
-        self.client.close()
-        self.link.close()
-        for bus in self.buses:
-            bus.shutdown()
-
-
 @pytest.fixture
 def bench(db, request):
-    b = _Bench(db, f"bounded-{request.node.name}")
+    b = DeployBench(db, f"bounded-{request.node.name}", cycles=200, name="pid", scenario=Scenario(()),
+                    bench="bounded", timeout_s=30.0)
     yield b
     b.close()
 
@@ -279,7 +234,7 @@ def test_a_reply_never_says_timeout_for_a_deployment_that_was_installed(db):
     """A cycle thread with irregular gaps, some longer than the reply timeout, against a series of
     deployments: every TIMEOUT is a deployment that never happened, every acceptance one that did."""
     sup = Supervisor(runtime_io(db), {"pid": load_coefficients(PI, db=db)})
-    port = _free_port()
+    port = free_port()
     link = ZenohLink(sup, db, "timeouts", listen=[f"tcp/127.0.0.1:{port}"], reply_timeout_s=0.05)
     client = RuntimeClient("timeouts", connect=[f"tcp/127.0.0.1:{port}"], timeout_s=30.0)
     try:
@@ -313,7 +268,7 @@ def test_with_trusted_keys_only_a_deployment_signed_by_one_of_them_is_installed(
     tampered["operating_point"]["setpoints"][0] = 0.9
     files = {"unsigned": doc, "untrusted": sign_document(doc, theirs), "tampered": seal(tampered)}
     sup = Supervisor(runtime_io(db), {"pid": load_coefficients(PI, db=db)})
-    port = _free_port()
+    port = free_port()
     trusted = TrustedKeys.load(tmp_path / "trusted")
     link = ZenohLink(sup, db, "signed", listen=[f"tcp/127.0.0.1:{port}"], trusted=trusted)
     client = RuntimeClient("signed", connect=[f"tcp/127.0.0.1:{port}"], timeout_s=30.0)
