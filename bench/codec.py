@@ -26,7 +26,9 @@ decode) and full paths, as ratios measured side by side:
   its bytes, ``E2EChecker.check``, ``Message.decode_simple`` (fieldloop's codec before);
 - ``struct baseline``: hand-written for each of the two messages (:func:`_struct_pipeline`): one
   precompiled ``struct.Struct('<Q')``, the shifts, masks and scales typed in, the same range
-  checks and CRC, a bare counter-sequence check instead of the checker's state machine;
+  checks and CRC, a bare counter-sequence check instead of the checker's state machine, written
+  as one would by hand: ``round()`` and the public ``protocol.crc.crc8_h2f_update`` (the
+  compiled codec and the checker call ``x.__round__()`` and crcmod's C loop directly);
 - ``full path, in-process bus``: compiled encode + E2E, ``can.Message``, send and recv over
   :class:`runtime.inproc_bus.InProcBus`, check + decode;
 - ``plain python-can + cantools``: ``Message.encode`` (strict, a dict), ``can.Message``, send

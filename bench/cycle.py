@@ -24,7 +24,9 @@ receive, check length, CRC and alive counter, unpack the raw values, scale, one 
 Python floats (rate and range limits, the actuator grid, Hanus anti-windup), pack, protect, send
 on the same kind of bus. No supervision: no fault detection, no modes, no status frame.
 
-Printed per size: the median cycle of each (best of the passes), the ratio, and the growth ratio
+Printed per size: the median cycle of each (best of the passes), the ratio, the runtime's
+phases (CanIO.read, Supervisor.update, CanIO.write: medians of its best pass, so they need not
+add up to the median cycle exactly), and the growth ratio
 ``cycle(1000) / cycle(100)`` (10 for a cycle linear in loops). Targets: the runtime within 2x the
 minimal loop at every size, the boiler cycle under 50 us, growth at most 11, and 1000 loops at
 100 Hz on one core (the 1000-loop cycle under 10 ms).
@@ -245,8 +247,9 @@ def _operating_point(case: Case) -> tuple[list[float], list[float]]:
 # --- the runtime's cycle ---------------------------------------------------------------------
 
 
-def run_runtime(case: Case, cycles: int) -> list[float]:
-    """Seconds per cycle of the runtime's whole cycle (read, update, write), ``cycles`` of them."""
+def run_runtime(case: Case, cycles: int) -> list[tuple[float, float, float]]:
+    """Seconds per cycle of each phase of the runtime's cycle (read, update, write), ``cycles``
+    of them."""
     network = InProcNetwork()  # the in-process bus the main job runs on: frames shared, not copied
     with network.open("bench-cycle") as bus, network.open("bench-cycle") as pbus:
         plant = PlantFeed(case, pbus)
@@ -263,10 +266,12 @@ def run_runtime(case: Case, cycles: int) -> list[float]:
             io.read(y, fb)
             for seq, command in io.commands:
                 io.acknowledge(seq, core.handle(command, k))
+            t1 = time.perf_counter()
             u = core.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb,
                             io.feedback_valid(fb_valid))
+            t2 = time.perf_counter()
             io.write(u, core.modes, core.faults, k)
-            times.append(time.perf_counter() - t0)
+            times.append((t1 - t0, t2 - t1, time.perf_counter() - t2))
             plant.drain()
         if any(e.kind in ("fault", "mode") for e in core.events):
             raise RuntimeError(f"{case.label}: the runtime left steady state: {list(core.events)[:3]}")
@@ -378,6 +383,7 @@ class Row:
     loops: int
     runtime_us: float  # median cycle, best of the passes
     minimal_us: float
+    phases_us: tuple[float, float, float]  # median read, update and write of that best pass
 
     @property
     def ratio(self) -> float:
@@ -390,19 +396,24 @@ def measure(case: Case, cycles: int, repeat: int) -> Row:
     skip = min(10, cycles // 4)
     runtime, minimal = [], []
     for _ in range(repeat):
-        runtime.append(statistics.median(run_runtime(case, cycles)[skip:]))
+        phases = run_runtime(case, cycles)[skip:]
+        runtime.append((statistics.median(sum(p) for p in phases),
+                        tuple(statistics.median(p[i] for p in phases) * 1e6 for i in range(3))))
         minimal.append(statistics.median(run_minimal(case, cycles)[skip:]))
-    return Row(case.label, case.loops, min(runtime) * 1e6, min(minimal) * 1e6)
+    best, phases_us = min(runtime)
+    return Row(case.label, case.loops, best * 1e6, min(minimal) * 1e6, phases_us)
 
 
 def report(rows: list[Row], command: str) -> list[str]:
     lines = header_lines("Runtime cycle: the whole cycle against a hand-written minimal loop", command,
                          f"python-can {can.__version__}, cantools {cantools.__version__}")
     lines += [NOISE_NOTE, "",
-              "| plant | loops | runtime cycle us (median) | minimal loop us (median) | runtime / minimal |",
-              "|---|---|---|---|---|"]
+              "| plant | loops | runtime cycle us (median) | minimal loop us (median) | runtime / minimal "
+              "| read / update / write us |",
+              "|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r.label} | {r.loops} | {r.runtime_us:.1f} | {r.minimal_us:.1f} | {r.ratio:.2f} |")
+        lines.append(f"| {r.label} | {r.loops} | {r.runtime_us:.1f} | {r.minimal_us:.1f} | {r.ratio:.2f} | "
+                     + " / ".join(f"{t:.1f}" for t in r.phases_us) + " |")
     by_loops = {r.loops: r for r in rows}
     lines.append("")
     worst = max(rows, key=lambda r: r.ratio)

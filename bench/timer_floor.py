@@ -252,7 +252,9 @@ def run_drill(t: Technique, rate: float, cycles: int, outdir: Path) -> Chunk:
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     with open(report["files"]["cycles_csv"], encoding="utf-8") as fh:
         column = fh.readline().strip().split(",").index("lateness_s")
-        late = np.loadtxt(fh, delimiter=",", usecols=column, ndmin=1) * 1e6
+        # The log starts with the drill's warm-up cycles, which its figures leave out: so does this.
+        late = np.loadtxt(fh, delimiter=",", usecols=column, ndmin=1,
+                          skiprows=report["warm_up"]["executed"]) * 1e6
     rt = report["realtime"]
     return Chunk(
         late, "drill", _row_settings(report), rt["pm_qos"]["granted"], rt["scheduler"]["granted"],

@@ -1,17 +1,18 @@
 """Zenoh I/O round trip, plant -> runtime -> plant, on loopback, between two processes.
 
-The plant side (this process) sends its sensor frame through ``runtime.zenoh_bus.ZenohBus``
-(one Zenoh sample per frame) and waits for the actuator frame; the runtime side (a child
-process) runs the real runtime cycle on each arrival: ``CanIO.read`` (waiting for the sensor
-frame), ``Supervisor.update`` and ``CanIO.write`` (actuator, status and heartbeat frames,
-published as samples). Measured: the plant's wall time from sending the sensor frame (after
-its integration step, which is not counted) to holding the reassembled actuator frame.
+The plant side (this process) sends its sensor, feedback and heartbeat frames through
+``runtime.zenoh_bus.ZenohBus`` (one Zenoh sample per node and cycle, ``batch_cycles``) and
+waits for the actuator frame; the runtime side (a child process) runs the real runtime cycle on
+each arrival: ``CanIO.read`` (waiting for the sensor frame), ``Supervisor.update`` and
+``CanIO.write`` (actuator, status and heartbeat frames, published as one sample). Measured: the
+plant's wall time from sending its frames (after its integration step, which is not counted) to
+holding the actuator frame.
 
 Baseline, same run, same two processes, same Zenoh sessions and endpoints, in blocks of ten
-rounds taken in turn with the measured path's: a bare ping-pong of one 22-byte payload (the
-size of one frame sample of an 8-byte frame) at the same priority, with a subscriber callback
-on each side. The ratio says what fieldloop's framing and the runtime cycle add on top of
-Zenoh itself. Target: the round trip within 2x the bare one.
+rounds taken in turn with the measured path's: a bare ping-pong of one payload the size of the
+plant's cycle sample at the same priority, with a subscriber callback on each side. The ratio
+says what fieldloop's framing and the runtime cycle add on top of Zenoh itself. Target: the
+round trip within 2x the bare one.
 
     python -m bench.zenoh_roundtrip [--rounds 2000] [--quick]
 """
@@ -31,7 +32,7 @@ from bench.machine import header_lines
 
 BENCH = "rtt"
 ACTUATORS = 0x200  # BoilerActuators, the runtime's answer
-SAMPLE_BYTES = 22  # one frame sample of an 8-byte frame (protocol.zenoh_sample)
+SAMPLE_BYTES = 42  # the boiler plant's cycle sample: 8-, 8- and 1-byte frames (protocol.zenoh_sample)
 
 
 def _free_port() -> int:
@@ -62,7 +63,7 @@ def responder(endpoint: str, rounds: int) -> None:
     pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong", priority=zenoh.Priority.REAL_TIME)
     sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/ping", lambda s: pong.put(s.payload))
     db = load_database()
-    runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime"), db,
+    runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime", batch_cycles=True), db,
                       {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
     # The executor paces cycles by deadlines; this side answers each arrival, so it runs the
     # executor's cycle (read, update, write) itself, on the runtime's own adapter and supervisor.
@@ -105,7 +106,7 @@ def measure(rounds: int) -> dict:
         if child.stdout.readline().strip() != "ready":
             raise RuntimeError("the runtime side did not start")
         db = load_database()
-        bus = ZenohBus(session, db, BENCH, "Plant")
+        bus = ZenohBus(session, db, BENCH, "Plant", batch_cycles=True)
         plant = PlantNode(bus, db)
         bare = _Bare(session)
         deadline = time.monotonic() + 10.0
@@ -148,7 +149,7 @@ def _with_controller(k: int) -> bool:
 
 
 class _Bare:
-    """The baseline: one payload the size of a frame sample, echoed by the other process, with
+    """The baseline: one payload the size of a cycle sample, echoed by the other process, with
     the same publisher priority as plant I/O."""
 
     def __init__(self, session):

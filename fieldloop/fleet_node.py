@@ -142,7 +142,8 @@ class _Boiler:
                  wakeup: threading.Condition):
         self.boiler, self.runtime, self.spec = boiler, runtime, spec
         self.token = _runtime_token(spec, runtime)
-        self.bus = ZenohBus(session, db, spec.bench(boiler), "Plant", wakeup, frozenset((ACTUATORS,)))
+        self.bus = ZenohBus(session, db, spec.bench(boiler), "Plant", wakeup, frozenset((ACTUATORS,)),
+                             batch_cycles=True)
         minute, kpph = spec.load_step
         self.plant = PlantNode(self.bus, db, scenario=Scenario((LoadStep(minute * 60.0, kpph),)),
                                watchdog_s=spec.watchdog_s, safe_u=dict(spec.safe_values))
@@ -245,7 +246,8 @@ def run_runtimes(spec: NodeSpec, stop: threading.Event) -> dict:
         buses: list[ZenohBus] = []
         try:
             for boiler, _ in spec.boilers:
-                buses.append(ZenohBus(session, db, spec.bench(boiler), "Runtime", wakeup, frozenset(SENSOR_FRAMES)))
+                buses.append(ZenohBus(session, db, spec.bench(boiler), "Runtime", wakeup, frozenset(SENSOR_FRAMES),
+                                      batch_cycles=True))
             runtimes = [Runtime(bus, db, {str(coeffs.metadata["method"]): coeffs}, n) for bus in buses]
             executors = [Executor(rt.supervisor, rt.io, VirtualClock(_paced_by_the_plant), rt.log) for rt in runtimes]
             token = session.liveliness().declare_token(_runtime_token(spec, spec.index))

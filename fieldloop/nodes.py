@@ -175,7 +175,7 @@ def run_plant(bus: BusConfig, db, config: PlantProcessConfig, stop: threading.Ev
     returns its report and its summary."""
     scale = config.Ts * config.rate_hz
     session = None
-    if bus.interface == "zenoh":  # plant I/O as frame samples; channel: the runtime's endpoint
+    if bus.interface == "zenoh":  # plant I/O as one sample per exchange; channel: the runtime's endpoint
         session, can_bus = _plant_zenoh_bus(bus.channel, db, config.bench, config.zenoh)
     else:
         can_bus = ResilientBus(bus.open)
@@ -221,7 +221,7 @@ def _plant_zenoh_bus(endpoint: str, db, bench: str, settings: ZenohSettings) -> 
     except (zenoh.ZError, ZenohConfigError) as exc:
         raise BusOpenError(zenoh_failure(exc, settings.endpoints([endpoint]))) from exc
     try:
-        return session, ZenohBus(session, db, bench, "Plant")
+        return session, ZenohBus(session, db, bench, "Plant", batch_cycles=True)
     except BaseException as exc:
         session.close()  # a half-built bus leaves nothing open
         if isinstance(exc, zenoh.ZError):
@@ -369,13 +369,13 @@ def _runtime_summary(runtime: Runtime, stats: RunStats, files: tuple[Path, ...])
 
 
 def _open_runtime_bus(bus: BusConfig, db, config: RuntimeProcessConfig, session: zenoh.Session | None) -> can.BusABC:
-    """The runtime's bus once its link is up: plant I/O as frame samples on the link's session
+    """The runtime's bus once its link is up: plant I/O as one sample per cycle on the link's session
     (``--bus zenoh``) or a reconnecting CAN handle, tapped into the capture files if asked."""
     if bus.interface == "zenoh":
         if session is None:
             raise ValueError("--bus zenoh needs the Zenoh link (--zenoh ENDPOINT)")
         try:
-            can_bus = ZenohBus(session, db, config.bench, "Runtime")
+            can_bus = ZenohBus(session, db, config.bench, "Runtime", batch_cycles=True)
         except zenoh.ZError as exc:
             raise BusOpenError(zenoh_failure(exc, config.zenoh_listen)) from exc
     else:

@@ -6,7 +6,8 @@ The drill runs the same code as ``fieldloop hil --clock wall``: :class:`runtime.
 optional final spin; the supervisor and the CAN adapter) against the boiler plant node
 (:mod:`simplant.node`) free-running on its own clock
 (:meth:`~simplant.plant_node.PlantBusNode.run_wall`), both clocks on one epoch, the plant
-sampling half a period before each runtime deadline.
+sampling half a period before each runtime deadline, the first deadline's included
+(:func:`fieldloop.plant_timing.serve`).
 Plant time is scaled so that one controller period (Ts = 6 s for ``examples/boiler_pi.json``)
 takes ``1 / rate`` wall seconds. The scenario is the main job's: a 30 kpph header load step at
 plant minute 10.
@@ -25,35 +26,50 @@ Where the plant runs (``DrillConfig.plant_process``):
 - **a thread of the runtime's process** (``--plant-thread``, :class:`ThreadPlant`), over
   python-can ``virtual``: kept to measure what sharing the interpreter costs.
 
-The real-time settings (:mod:`runtime.realtime`) apply to the runtime's thread only: the plant
-(thread or process) is started before them and keeps SCHED_OTHER, no pinning, the default
-timer slack. PM QoS is system-wide, the garbage collector per process (the plant process
-pauses its own).
+The real-time settings (:mod:`runtime.realtime`) apply to the runtime's thread. The plant
+process stands in for physics, which is never late, so it follows them one notch down
+(:func:`plant_settings`): SCHED_FIFO one priority below a SCHED_FIFO runtime, pinned to the
+CPUs a pinned runtime leaves; a runtime with neither leaves the plant as it starts
+(SCHED_OTHER). A late plant made the runtime's inputs time out and its loops fall back and
+switch back, the costliest cycles of all: the drill measured the plant. The in-thread plant
+keeps the defaults (it exists before the settings). PM QoS is system-wide, the garbage
+collector per process (the plant process pauses its own).
+
+The first :data:`WARM_UP_CYCLES` deadlines are the warm-up (:mod:`fieldloop.timing_cycles`):
+the runtime's start, reported apart; every other figure is over the ``cycles`` after it.
 
 The JSON report (``--json`` prints it; always written to ``OUT/drill.json``) has the keys of
 :data:`REPORT_KEYS`; times in microseconds:
 
 - ``format`` ("fieldloop.drill.timing/1"), ``rate_hz``, ``period_us``, ``time_scale``,
-  ``cycles_planned``, ``cycles`` (executed), ``spin_us``, ``gc_in_loop``, ``wall_time_s``,
-  ``plant_time_s``, ``coeffs_sha256``
+  ``cycles_planned``, ``cycles`` (measured: executed after the warm-up), ``spin_us``,
+  ``gc_in_loop``, ``wall_time_s`` (the whole run), ``plant_time_s``, ``coeffs_sha256``
 - ``lateness_us``: ``p50``, ``p99``, ``p99_9``, ``max``, ``mean``, ``min`` (wake-up after the
-  deadline, per executed cycle)
+  deadline, per measured cycle)
 - ``compute_us``, ``io_us``, ``cycle_us`` (compute + I/O): ``p50``, ``p99``, ``max``
 - ``overrun_policy``: ``policy``, ``overruns``, ``ran_late`` (overruns followed by an immediate
   late cycle), ``skipped_after`` (overruns after which deadlines were dropped),
   ``skipped_deadlines``
+- ``overruns``: each measured overrun (the first 100), with ``k``, ``lateness_us``,
+  ``compute_us``, ``io_us``, ``finished_us``, ``mode_change``, ``after_skip``, ``events``, the
+  cycle thread's ``cpu_us``, ``away_us``, ``faults`` and ``switches`` in it
+  (:mod:`fieldloop.cycle_probe`) and a ``cause`` (:func:`fieldloop.timing_cycles.overrun_rows`)
+- ``warm_up``: ``cycles`` (planned), ``executed``, ``overruns``, ``skipped_deadlines``,
+  ``first_cycle_us`` (``lateness``, ``compute``, ``io`` of the runtime's first cycle)
 - ``realtime``: per setting (``pm_qos``, ``scheduler``, ``affinity``, ``timer_slack``, ``gc``)
   ``requested``, ``granted``, ``value`` (read back), ``detail``; ``refusals`` lists what was
   asked for and not granted
 - ``load``: ``enabled``, ``cpu``, ``pinned``, ``detail``
 - ``plant``: ``where`` ("process" or "thread"), ``pid``, ``runtime_pid``, ``interface``
   ("unix" or "virtual"), ``channel``, ``exchanges``, ``frames_tx``, ``frames_rx``,
-  ``integrity_errors``, ``plant_time_s``, and for the process: ``cpu_s``, ``scheduler``,
-  ``affinity``, ``queue_datagrams`` (``net.unix.max_dgram_qlen``), ``bus`` (both sides'
-  :class:`fieldloop.unix_bus.UnixBusCounters`), ``exit_code``; ``alive_after`` (False: the
-  plant's process or thread is gone)
-- ``runtime``: ``fallback_cycles``, ``integrity_errors``, ``frames_tx``, ``frames_rx``,
-  ``plant_errors``, ``gc_collections`` (per generation, during the loop)
+  ``integrity_errors``, ``plant_time_s``, ``exchange_timing`` (each exchange's start lateness and
+  duration, and those whose frames came after their deadline:
+  :meth:`fieldloop.plant_timing.ExchangeTimes.summary`), and for the process: ``cpu_s``,
+  ``scheduler`` and ``affinity`` (in force while it ran), ``refusals``, ``queue_datagrams``
+  (``net.unix.max_dgram_qlen``), ``bus`` (both sides' :class:`fieldloop.unix_bus.UnixBusCounters`),
+  ``exit_code``; ``alive_after`` (False: the plant's process or thread is gone)
+- ``runtime``: ``fallback_cycles`` (measured), ``integrity_errors``, ``frames_tx``, ``frames_rx``,
+  ``plant_errors``, ``gc_collections`` (per generation, during the whole run)
 - ``machine``: ``cpu_model``, ``cpus``, ``kernel``, ``python``; and, as % of all CPUs during
   the loop, ``busy_pct`` (everything), ``own_pct`` (the runtime and the plant, thread or process),
   ``load_pct`` (the ``--load`` child), ``other_pct`` (the rest: other processes, the "idle
@@ -80,26 +96,34 @@ from pathlib import Path
 import can
 import numpy as np
 
-from fieldloop.timing_plant import PlantProcess, PlantSetup
+from fieldloop.cycle_probe import ThreadProbe
+from fieldloop.plant_timing import TimedPlantNode, serve, twin_of
+from fieldloop.timing_cycles import Window, overrun_rows, policy_actions
+from fieldloop.timing_plant import OFFSET, PlantProcess, PlantSetup
 from fieldloop.unix_bus import UnixDatagramBus
 from runtime.clock import WallClock
 from runtime.executor import OverrunPolicy
 from runtime.modes import LoopMode
 from runtime.realtime import RealtimeSettings, realtime
 from runtime.runtime import Runtime
-from simplant.node import LoadStep, PlantNode, Scenario
+from simplant.node import LoadStep, Scenario
 
 REPORT_FORMAT = "fieldloop.drill.timing/1"
 REPORT_KEYS = (
     "format", "rate_hz", "period_us", "time_scale", "cycles_planned", "cycles", "spin_us",
     "gc_in_loop", "wall_time_s", "plant_time_s", "coeffs_sha256", "lateness_us", "compute_us",
-    "io_us", "cycle_us", "overrun_policy", "realtime", "load", "plant", "runtime", "machine", "files",
+    "io_us", "cycle_us", "overrun_policy", "overruns", "warm_up", "realtime", "load", "plant", "runtime",
+    "machine", "files",
 )
 PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
 QUICK_CYCLES = 300
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 LOAD_GRACE_S = 2.0
-EPOCH_LEAD_S = 0.2  # wall time from the start signal to loop time 0: the plant has sent by then
+EPOCH_LEAD_S = 0.2  # wall time from the start signal to loop time 0: the plant is waiting by then
+# The runtime's start (takeover from the actuators' feedback: several times a cycle's cost) and
+# the few executions after which the interpreter has specialized the cycle's code.
+WARM_UP_CYCLES = 10
+PEERS_FIXED_S = 1e6  # the runtime side's peer-list refresh, s: never, in a drill's lifetime
 
 
 @dataclass(frozen=True)
@@ -113,11 +137,28 @@ class DrillConfig:
     load_cpu: int | None = None  # None: a CPU outside the runtime's affinity (the last one)
     load_step_kpph: float = 30.0
     load_step_minute: float = 10.0
-    plant_step_s: float = 0.5
+    plant_step_s: float | None = None  # None: plant_step_for(rate_hz)
     timeout_cycles: int = 3
     channel: str = "fieldloop-drill"  # the in-thread plant's virtual channel
     plant_process: bool = True  # False: the plant on a thread of the runtime's process
+    warm_up_cycles: int = WARM_UP_CYCLES  # run before the measured cycles, reported apart (timing_cycles)
+    plant_follows_realtime: bool = True  # the plant process's scheduling follows the runtime's (plant_settings)
+    probe: bool = True  # the cycle thread's CPU time, faults and switches per cycle (fieldloop.cycle_probe)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)  # gc_disable: see gc_in_loop
+
+
+FAST_RATE_HZ = 500.0  # from here up the plant's exchange must fit half a period of 1 ms or less
+
+
+def plant_step_for(rate_hz: float) -> float:
+    """The plant's default RK4 step, plant s: 0.5 (12 steps per 6 s exchange), or 2 from
+    :data:`FAST_RATE_HZ` up, where 12 numpy RK4 steps (about 0.3 ms) would fill the half period
+    the plant is given before each deadline (BENCHMARKS.md, timing drill)."""
+    return 2.0 if rate_hz >= FAST_RATE_HZ else 0.5
+
+
+def _plant_step(config: DrillConfig) -> float:
+    return config.plant_step_s if config.plant_step_s is not None else plant_step_for(config.rate_hz)
 
 
 def machine_info() -> dict:
@@ -277,7 +318,9 @@ class ThreadPlant:
     def __init__(self, db, scenario: Scenario, config: DrillConfig, Ts: float, horizon_s: float):
         self.channel = config.channel
         self.bus = can.Bus(interface="virtual", channel=config.channel)
-        self.node = PlantNode(self.bus, db, scenario=scenario, step_s=config.plant_step_s)
+        self.node = TimedPlantNode(self.bus, db, scenario=scenario, step_s=_plant_step(config))
+        self.twin = twin_of(db, scenario, _plant_step(config))
+        self.times = None
         self.pid = os.getpid()
         self._scale = Ts * config.rate_hz
         self._Ts, self._horizon = Ts, horizon_s
@@ -294,7 +337,6 @@ class ThreadPlant:
 
     def go(self, epoch_ns: int) -> None:
         self._clock = WallClock(time_scale=self._scale, epoch_ns=epoch_ns)
-        self.node.advance_to(0.0)
         self._start.set()
 
     def cpu_seconds(self) -> float:
@@ -305,9 +347,11 @@ class ThreadPlant:
         self._start.set()
         self._thread.join(timeout=30)
         self.bus.shutdown()
+        offset = OFFSET * self._Ts
+        timing = self.times.summary(self._Ts, offset, offset / self._scale) if self.times else None
         return {"pid": self.pid, "exchanges": len(self.node.history_t), "plant_time_s": self.node.t,
                 "counters": asdict(self.node.counters()), "bus": None, "errors": self._errors,
-                "exit_code": None, "alive_after": self._thread.is_alive()}
+                "exit_code": None, "alive_after": self._thread.is_alive(), "exchange_timing": timing}
 
     def _loop(self) -> None:
         """Free-running on the shared epoch; waits on ``stop`` so it never hangs."""
@@ -315,7 +359,8 @@ class ThreadPlant:
         if self._clock is None:
             return
         try:
-            self.node.run_wall(self._clock, self._Ts, 0.5 * self._Ts, self._horizon, self._stop)
+            self.times = serve(self.node, self._clock, self._Ts, OFFSET * self._Ts, self._horizon, self._stop,
+                               self.twin)
         except Exception as exc:  # reported, never swallowed: the runtime then sees a silent plant
             self._errors.append(f"{type(exc).__name__}: {exc}")
 
@@ -329,8 +374,9 @@ class ProcessPlant:
     def __init__(self, scenario: Scenario, config: DrillConfig, Ts: float, horizon_s: float):
         self.directory = Path(tempfile.mkdtemp(prefix="fieldloop-drill-"))
         self.channel = str(self.directory / "bus")
-        setup = PlantSetup(self.channel, Ts, config.rate_hz, horizon_s, config.plant_step_s,
-                           tuple((s.time_s, s.delta_kpph) for s in scenario.load_steps))
+        priority, cpus = plant_settings(config)
+        setup = PlantSetup(self.channel, Ts, config.rate_hz, horizon_s, _plant_step(config),
+                           tuple((s.time_s, s.delta_kpph) for s in scenario.load_steps), priority, cpus)
         self.child = PlantProcess(setup, self.directory / "plant.stderr")
         self.runtime_bus: UnixDatagramBus | None = None
 
@@ -339,8 +385,10 @@ class ProcessPlant:
         return self.child.pid
 
     def open_runtime_bus(self) -> can.BusABC:
-        self.runtime_bus = UnixDatagramBus(channel=self.channel)
-        self.runtime_bus.refresh_peers()  # the plant's socket is bound: the first cycle reads no directory
+        # The plant's socket is bound and stays: the peer list is read here, once, and never
+        # on the cycle thread (a send that finds the peer gone still re-reads it).
+        self.runtime_bus = UnixDatagramBus(channel=self.channel, refresh_s=PEERS_FIXED_S)
+        self.runtime_bus.refresh_peers()
         return self.runtime_bus
 
     def start(self) -> None:
@@ -359,6 +407,22 @@ class ProcessPlant:
             shutil.rmtree(self.directory, ignore_errors=True)
         runtime_side = asdict(self.runtime_bus.counters()) if self.runtime_bus is not None else None
         return dict(report, bus=dict(plant_side=report.get("bus"), runtime_side=runtime_side))
+
+
+def plant_settings(config: DrillConfig) -> tuple[int | None, tuple[int, ...] | None]:
+    """The plant process's SCHED_FIFO priority and CPUs (None: left as it starts).
+
+    The plant stands in for physics, which is never late; a plant process that is (starved by
+    other processes, or preempted where the pinned runtime wakes) makes the runtime's inputs
+    time out and its loops fall back, and the drill would measure the plant. So with
+    ``plant_follows_realtime``: under a SCHED_FIFO runtime the plant runs SCHED_FIFO one priority
+    below it, and with the runtime pinned the plant is pinned to the other CPUs, if any."""
+    rt = config.realtime
+    if not config.plant_follows_realtime:
+        return None, None
+    priority = max(rt.fifo_priority - 1, 1) if rt.fifo_priority is not None else None
+    others = sorted(set(os.sched_getaffinity(0)) - set(rt.affinity)) if rt.affinity is not None else []
+    return priority, (tuple(others) if others else None)
 
 
 # --- the drill ----------------------------------------------------------------------------------
@@ -383,24 +447,26 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
         raise ValueError(f"cycles must be >= 1, got {n}")
     Ts = coeffs.Ts
     scale = Ts * config.rate_hz  # loop seconds per wall second
-    wall_s = n / config.rate_hz
     scenario = Scenario((LoadStep(config.load_step_minute * 60.0, config.load_step_kpph),))
 
+    warm = config.warm_up_cycles
+    total = warm + n
     if config.plant_process:
-        plant = ProcessPlant(scenario, config, Ts, n * Ts)
+        plant = ProcessPlant(scenario, config, Ts, total * Ts)
     else:
-        plant = ThreadPlant(db, scenario, config, Ts, n * Ts)
+        plant = ThreadPlant(db, scenario, config, Ts, total * Ts)
     runtime_bus = None
     load = None
     plant_report: dict = {}
     try:
-        plant.start()  # before the real-time settings: the plant keeps the defaults
+        plant.start()  # before the runtime's real-time settings (the plant sets its own: plant_settings)
         runtime_bus = plant.open_runtime_bus()
-        runtime = Runtime(runtime_bus, db, {"main": coeffs}, n, timeout_cycles=config.timeout_cycles)
+        runtime = Runtime(runtime_bus, db, {"main": coeffs}, total, timeout_cycles=config.timeout_cycles)
+        probe = ThreadProbe(total) if config.probe else None
         load_info = {"enabled": False, "cpu": None, "pinned": None, "detail": "no load"}
         if config.load:
             cpu = _load_cpu(config, settings.affinity)
-            load = CpuLoad(cpu, wall_s + LOAD_GRACE_S).__enter__()
+            load = CpuLoad(cpu, total / config.rate_hz + LOAD_GRACE_S).__enter__()
             load_info = {"enabled": True, "cpu": cpu, "pinned": load.pinned, "detail": load.detail}
         with realtime(settings) as granted:
             epoch = time.monotonic_ns() + int(EPOCH_LEAD_S * 1e9)  # the plant ready before t = 0
@@ -408,7 +474,7 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
             clock = WallClock(time_scale=scale, spin_s=config.spin_s, epoch_ns=epoch)
             busy0, self0, load0 = cpu_times(), _self_cpu_s() + plant.cpu_seconds(), _cpu_s(load)
             gc0 = [g["collections"] for g in gc.get_stats()]
-            stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop)
+            stats = runtime.run(clock, policy=policy, disable_gc=not config.gc_in_loop, probe=probe)
             gc1 = [g["collections"] for g in gc.get_stats()]
             busy1, self1, load1 = cpu_times(), _self_cpu_s() + plant.cpu_seconds(), _cpu_s(load)
     finally:
@@ -419,30 +485,34 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
         plant_report = plant.finish()
 
     log = runtime.log
+    window = Window(log, warm)
     rt = runtime.io.counters()
     pl = plant_report.get("counters") or {}
+    period_s = 1.0 / config.rate_hz
     report = {
         "format": REPORT_FORMAT,
         "rate_hz": config.rate_hz,
         "period_us": round(1e6 / config.rate_hz, 3),
         "time_scale": scale,
         "cycles_planned": n,
-        "cycles": stats.cycles,
+        "cycles": len(window.column("k")),
         "spin_us": round(config.spin_s * 1e6, 3),
         "gc_in_loop": config.gc_in_loop,
         "wall_time_s": round(stats.wall_time_s, 6),
         "plant_time_s": float(log.view("t")[-1]) if log.rows else 0.0,
         "coeffs_sha256": coeffs.sha256,
-        "lateness_us": distribution_us(log.view("lateness")),
-        "compute_us": distribution_us(log.view("compute"), ("p50", "p99", "max")),
-        "io_us": distribution_us(log.view("io"), ("p50", "p99", "max")),
-        "cycle_us": distribution_us(log.view("compute") + log.view("io"), ("p50", "p99", "max")),
-        "overrun_policy": _policy_actions(log, stats, policy.value),
+        "lateness_us": distribution_us(window.column("lateness")),
+        "compute_us": distribution_us(window.column("compute"), ("p50", "p99", "max")),
+        "io_us": distribution_us(window.column("io"), ("p50", "p99", "max")),
+        "cycle_us": distribution_us(window.column("compute") + window.column("io"), ("p50", "p99", "max")),
+        "overrun_policy": policy_actions(window, policy.value, n),
+        "overruns": overrun_rows(window, runtime.supervisor.events, period_s, probe),
+        "warm_up": _warm_up_section(window),
         "realtime": dict(granted.as_dict(), refusals=granted.refusals),
         "load": load_info,
-        "plant": _plant_section(plant, plant_report),
+        "plant": _plant_section(plant, plant_report, _plant_step(config)),
         "runtime": {
-            "fallback_cycles": int(np.any(log.view("mode") == LoopMode.FALLBACK, axis=1).sum()),
+            "fallback_cycles": int(np.any(window.column("mode") == LoopMode.FALLBACK, axis=1).sum()),
             "integrity_errors": rt.integrity_errors + pl.get("integrity_errors", 0),
             "frames_tx": rt.frames_tx,
             "frames_rx": rt.frames_rx,
@@ -456,18 +526,19 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
     return DrillResult(report, log)
 
 
-def _plant_section(plant, child: dict) -> dict:
-    """Where the plant ran and what it did (``plant`` in the report)."""
+def _plant_section(plant, child: dict, step_s: float) -> dict:
+    """Where the plant ran, with which RK4 step (plant s), and what it did (``plant`` in the report)."""
     counters = child.get("counters") or {}
     return {
-        "where": plant.where, "pid": child.get("pid", plant.pid), "runtime_pid": os.getpid(),
+        "where": plant.where, "step_s": step_s, "pid": child.get("pid", plant.pid), "runtime_pid": os.getpid(),
         "interface": "unix" if plant.where == "process" else "virtual", "channel": plant.channel,
         "exchanges": child.get("exchanges", 0), "frames_tx": counters.get("frames_tx", 0),
         "frames_rx": counters.get("frames_rx", 0), "integrity_errors": counters.get("integrity_errors", 0),
         "plant_time_s": child.get("plant_time_s", 0.0), "cpu_s": child.get("cpu_s"),
-        "scheduler": child.get("scheduler"), "affinity": child.get("affinity"),
+        "scheduler": child.get("scheduler"), "affinity": child.get("affinity"), "refusals": child.get("refusals", []),
         "queue_datagrams": child.get("queue_datagrams"), "bus": child.get("bus"),
         "exit_code": child.get("exit_code"), "alive_after": bool(child.get("alive_after", False)),
+        "exchange_timing": child.get("exchange_timing"),
     }
 
 
@@ -475,19 +546,15 @@ def _cpu_s(load: "CpuLoad | None") -> float:
     return load.cpu_seconds() if load is not None else 0.0
 
 
-def _policy_actions(log, stats, policy: str) -> dict:
-    """What the overrun policy did, from the log: after each overrun, did the next executed
-    cycle run at once (``late``) or were deadlines dropped (``skip``)."""
-    k = log.view("k")
-    ran_late = skipped_after = 0
-    for r in np.flatnonzero(log.view("overrun")):
-        if r + 1 < log.rows:
-            if k[r + 1] == k[r] + 1:
-                ran_late += 1
-            else:
-                skipped_after += 1
-    return {"policy": policy, "overruns": stats.overruns, "ran_late": ran_late,
-            "skipped_after": skipped_after, "skipped_deadlines": stats.skipped_deadlines}
+def _warm_up_section(window: Window) -> dict:
+    """The warm-up's cycles (``warm_up`` in the report): planned, executed, their overruns and
+    the first cycle's lateness, compute and I/O, us (the runtime's start)."""
+    k = window.warm_up_column("k")
+    first = {name: round(float(window.warm_up_column(name)[0]) * 1e6, 1) if len(k) else None
+             for name in ("lateness", "compute", "io")}
+    return {"cycles": window.warm_up, "executed": int(len(k)),
+            "overruns": int(window.warm_up_column("overrun").sum()),
+            "skipped_deadlines": int(window.warm_up - len(k)), "first_cycle_us": first}
 
 
 def plot_lateness(log, path: str | Path, title: str) -> None:

@@ -7,9 +7,12 @@ epoch, sampling half a period before each runtime deadline, exactly as the in-th
 does: behind its schedule it serves every exchange in turn, as fast as it can (not
 ``catch_up``, which integrates the whole gap in one call: at 1 kHz the plant runs 6000x real
 time, a 0.1 s stall is 600 plant seconds, 1200 RK4 steps, and the plant never answers again
-in time, so every sensor times out). It keeps the scheduler settings
-it was started with (the runtime's real-time settings are the runtime's) and runs with the
-garbage collector paused, as the in-thread plant does under the runtime's process-wide setting.
+in time, so every sensor times out). It applies the scheduling the drill asks for
+(:attr:`PlantSetup.fifo_priority`, :attr:`PlantSetup.affinity`: one notch below the runtime's,
+:func:`fieldloop.timing_drill.plant_settings`) and runs with the garbage collector paused, as
+the in-thread plant does under the runtime's process-wide setting. Its first exchange is half a
+period before the first deadline, like every later one, after a warm-up on a twin
+(:func:`fieldloop.plant_timing.serve`), and each exchange's timing is in its report.
 
 The handshake is one line each way on the child's stdin and stdout, bounded before it is
 parsed: the parent sends :class:`PlantSetup` as JSON, the child answers ``ready`` once its bus
@@ -35,16 +38,19 @@ from pathlib import Path
 from typing import IO
 
 from fieldloop.child_guard import guarded
+from fieldloop.plant_timing import ExchangeTimes, TimedPlantNode, serve, twin_of
 from fieldloop.unix_bus import UnixDatagramBus
 from protocol.database import load_database
 from protocol.errors import ConfigurationError
 from runtime.clock import WallClock
-from runtime.realtime import gc_paused
-from simplant.node import LoadStep, PlantNode, Scenario
+from runtime.realtime import RealtimeReport, RealtimeSettings, current_scheduler, realtime
+from simplant.node import LoadStep, Scenario
 
 MAX_LINE = 64 * 1024  # bytes of one handshake or report line
 READY_TIMEOUT_S = 60.0  # a cold start imports numpy, cantools and the model
 STOP_TIMEOUT_S = 10.0
+OFFSET = 0.5  # of a period: the plant exchanges this long before each runtime deadline
+MAX_CPUS = 4096
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,8 @@ class PlantSetup:
     horizon_s: float  # the last exchange at or before this plant time
     step_s: float = 0.5  # RK4 step
     load_steps: tuple[tuple[float, float], ...] = ()  # (plant time s, header demand step kpph)
+    fifo_priority: int | None = None  # SCHED_FIFO for the child (None: the scheduler it starts with)
+    affinity: tuple[int, ...] | None = None  # CPUs for the child (None: any)
 
     def to_line(self) -> bytes:
         return json.dumps(asdict(self)).encode() + b"\n"
@@ -78,8 +86,20 @@ class PlantSetup:
                 isinstance(s, list) and len(s) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                             for v in s) for s in steps):
             raise ConfigurationError("setup.load_steps", "at most 64 [time_s, kpph] pairs")
+        priority = data["fifo_priority"]
+        if priority is not None and (not _is_int(priority) or not 1 <= priority <= 99):
+            raise ConfigurationError("setup.fifo_priority", f"null or an integer 1..99, got {priority!r}")
+        cpus = data["affinity"]
+        if cpus is not None and (not isinstance(cpus, list) or not 0 < len(cpus) <= MAX_CPUS
+                                 or not all(_is_int(c) and 0 <= c < MAX_CPUS for c in cpus)):
+            raise ConfigurationError("setup.affinity", f"null or 1..{MAX_CPUS} CPU numbers below {MAX_CPUS}")
         return cls(data["channel"], float(data["Ts"]), float(data["rate_hz"]), float(data["horizon_s"]),
-                   float(data["step_s"]), tuple((float(t), float(d)) for t, d in steps))
+                   float(data["step_s"]), tuple((float(t), float(d)) for t, d in steps),
+                   priority, tuple(cpus) if cpus is not None else None)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _json_line(line: bytes, name: str):
@@ -109,23 +129,27 @@ def run_child(stdin: IO[bytes], stdout: IO[bytes]) -> int:
     setup = PlantSetup.from_line(stdin.readline(MAX_LINE))
     bus = UnixDatagramBus(channel=setup.channel)
     errors: list[str] = []
-    plant = None
+    plant = times = granted = None
     try:
         scenario = Scenario(tuple(LoadStep(t, d) for t, d in setup.load_steps))
-        plant = PlantNode(bus, load_database(), scenario=scenario, step_s=setup.step_s)
+        db = load_database()
+        plant = TimedPlantNode(bus, db, scenario=scenario, step_s=setup.step_s)
+        twin = twin_of(db, scenario, setup.step_s)
         _say(stdout, b"ready\n")
         line = stdin.readline(64)
         if not line:  # the parent went away before the start
             return 1
         clock = WallClock(time_scale=setup.Ts * setup.rate_hz, epoch_ns=_epoch_line(line))
-        with gc_paused():  # a collection stalls an exchange by milliseconds at 1 kHz
-            plant.advance_to(0.0)
-            plant.run_wall(clock, setup.Ts, 0.5 * setup.Ts, setup.horizon_s, stop)
+        # The garbage collector paused: a collection stalls an exchange by milliseconds at 1 kHz.
+        settings = RealtimeSettings(fifo_priority=setup.fifo_priority, affinity=setup.affinity, gc_disable=True)
+        with realtime(settings) as granted:
+            times = serve(plant, clock, setup.Ts, OFFSET * setup.Ts, setup.horizon_s, stop, twin)
     except Exception as exc:  # reported to the parent, never swallowed
         errors.append(f"{type(exc).__name__}: {exc}")
     finally:
         bus.shutdown()
-        _say(stdout, json.dumps(_child_report(plant, bus, errors)).encode() + b"\n")
+        report = _child_report(plant, bus, errors, times, setup, granted)
+        _say(stdout, json.dumps(report).encode() + b"\n")
         # The report is out; a stop asked for now (the parent's, racing a plant that reached
         # its horizon) must not kill the exit: finalization restores the default handlers.
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -133,17 +157,21 @@ def run_child(stdin: IO[bytes], stdout: IO[bytes]) -> int:
     return 1 if errors else 0
 
 
-def _child_report(plant, bus, errors: list[str]) -> dict:
+def _child_report(plant, bus, errors: list[str], times: ExchangeTimes | None, setup: PlantSetup,
+                  granted: RealtimeReport | None) -> dict:
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return {
+        "exchange_timing": times.summary(setup.Ts, OFFSET * setup.Ts, OFFSET / setup.rate_hz) if times else None,
+        "refusals": granted.refusals if granted else [],
         "pid": os.getpid(),
         "exchanges": len(plant.history_t) if plant is not None else 0,
         "plant_time_s": plant.t if plant is not None else 0.0,
         "counters": asdict(plant.counters()) if plant is not None else None,
         "bus": asdict(bus.counters()),
         "queue_datagrams": bus.queue_datagrams,
-        "scheduler": os.sched_getscheduler(0),
-        "affinity": sorted(os.sched_getaffinity(0)),
+        # What was in force while it ran (read back inside the settings, undone by now).
+        "scheduler": granted.scheduler.value if granted else "%s %d" % current_scheduler(),
+        "affinity": granted.affinity.value if granted else sorted(os.sched_getaffinity(0)),
         "cpu_s": round(ru.ru_utime + ru.ru_stime, 3),
         "errors": errors,
     }

@@ -12,7 +12,8 @@ import click
 if TYPE_CHECKING:
     from runtime.zenoh_link import ZenohSettings
 
-_ROLES = ("operator", "runtime", "plant")  # protocol.bench_certs.ROLES, without importing cryptography for --help
+# protocol.bench_identity.ROLES, not imported: the protocol package loads cantools, which --help does not need.
+_ROLES = ("operator", "runtime", "plant")
 
 
 def zenoh_options(role: str):

@@ -44,8 +44,9 @@ def drill() -> None:
 @click.option("--plant-process/--plant-thread", "plant_process", default=True, show_default=True,
               help="Run the plant in a child process over a unix datagram bus (the runtime's interpreter runs "
                    "nothing else), or on a thread of the runtime's process over python-can virtual (to compare).")
-@click.option("--plant-step", "plant_step_s", type=click.FloatRange(min=0, min_open=True, max=60), default=0.5,
-              show_default=True, help="The plant's RK4 step, plant s (12 steps per 6 s exchange at 0.5).")
+@click.option("--plant-step", "plant_step_s", type=click.FloatRange(min=0, min_open=True, max=60), default=None,
+              help="The plant's RK4 step, plant s (12 steps per 6 s exchange at 0.5) [default: 0.5; 2 from "
+                   "500 Hz up, so the plant's exchange fits the half period it is given].")
 @click.option("--load", is_flag=True,
               help="Busy-loop subprocess pinned to the other CPU for the run (+2 s, then killed).")
 @click.option("--overrun", "overrun_policy", type=click.Choice(["skip", "late"]), default="skip",
@@ -171,8 +172,8 @@ def _settings_text(report: dict) -> str:
 def _plant_text(plant: dict) -> str:
     where = (f"process pid {plant['pid']} (runtime pid {plant['runtime_pid']})" if plant["where"] == "process"
              else f"thread of the runtime's process (pid {plant['pid']})")
-    return (f"{where}, {plant['interface']} bus {plant['channel']}: {plant['exchanges']} exchanges, "
-            f"frames tx {plant['frames_tx']} rx {plant['frames_rx']}")
+    return (f"{where}, {plant['interface']} bus {plant['channel']}, RK4 step {plant['step_s']:g} s: "
+            f"{plant['exchanges']} exchanges, frames tx {plant['frames_tx']} rx {plant['frames_rx']}")
 
 
 def _title(report: dict) -> str:
@@ -202,6 +203,15 @@ def _print_report(report: dict) -> None:
               if op["policy"] == "late" else f"skipped ahead {op['skipped_after']} times")
     click.echo(f"overruns {op['overruns']} (policy {op['policy']}: {action}, "
                f"{op['skipped_deadlines']} deadlines skipped)")
+    for row in report["overruns"]:
+        click.echo(f"  cycle {row['k']}: ended {row['finished_us']:.0f} us after its deadline "
+                   f"(late {row['lateness_us']:.0f}, compute {row['compute_us']:.0f}, io {row['io_us']:.0f}): "
+                   f"{row.get('cause', '?')}")
+    w = report["warm_up"]
+    first = w["first_cycle_us"]
+    click.echo(f"warm-up {w['executed']} of {w['cycles']} cycles apart (not in the figures above), "
+               f"{w['overruns']} overruns; the first cycle (the start from feedback) "
+               + (f"{first['compute']:.0f} us compute" if first["compute"] is not None else "none"))
     r = report["runtime"]
     click.echo(f"fallback cycles {r['fallback_cycles']}   integrity errors {r['integrity_errors']}   "
                f"frames tx {r['frames_tx']} rx {r['frames_rx']}")

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 _bus_options = [
     click.option("--bus", "interface", default="virtual", show_default=True,
                  help="python-can interface: virtual, remote (python-can-remote), socketcan; or zenoh "
-                      "(plant I/O as frame samples on Zenoh keys)."),
+                      "(plant I/O as one Zenoh sample per node and cycle)."),
     click.option("--channel", default="fieldloop", show_default=True,
                  help="Channel: a virtual channel name, ws://127.0.0.1:PORT for remote, vcan0 for socketcan; "
                       "with --bus zenoh, the plant's Zenoh endpoint to the runtime (tcp/127.0.0.1:PORT)."),

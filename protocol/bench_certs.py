@@ -17,7 +17,6 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -26,56 +25,13 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from protocol.errors import ConfigurationError
+from protocol.bench_identity import ROLES, CertificateError, check_role, common_name, role_files
 from protocol.signing import write_new
 
-ROLES = ("operator", "runtime", "plant")
-CN_PREFIX = "fieldloop-"
 DEFAULT_HOSTS = ("127.0.0.1", "localhost")
 DEFAULT_DAYS = 365
 CA_NAME = "fieldloop bench CA"
 _HOST = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,251}[A-Za-z0-9])?")
-
-
-class CertificateError(ConfigurationError):
-    """A certificate directory or request is refused; ``field`` names the file or option."""
-
-
-@dataclass(frozen=True)
-class RoleFiles:
-    """Where one role's TLS identity lives, and the CA that vouches for it."""
-
-    role: str
-    ca: Path
-    certificate: Path
-    key: Path
-
-    @property
-    def common_name(self) -> str:
-        return common_name(self.role)
-
-
-def common_name(role: str) -> str:
-    """The certificate common name of ``role`` (``operator`` -> ``fieldloop-operator``)."""
-    _check_role(role)
-    return CN_PREFIX + role
-
-
-def role_files(directory: str | Path, role: str) -> RoleFiles:
-    """The paths of ``role``'s identity in ``directory`` (not checked: see :func:`existing_role_files`)."""
-    _check_role(role)
-    root = Path(directory)
-    return RoleFiles(role, root / "ca.pem", root / f"{role}.pem", root / f"{role}.key")
-
-
-def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
-    """:func:`role_files`, each of them an existing file (else one line naming the missing one)."""
-    files = role_files(directory, role)
-    for path in (files.ca, files.certificate, files.key):
-        if not path.is_file():
-            raise CertificateError(str(path), f"missing: no {role} identity in {directory} "
-                                              f"(fieldloop certs new --out {directory} --roles {role})")
-    return files
 
 
 def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: Sequence[str] = DEFAULT_HOSTS,
@@ -110,16 +66,11 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     return tuple(targets)
 
 
-def _check_role(role: str) -> None:
-    if role not in ROLES:
-        raise CertificateError("role", f"{role!r}: expected one of {', '.join(ROLES)}")
-
-
 def _unique_roles(roles: Sequence[str]) -> tuple[str, ...]:
     if not roles:
         raise CertificateError("roles", f"none given: expected some of {', '.join(ROLES)}")
     for role in roles:
-        _check_role(role)
+        check_role(role)
     return tuple(dict.fromkeys(roles))
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 from cantools.database.can import Database, Message, Signal
 
-from protocol.crc import crc8_h2f_update
+from protocol.crc import H2F_TABLE, XOR_OUT, crc8_loop
 from protocol.database import E2E_COUNTER_SIGNAL, E2E_SIGNALS, e2e_data_id, get_message
 from protocol.e2e import COUNTER_MASK, data_id_crc
 from protocol.errors import DatabaseError, DecodeError, EncodeError
@@ -40,6 +40,7 @@ from protocol.errors import DatabaseError, DecodeError, EncodeError
 # E2E bits in the little-endian payload integer: CRC byte 0, counter in the low nibble of byte 1.
 _E2E_BITS = 0xFFF
 _STRUCT_FORMAT = {1: "B", 2: "H", 4: "I", 8: "Q"}  # lengths struct unpacks as one integer
+_BYTES = tuple(bytes((value,)) for value in range(256))  # a CRC value as the frame's first byte
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,11 +226,13 @@ def _int_raw(value: float, offset: int, scale: int) -> int:
 def _raw_expression(layout: SignalLayout, v: str) -> str:
     # "- 0" dropped: x - 0 is x for every int and float (-0.0 included).
     shifted = v if layout.offset == 0 else f"{v} - {layout.offset!r}"
+    # x.__round__() is what round(x) calls, without the builtin's special-method lookup, which
+    # costs twice the rounding itself; the operand has the method whenever round() accepts it.
     if layout.integral:
         if layout.scale == 1:
-            return f"round({shifted})"
+            return f"({shifted}).__round__()"
         return f"_int_raw({v}, {layout.offset!r}, {layout.scale!r})"
-    return f"round(({shifted}) / {layout.scale!r})"
+    return f"(({shifted}) / {layout.scale!r}).__round__()"
 
 
 def _scaled_expression(layout: SignalLayout, raw: str) -> str:
@@ -253,7 +256,10 @@ def _encode_source(layouts: Sequence[SignalLayout], length: int, protected: bool
         checks.append(f"{layout.low!r} <= {v} <= {layout.high!r}")
         if layout.integral:
             checks.append(f"{v} % 1 == 0")
-    little = [f"({_raw_expression(s, v)} & {s.mask}) << {s.shift}"
+    # A protected frame is built as its bytes 1.. (the CRC covers them, then goes in front),
+    # so little-endian shifts are counted from bit 8; no signal sits below bit 12 there.
+    drop = 8 if protected else 0
+    little = [f"({_raw_expression(s, v)} & {s.mask}) << {s.shift - drop}"
               for v, s in zip(names, layouts) if s.little_endian]
     big = [f"({_raw_expression(s, v)} & {s.mask}) << {s.shift}"
            for v, s in zip(names, layouts) if not s.little_endian]
@@ -270,14 +276,17 @@ def _encode_source(layouts: Sequence[SignalLayout], length: int, protected: bool
                   "    if not ok: refuse(values, counter)"]
     else:
         lines.append("    if len(values): refuse(values, counter)")
-    packed = " | ".join(little) or "0"
+    terms = list(little)
     if big:
-        lines.append(f"    n = {packed} | _from_bytes(({' | '.join(big)}).to_bytes({length}, 'big'), 'little')")
-    else:
-        lines.append(f"    n = {packed}")
+        terms.append(f"_from_bytes(({' | '.join(big)}).to_bytes({length}, 'big'), 'little')"
+                     + (f" >> {drop}" if drop else ""))
     if protected:
-        lines += [f"    body = ((n >> 8) | (counter & {COUNTER_MASK}) ).to_bytes({length - 1}, 'little')",
-                  "    return bytes((_crc(prefix, body),)) + body"]
+        terms.append(f"(counter & {COUNTER_MASK})")
+    lines.append(f"    n = {' | '.join(terms) or '0'}")
+    if protected:
+        # One table lookup gives the CRC byte as bytes: no tuple and no bytes() call per frame.
+        lines += [f"    body = n.to_bytes({length - 1}, 'little')",
+                  f"    return _byte[_crc(body, register, _table) ^ {XOR_OUT}] + body"]
     else:
         lines.append(f"    return n.to_bytes({length}, 'little')")
     return "\n".join(lines) + "\n"
@@ -285,7 +294,8 @@ def _encode_source(layouts: Sequence[SignalLayout], length: int, protected: bool
 
 def _encode_namespace(codec: CompiledCodec, prefix: int | None) -> dict:
     return {"refuse": codec.refuse, "_int_raw": _int_raw, "_from_bytes": int.from_bytes,
-            "_crc": crc8_h2f_update, "prefix": prefix}
+            "_crc": crc8_loop, "_table": H2F_TABLE, "_byte": _BYTES,
+            "register": None if prefix is None else prefix ^ XOR_OUT}
 
 
 def _decode_source(layouts: Sequence[SignalLayout], length: int) -> str:

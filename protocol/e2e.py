@@ -24,7 +24,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from protocol.crc import crc8_h2f, crc8_h2f_update
+from protocol.crc import H2F_TABLE, XOR_OUT, crc8_h2f, crc8_h2f_update, crc8_loop
 from protocol.errors import ConfigurationError
 
 WIRE_FORMAT = 2  # the number the DBCs' VERSION strings end in
@@ -178,7 +178,7 @@ class E2EChecker:
 
     __slots__ = (
         "_data_id",
-        "_prefix_crc",
+        "_register",
         "_length",
         "_max_delta",
         "_timeout_cycles",
@@ -224,7 +224,7 @@ class E2EChecker:
                 "timeout_cycles", f"must be >= 1, got {timeout_cycles}"
             )
         self._data_id = data_id
-        self._prefix_crc = data_id_crc(data_id)
+        self._register = data_id_crc(data_id) ^ XOR_OUT  # CRC shift register after the data ID
         self._length = length
         self._max_delta = max_delta_counter
         self._timeout_cycles = timeout_cycles
@@ -270,11 +270,12 @@ class E2EChecker:
     def check(self, payload: bytes) -> E2EStatus:
         """Status of one received frame; only OK frames should be used."""
         # Runs for every frame: statuses and byte positions are module constants (_OK, 0, 1,
-        # 0x0F), not enum attributes, which would cost two lookups each.
+        # 0x0F), not enum attributes, which would cost two lookups each; the CRC is crcmod's C
+        # loop called on the register (protocol.crc), not through a wrapper's frame.
         if len(payload) != self._length:
             self._n_bad_length += 1
             return _BAD_LENGTH
-        if payload[0] != crc8_h2f_update(self._prefix_crc, payload[1:]):
+        if payload[0] ^ 0xFF != crc8_loop(payload[1:], self._register, H2F_TABLE):
             self._n_bad_crc += 1
             return _BAD_CRC
         counter = payload[1] & 0x0F

@@ -12,14 +12,14 @@ key                                    kind         payload
 ``fieldloop/<b>/runtime/events``       put          one supervisor event per put
 ``fieldloop/<b>/runtime/telemetry``    put          per-cycle telemetry (runtime.telemetry)
 ``fieldloop/<b>/<node>/alive``         liveliness   a node's presence token
-``fieldloop/<b>/<node>/<Message>``     put          plant I/O: one CAN frame of a message the
-                                                    node sends (protocol.zenoh_sample)
+``fieldloop/<b>/<node>/cycle``         put          plant I/O: the CAN frames the node sent in
+                                                    one cycle (protocol.zenoh_sample)
 =====================================  ===========  ============================================
 
-A bench name, node names and message names are single key chunks: no ``/``, no wildcards. So
-every plant I/O key of a node is matched by ``fieldloop/<b>/<node>/*``, the pattern Zenoh's
-access control admits per role (runtime.zenoh_link.SENDS); a message may not take the name of
-a supervisory leaf (:data:`RESERVED_LEAVES`).
+A bench name and node names are single key chunks: no ``/``, no wildcards. So a node's plant
+I/O key is matched by ``fieldloop/<b>/<node>/*``, the pattern Zenoh's access control admits per
+role (runtime.zenoh_link.SENDS). Message names appear in no key: a DBC may name its messages
+as it likes.
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ import re
 ROOT = "fieldloop"
 RUNTIME_NODE = "runtime"
 _CHUNK = re.compile(r"^[A-Za-z0-9_.-]+$")
-RESERVED_LEAVES = frozenset({"command", "deploy", "status", "events", "telemetry", "alive"})
 
 
 def key(bench: str, node: str, leaf: str) -> str:
@@ -40,18 +39,14 @@ def key(bench: str, node: str, leaf: str) -> str:
 
 
 def node_signals(bench: str, node: str) -> str:
-    """Every key one node puts on: ``fieldloop/<bench>/<node>/*`` (its frames, and for the
-    runtime its events and telemetry)."""
+    """Every key one node puts on: ``fieldloop/<bench>/<node>/*`` (its cycle samples, and for
+    the runtime its events and telemetry)."""
     return key(bench, node, "x")[:-1] + "*"
 
 
-def frame_key(bench: str, node: str, message: str) -> str:
-    """Where ``node`` puts the frames of DBC message ``message``: ``fieldloop/<bench>/<node>/<message>``;
-    ValueError for a message named like a supervisory leaf."""
-    if message in RESERVED_LEAVES:
-        raise ValueError(f"message {message!r} cannot be put on Zenoh: its key is the supervisory "
-                         f"'{message}' key")
-    return key(bench, node, message)
+def cycle_key(bench: str, node: str) -> str:
+    """Where ``node`` puts its plant I/O, one sample per cycle: ``fieldloop/<bench>/<node>/cycle``."""
+    return key(bench, node, "cycle")
 
 
 def command_key(bench: str) -> str:

@@ -1,16 +1,23 @@
-"""One CAN frame as one Zenoh sample: ``fieldloop/<bench>/<node>/<Message>`` -> the frame's bytes.
+"""One node's CAN frames of one cycle as one Zenoh sample: ``fieldloop/<bench>/<node>/cycle``.
 
-Sample format 1, little-endian, 10 + n + 4 bytes (n = the frame's data length, 0..64)::
+Sample format 2, little-endian, 10 + sum(5 + n_i) bytes for frames of n_i data bytes::
 
-    version   uint8    FORMAT (1); another version is refused, never guessed at
-    frame_id  uint32   the CAN identifier of the message the key names
-    seq       uint32   the sender's counter for this message, +1 per frame sent (wraps)
-    length    uint8    n
-    data      n bytes  the frame's data exactly as the sender's CAN adapter made it
+    version   uint8    FORMAT (2); another version is refused, never guessed at
+    seq       uint32   the sender's counter for this key, +1 per sample sent (wraps)
+    count     uint8    frames that follow, 0..MAX_FRAMES
+    count x:
+      frame_id  uint32   the CAN identifier (11 or 29 bits) of a message the key's node sends
+      length    uint8    n_i, 0..MAX_DATA_LENGTH
+      data      n_i bytes  the frame's data exactly as the sender's CAN adapter made it
     crc       uint32   CRC-32 (zlib) over the key (UTF-8) and every byte above
 
-**Why the protected bytes, not physical values.** The payload is the frame as it would be on
-CAN, with the sender's E2E CRC and alive counter in it. The receiver's E2E checker then
+**Why one sample per node and cycle.** A cycle's frames (the plant's sensors, feedback and
+heartbeat; the runtime's actuators, status and heartbeat) are written together and read
+together, so one sample carries them: one put and one receiving callback per node and cycle
+instead of one per frame (BENCHMARKS.md, "Zenoh I/O round trip").
+
+**Why the protected bytes, not physical values.** The payload holds the frames as they would be
+on CAN, with the sender's E2E CRC and alive counter in them. The receiver's E2E checker then
 works on what the sender protected: CRC under the message's data ID, sequence (the alive
 counter), timeout and freshness, and the range of every signal when the codec decodes it, all
 as on CAN and by the same code. A sample of physical values would have to be re-encoded on
@@ -18,80 +25,120 @@ the receiving side, and a frame whose E2E CRC the receiver computes itself prote
 end to end; it would also round every value through the DBC's scaling a second time.
 
 **What the sample's own check adds.** The CRC-32 binds the payload to its key: a sample put
-under another message's key (masquerade) fails it, as a frame under the wrong CAN ID fails its
-E2E CRC; so does one damaged between the sender's encoder and the receiver's decoder. ``seq``
-is 32 bits where the E2E counter has 4: the receiving bus counts lost samples with it
-(diagnostics); the E2E rules keep using the counter in the data.
+under another node's or bench's key fails it; so does one damaged between the sender's encoder
+and the receiver's decoder. The receiver also refuses a frame ID that the key's node does not
+send per the DBC (a well-sealed sample that lies about what it carries). ``seq`` is 32 bits
+where the E2E counter has 4: the receiving bus counts lost samples with it (diagnostics); the
+E2E rules keep using the counters in the frames.
+
+**Why struct, not a serialization library** (CBOR, protobuf, msgpack): the format is three
+fixed fields, a bounded list of (ID, bytes) and a CRC; a few lines of ``struct`` parse it with
+every bound checked before anything is built, where a library would add a dependency and a
+general parser to what hostile peers can reach.
 
 Hostile input is bounded first: a payload longer than :data:`MAX_SAMPLE_LENGTH` or shorter
-than :data:`MIN_SAMPLE_LENGTH` is refused before anything in it is read, and every refusal
-names the field (:class:`SampleError`).
+than :data:`MIN_SAMPLE_LENGTH` is refused before anything in it is read, a count above
+:data:`MAX_FRAMES` before any frame is, and every refusal names the field (:class:`SampleError`).
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 from protocol.errors import ProtocolError
 
-FORMAT = 1
+FORMAT = 2
+MAX_FRAMES = 64  # a node's frames of one cycle; a sender with more puts the rest in another sample
 MAX_DATA_LENGTH = 64  # CAN FD's largest frame; classic CAN frames are 0..8 bytes
-_HEADER = struct.Struct("<BIIB")
+MAX_FRAME_ID = 0x1FFFFFFF  # 29-bit extended identifier
+_HEADER = struct.Struct("<BIB")
+_ENTRY = struct.Struct("<IB")
 _CRC = struct.Struct("<I")
 MIN_SAMPLE_LENGTH = _HEADER.size + _CRC.size
-MAX_SAMPLE_LENGTH = MIN_SAMPLE_LENGTH + MAX_DATA_LENGTH
+MAX_SAMPLE_LENGTH = MIN_SAMPLE_LENGTH + MAX_FRAMES * (_ENTRY.size + MAX_DATA_LENGTH)
 
 
 class SampleError(ProtocolError, ValueError):
-    """A Zenoh frame sample refused: ``key`` is where it came, ``field`` the part that failed."""
+    """A Zenoh cycle sample refused: ``key`` is where it came, ``field`` the part that failed."""
 
     def __init__(self, key: str, field: str, reason: str):
         super().__init__(f"{key}: {field}: {reason}")
         self.key, self.field, self.reason = key, field, reason
 
 
-@dataclass(frozen=True, slots=True)
-class FrameSample:
-    """A decoded sample: the frame's CAN ID, the sender's 32-bit counter, the frame's data."""
+Frame = tuple[int, bytes]  # (CAN ID, data): plain tuples, as a sample's frames are unpacked per cycle
 
-    frame_id: int
+
+@dataclass(frozen=True, slots=True)
+class CycleSample:
+    """A decoded sample: the sender's 32-bit counter and its frames, in the order sent."""
+
     seq: int
-    data: bytes
+    frames: tuple[Frame, ...]
 
 
 def key_crc(key: str) -> int:
-    """CRC-32 state after the key; constant per message key, so precompute it (hot path)."""
+    """CRC-32 state after the key; constant per key, so precompute it (hot path)."""
     return zlib.crc32(key.encode())
 
 
-def encode_frame(key: str, frame_id: int, seq: int, data: bytes, prefix: int | None = None) -> bytes:
-    """The sample carrying ``data`` (a CAN frame's bytes) on ``key``; ``prefix``: :func:`key_crc`
-    of ``key``, if the caller keeps it."""
-    if len(data) > MAX_DATA_LENGTH:
-        raise SampleError(key, "length", f"frame of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
-    body = _HEADER.pack(FORMAT, frame_id, seq & 0xFFFFFFFF, len(data)) + bytes(data)
+def encode_cycle(key: str, seq: int, frames: Sequence[tuple[int, bytes]], prefix: int | None = None) -> bytes:
+    """The sample carrying ``frames`` ((CAN ID, data) pairs) on ``key``; ``prefix``:
+    :func:`key_crc` of ``key``, if the caller keeps it. SampleError for more than
+    :data:`MAX_FRAMES` frames, an ID beyond 29 bits or data beyond :data:`MAX_DATA_LENGTH`."""
+    if len(frames) > MAX_FRAMES:
+        raise SampleError(key, "count", f"{len(frames)} frames, at most {MAX_FRAMES}")
+    parts = [_HEADER.pack(FORMAT, seq & 0xFFFFFFFF, len(frames))]
+    for frame_id, data in frames:
+        if not 0 <= frame_id <= MAX_FRAME_ID:
+            raise SampleError(key, "frame_id", f"0x{frame_id:X} is no CAN identifier (0..0x{MAX_FRAME_ID:X})")
+        if len(data) > MAX_DATA_LENGTH:
+            raise SampleError(key, "length", f"frame of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
+        parts.append(_ENTRY.pack(frame_id, len(data)))
+        parts.append(data)
+    body = b"".join(parts)
     crc = zlib.crc32(body, key_crc(key) if prefix is None else prefix)
     return body + _CRC.pack(crc)
 
 
-def decode_frame(key: str, payload: bytes, frame_id: int | None = None, prefix: int | None = None) -> FrameSample:
+def decode_cycle(key: str, payload: bytes, sends: Collection[int] | None = None,
+                 prefix: int | None = None) -> CycleSample:
     """The sample on ``key``, or :class:`SampleError` naming what failed: its size (bounded
     before anything is read), its CRC (damaged, or made for another key), its version, its
-    length field, or, with ``frame_id`` given, a frame of another message than the key's."""
+    frame count (above the bound, or not what the payload holds), a frame's length, or, with
+    ``sends`` given (the frame IDs the key's node sends), a frame of a message it does not send."""
     size = len(payload)
     if not MIN_SAMPLE_LENGTH <= size <= MAX_SAMPLE_LENGTH:
         raise SampleError(key, "size", f"sample of {size} bytes, expected {MIN_SAMPLE_LENGTH}..{MAX_SAMPLE_LENGTH}")
-    body = memoryview(payload)[:-_CRC.size]
-    (crc,) = _CRC.unpack_from(payload, size - _CRC.size)
-    if zlib.crc32(body, key_crc(key) if prefix is None else prefix) != crc:
+    end = size - _CRC.size
+    (crc,) = _CRC.unpack_from(payload, end)
+    if zlib.crc32(memoryview(payload)[:end], key_crc(key) if prefix is None else prefix) != crc:
         raise SampleError(key, "crc", "sample CRC mismatch (damaged, or made for another key)")
-    version, sent_id, seq, length = _HEADER.unpack_from(payload)
+    version, seq, count = _HEADER.unpack_from(payload)
     if version != FORMAT:
         raise SampleError(key, "version", f"sample format {version}, this reader knows {FORMAT}")
-    if length != size - MIN_SAMPLE_LENGTH:
-        raise SampleError(key, "length", f"says {length} data bytes, carries {size - MIN_SAMPLE_LENGTH}")
-    if frame_id is not None and sent_id != frame_id:
-        raise SampleError(key, "frame_id", f"frame 0x{sent_id:X} on the key of frame 0x{frame_id:X}")
-    return FrameSample(sent_id, seq, bytes(body[_HEADER.size:]))
+    if count > MAX_FRAMES:
+        raise SampleError(key, "count", f"{count} frames, at most {MAX_FRAMES}")
+    frames = []
+    at = _HEADER.size
+    unpack_entry = _ENTRY.unpack_from
+    for index in range(count):
+        if at + _ENTRY.size > end:
+            raise SampleError(key, "count", f"says {count} frames, carries {index}")
+        frame_id, length = unpack_entry(payload, at)
+        at += _ENTRY.size
+        if length > MAX_DATA_LENGTH or at + length > end:
+            raise SampleError(key, "length", f"frame {index} says {length} data bytes, at most "
+                                             f"{min(end - at, MAX_DATA_LENGTH)} fit")
+        if frame_id > MAX_FRAME_ID:
+            raise SampleError(key, "frame_id", f"0x{frame_id:X} is no CAN identifier (0..0x{MAX_FRAME_ID:X})")
+        if sends is not None and frame_id not in sends:
+            raise SampleError(key, "frame_id", f"frame 0x{frame_id:X}, a message this key's node does not send")
+        frames.append((frame_id, payload[at:at + length]))
+        at += length
+    if at != end:
+        raise SampleError(key, "count", f"{end - at} bytes after its {count} frames")
+    return CycleSample(seq, tuple(frames))

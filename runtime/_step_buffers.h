@@ -1,7 +1,8 @@
-/* Buffer helpers shared by the compiled controller steps (_lti_step.c, _mpc_step.c).
+/* Buffer helpers shared by the compiled parts (_lti_step.c, _mpc_step.c, _detect.c, _limits.c).
  *
  * Included by each extension after <Python.h> and <numpy/arrayobject.h>; every function is
- * static, so each module has its own copy and no symbol is shared between them. */
+ * static (inline, so a module that does not use one is not warned about it), so each module has
+ * its own copy and no symbol is shared between them. */
 
 #ifndef FIELDLOOP_STEP_BUFFERS_H
 #define FIELDLOOP_STEP_BUFFERS_H
@@ -9,7 +10,7 @@
 #include <stdint.h>
 #include <string.h>
 
-static int
+static inline int
 is_float64(const Py_buffer *v)
 {
     return v->itemsize == 8 && v->format != NULL
@@ -17,7 +18,7 @@ is_float64(const Py_buffer *v)
 }
 
 /* A held view of one of the kernel's own buffers: C-contiguous float64 of `count` items. */
-static int
+static inline int
 hold(PyObject *obj, Py_buffer *view, Py_ssize_t count, int writable, const char *name)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -42,18 +43,19 @@ typedef struct {
     npy_intp stride;
 } Vec;
 
-static int
-borrow(PyObject *obj, Vec *v, Py_ssize_t count, const char *name)
+/* ... of numpy type `type`: NPY_DOUBLE, NPY_BOOL or NPY_INT64 (the fault detector's flags). */
+static inline int
+borrow_as(PyObject *obj, Vec *v, int type, Py_ssize_t count, const char *name)
 {
     if (!PyArray_Check(obj)) {
         PyErr_Format(PyExc_TypeError, "%s: expected a numpy array", name);
         return -1;
     }
     PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != count
+    if (PyArray_TYPE(a) != type || PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != count
         || !PyArray_ISALIGNED(a) || !PyArray_ISNOTSWAPPED(a)) {
-        PyErr_Format(PyExc_ValueError, "%s: expected a 1-D native float64 vector of %zd values",
-                     name, count);
+        PyErr_Format(PyExc_ValueError, "%s: expected a 1-D native %s vector of %zd values", name,
+                     type == NPY_DOUBLE ? "float64" : type == NPY_BOOL ? "bool" : "int64", count);
         return -1;
     }
     v->data = PyArray_BYTES(a);
@@ -61,10 +63,19 @@ borrow(PyObject *obj, Vec *v, Py_ssize_t count, const char *name)
     return 0;
 }
 
+static inline int
+borrow(PyObject *obj, Vec *v, Py_ssize_t count, const char *name)
+{
+    return borrow_as(obj, v, NPY_DOUBLE, count, name);
+}
+
 static inline double
 item(const Vec *v, Py_ssize_t i)
 {
     return *(const double *)(v->data + i * v->stride);
 }
+
+/* Item i of a borrowed vector of C type T. */
+#define VEC_AT(v, T, i) (*(const T *)((v).data + (i) * (v).stride))
 
 #endif /* FIELDLOOP_STEP_BUFFERS_H */

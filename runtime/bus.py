@@ -11,9 +11,19 @@ resynchronize on the first frames, as after any gap.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, Protocol, runtime_checkable
 
 import can
+
+
+@runtime_checkable
+class CycleBatchingBus(Protocol):
+    """A bus that gathers what a node sends in one cycle and puts it on the wire at
+    :meth:`end_of_cycle` (Zenoh: one sample per node and cycle instead of one per frame). A
+    node calls it once its cycle's frames are all sent; on other buses there is nothing to call."""
+
+    def end_of_cycle(self) -> None:
+        """Send every frame gathered since the last call."""
 
 
 class ResilientBus:

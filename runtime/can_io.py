@@ -42,6 +42,7 @@ from protocol.codec import MessageCodec, Receiver
 from protocol.compiled_codec import CompiledCodec
 from protocol.e2e import E2EChecker, E2EStatus, crc_ok
 from protocol.errors import ConfigurationError, ProtocolError
+from runtime.bus import CycleBatchingBus
 from runtime.clock import Clock
 from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
 from runtime.inproc_bus import InProcBus
@@ -154,6 +155,9 @@ class CanIO:
         # No can.Message per frame where the bus takes bytes (the in-process bus is ours).
         self._transmit: Callable[[int, bytes], None] = (
             bus.send_bytes if isinstance(bus, InProcBus) else self._send_message)
+        # A batching bus puts a cycle's frames on the wire when the cycle's writing is done.
+        self._end_of_cycle: Callable[[], None] | None = (
+            bus.end_of_cycle if isinstance(bus, CycleBatchingBus) else None)
         self._status = CompiledCodec(db, STATUS_MESSAGE)
         self._status_values: list[float] = [0] * len(self._status.signal_names)  # modes OFF: no such loop
         self._status_cycle = _position(self._status, "CycleCounter", STATUS_MESSAGE)
@@ -184,12 +188,13 @@ class CanIO:
         self._integrity = 0
         self._timeouts = 0
         self._latest: list[float] = [0.0] * n_watched  # per receive-table row: the value it holds
-        self._values = np.zeros(n_watched)
         # Feedback rows p.. in output order for every output: one slice copy instead of a loop.
         self._fb_all = all(k == p + j for j, k in enumerate(self._fb_index))
         self._valid = np.zeros(n_watched, dtype=bool)
         self._integrity_now = np.zeros(n_watched, dtype=bool)
         self._timeout_now = np.zeros(n_watched, dtype=bool)
+        self._fb_valid_view = self._valid[p:]
+        self._fb_valid_view.flags.writeable = False
         self.commands: list[tuple[int, Command | CommandError]] = []  # (seq, command) this cycle
 
     # --- frame age -------------------------------------------------------------------------
@@ -239,16 +244,14 @@ class CanIO:
             self._forged += 1  # its authentication did not come within a cycle: never applied
             self._pending = None
         self._cycle += 1
-        values = self._values
-        values[:] = self._latest  # one conversion of the whole list
-        p = len(y)
-        y[:] = values[:p]
+        latest, p = self._latest, len(y)
+        y[:] = latest[:p]
         if self._fb_all:
-            fb[:] = values[p:]
+            fb[:] = latest[p:]
         else:
             for j, k in enumerate(self._fb_index):
                 if k is not None:
-                    fb[j] = values[k]
+                    fb[j] = latest[k]
 
     def _close_inputs(self) -> None:
         """End the read on every input message: timeouts, counters, and the flag vectors and
@@ -341,11 +344,14 @@ class CanIO:
     def send_sync(self, cycle: int) -> None:
         """SYNC mode: the CANopen-style SYNC that asks the plant for this cycle's sensors."""
         self._send(self._sync_id, bytes([cycle & 0xFF]))
+        if self._end_of_cycle is not None:
+            self._end_of_cycle()  # the plant waits for it: it cannot wait for the cycle's end
 
     def nodes_silent(self, max_cycles: int) -> list[str]:
-        """Nodes whose heartbeat has not been seen for more than ``max_cycles`` cycles."""
+        """Nodes whose heartbeat has not been seen for more than ``max_cycles`` cycles (a node
+        never heard counts from this adapter's first read: nobody is lost at the start)."""
         return [name for fid, name in self._heartbeats.items()
-                if self._cycle - self._heartbeat_seen.get(fid, -10**9) > max_cycles]
+                if self._cycle - self._heartbeat_seen.get(fid, 0) > max_cycles]
 
     def _receive_command(self, data: bytes) -> None:
         if self._verifier is None:
@@ -410,10 +416,11 @@ class CanIO:
         return self._timeout_now[: len(self.io.inputs)]
 
     def feedback_valid(self, out: np.ndarray) -> np.ndarray:
-        """Per output: a good feedback value exists (False where the DBC has none)."""
+        """Per output: a good feedback value exists (False where the DBC has none), until the
+        next read. Returns ``out``, filled; or, where every output has feedback in output order,
+        a read-only view of the adapter's own flags instead (no copy on the cycle path)."""
         if self._fb_all:
-            out[:] = self._valid[len(self.io.inputs):]
-            return out
+            return self._fb_valid_view
         for j, k in enumerate(self._fb_index):
             out[j] = False if k is None else self._valid[k]
         return out
@@ -430,13 +437,16 @@ class CanIO:
         # Loops beyond the status frame's three are not reported there (the log has them).
         status = self._status_values
         status[self._status_cycle] = cycle & 0xFFFF
-        for loop in range(min(len(modes), _MAX_STATUS_LOOPS)):
-            status[self._status_modes[loop]] = int(modes[loop])
-            status[self._status_faults[loop]] = int(faults[loop])
+        modes, faults = modes[:_MAX_STATUS_LOOPS].tolist(), faults[:_MAX_STATUS_LOOPS].tolist()
+        for loop, (mode, fault) in enumerate(zip(modes, faults)):
+            status[self._status_modes[loop]] = mode
+            status[self._status_faults[loop]] = fault
         transmit(self._status.frame_id, self._status.encode(status, counter))
         transmit(self._heartbeat_id, self._heartbeat_frame)
         self._frames_tx += len(self._outputs) + 2
         self._tx_counter = (counter + 1) & 0xF
+        if self._end_of_cycle is not None:
+            self._end_of_cycle()
 
     def acknowledge(self, seq: int, result: Result) -> None:
         """Answer one CAN command with a CommandAck frame."""

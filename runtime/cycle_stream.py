@@ -5,8 +5,9 @@ CycleLog` counts a row only once it is written), formats them and appends them t
 then flushes it to the operating system: a process killed with SIGKILL loses at most the
 rows of the last ``flush_s`` and the newest one (held back a drain, as the executor marks a
 row's overrun after counting it); nothing in the cycle thread waits for the disk. The formatting
-is cut into chunks with a pause between them, so the cycle thread never waits long for the
-interpreter lock. Should the writer fall a whole ring behind (the disk stalls for longer
+is cut into chunks of a few rows (about 70 us of interpreter lock each here) with a pause after
+each (:func:`runtime.lock_pacing.pause_until_next`): a cycle thread that wakes waits at most
+one chunk for the lock, never a whole drain. Should the writer fall a whole ring behind (the disk stalls for longer
 than the log holds), the rows it missed are counted in ``lost`` and noted in the file as a
 comment line; the run itself is never held up.
 """
@@ -15,13 +16,13 @@ from __future__ import annotations
 
 import csv
 import threading
-import time
 from pathlib import Path
 
+from runtime.lock_pacing import pause_until_next
 from runtime.record import CycleLog
 
 FLUSH_S = 0.5  # well inside the "at most one second lost" promise, whatever the scheduler does
-_CHUNK_ROWS = 64  # rows formatted per hold of the interpreter lock (a fraction of a millisecond)
+_CHUNK_ROWS = 4  # rows formatted per hold of the interpreter lock (about 70 us here)
 
 
 class CycleStream:
@@ -70,8 +71,12 @@ class CycleStream:
             end = min(stop, self.written + _CHUNK_ROWS)
             self._csv.writerows(log.csv_rows(self.written, end))
             self.written = end
-            time.sleep(0)  # let the cycle thread have the interpreter between chunks
+            if not final and self.written < stop:
+                pause_until_next(self._rows, log.rows)
         self._file.flush()
+
+    def _rows(self) -> int:
+        return self.log.rows
 
     def close(self) -> None:
         """Stop the thread and write the rows left; idempotent."""

@@ -14,22 +14,31 @@ from __future__ import annotations
 
 import contextlib
 import enum
-import gc
 import math
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from runtime.can_io import CanIO
 from runtime.clock import Clock
-from runtime.realtime import timer_slack
+from runtime.realtime import collect_young, gc_paused, timer_slack
 from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 
 # Frames one read may drain after a stall: more than any receive queue holds (the in-process
 # bus keeps 4096 a receiver, Zenoh plant I/O 1024), so the backlog is gone in one read.
 BACKLOG_FRAMES = 8192
+
+
+class CycleProbe(Protocol):
+    """Told where each cycle's work begins and ends, on the cycle thread (a drill measures
+    the thread's own CPU time and page faults there: :class:`fieldloop.cycle_probe.ThreadProbe`)."""
+
+    def begin(self) -> None: ...
+
+    def end(self) -> None: ...
 
 
 class OverrunPolicy(enum.Enum):
@@ -67,6 +76,7 @@ class Executor:
         input_wait_s: float = 0.0,
         heartbeat_cycles: int = 5,
         stop=None,
+        probe: CycleProbe | None = None,
     ):
         """``telemetry``: a :class:`runtime.telemetry.TelemetryRing` to copy each cycle into.
         ``sync``: SYNC mode, send a SYNC frame at the start of every cycle. ``input_wait_s``:
@@ -74,13 +84,19 @@ class Executor:
         (SYNC mode, or transports that deliver asynchronously); 0: take what is there.
         ``heartbeat_cycles``: a node whose heartbeat is missing
         this long is reported lost (an event; its loops fall back through their sensor
-        timeouts, which do not wait for Zenoh's seconds-long transport lease)."""
+        timeouts, which do not wait for Zenoh's seconds-long transport lease).
+        ``disable_gc``: in wall time, the cyclic garbage collector is collected and frozen before
+        the loop and disabled in it (:func:`runtime.realtime.gc_paused`); a generation it would
+        have collected by then is collected after a cycle that left half a period to spare
+        (:func:`runtime.realtime.collect_young`), never at an allocation inside a cycle.
+        ``probe``: told where every cycle's work begins and ends (:class:`CycleProbe`)."""
         self.core, self.io, self.clock, self.log = core, io, clock, log
         self.telemetry = telemetry
         self.sync, self.input_wait_s = sync, input_wait_s
         self.heartbeat_cycles = heartbeat_cycles
         self.lost_nodes: frozenset[str] = frozenset()
         self._stop = stop  # a threading.Event: set, the run ends at the next cycle boundary
+        self.probe = probe
         self.policy = overrun_policy
         self.disable_gc = disable_gc
         self.Ts = core.Ts
@@ -92,14 +108,15 @@ class Executor:
 
     def run(self, n_cycles: int) -> RunStats:
         """Run ``n_cycles`` deadlines (fewer cycles execute if some are skipped)."""
-        gc_was_enabled = gc.isenabled()
-        if self.disable_gc and not self.clock.virtual:
-            # A collection in the loop is a latency spike; collect before and after instead.
-            gc.collect()
-            gc.disable()
         overruns = skipped = 0
         late_once = False
         settings = contextlib.ExitStack()
+        gc_paused_here = self.disable_gc and not self.clock.virtual
+        if gc_paused_here:
+            # A collection at an allocation is a latency spike wherever it falls: collect and
+            # freeze the start-up's objects before, then collect only in a cycle's spare time.
+            # The loop allocates almost nothing (BENCHMARKS.md, timing drill), so that is rare.
+            settings.enter_context(gc_paused(freeze=True))
         if not self.clock.virtual:
             # 1 ns timer slack for this thread: halves the median wake-up lateness of a normal
             # (SCHED_OTHER) thread here, at no cost (BENCHMARKS.md, timer floor).
@@ -123,7 +140,7 @@ class Executor:
                     # from the actuators' feedback (_resume_after_stall).
                     resume = min(max(k + 1, math.ceil(self.clock.now() / self.Ts)), n_cycles)
                     skipped += resume - k
-                    self.core.log_event("stall", f"missed {resume - k} deadlines ({lateness:.3f} s late); "
+                    self.core.log_event("stall", f"missed {resume - k} deadlines ({lateness:.6f} s late); "
                                         f"resuming at cycle {resume}")
                     self._resume_after_stall(k)
                     k = self.k = resume
@@ -131,9 +148,15 @@ class Executor:
                     may_stall = False
                     continue
                 may_stall = True
-                self._cycle(k, deadline, lateness)
+                if self.probe is None:
+                    self._cycle(k, deadline, lateness)
+                else:
+                    self.probe.begin()
+                    self._cycle(k, deadline, lateness)
+                    self.probe.end()
                 next_k = k + 1
-                if not self.clock.virtual and self.clock.now() > next_k * self.Ts:
+                behind = self.clock.now() - next_k * self.Ts  # loop s past the next deadline
+                if not self.clock.virtual and behind > 0.0:
                     overruns += 1
                     self.log.overrun[self.log.index(self.log.rows - 1)] = True
                     if self.policy is OverrunPolicy.LATE and not late_once:
@@ -142,21 +165,25 @@ class Executor:
                         # The first deadline not yet passed (on time if exactly now).
                         resume = min(math.ceil(self.clock.now() / self.Ts), n_cycles)
                         skipped += resume - next_k
-                        if resume > next_k:  # a stall (the process paused, the machine swapped): say so
+                        if behind > self.Ts:
+                            # More than a period past the next deadline: the process was away
+                            # (paused, swapped), as for a wake-up a period late. Only then may the
+                            # plant's watchdog have moved the actuators; a cycle that merely ran
+                            # long skips one deadline, the plant holding the last output for it.
                             self.core.log_event("stall", f"missed {resume - next_k} deadlines "
-                                                f"({self.clock.now() - next_k * self.Ts:.3f} s of loop time "
-                                                f"behind); resuming at cycle {resume}")
+                                                f"({self.clock.wall_seconds(behind):.6f} s behind); "
+                                                f"resuming at cycle {resume}")
                             self._resume_after_stall(k)
                         next_k = resume
                         late_once = False
                 else:
                     late_once = False
+                    if gc_paused_here and behind < -0.5 * self.Ts:  # half a period to spare
+                        collect_young()
                 k = next_k
                 self.k = k
         finally:
             settings.close()
-            if self.disable_gc and gc_was_enabled:
-                gc.enable()
         wall = time.perf_counter() - wall0
         late = self.log.view("lateness")
         return RunStats(
@@ -227,7 +254,8 @@ class Executor:
             log.solver_iterations[r] = core.solver_iterations
             log.solve_time[r] = core.solve_time_s
         log.rows += 1  # the row is complete: a CycleStream may take it now
-        if k % self.heartbeat_cycles == 0:
+        if k % self.heartbeat_cycles == 0 and k >= self.heartbeat_cycles:
+            # Not before: a node is lost once silent that long, and at the start nobody has been.
             self._presence()
         if self.telemetry is not None:
             self.telemetry.record(k, t, lateness, t2 - t1, log.io[r], self._y, io.input_valid, u,

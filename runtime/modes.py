@@ -29,4 +29,9 @@ class Fault(enum.IntFlag):
     @classmethod
     def names(cls, bits: int) -> list[str]:
         """The names of the bits set in ``bits`` (for events and reports)."""
-        return [f.name for f in cls if f and bits & f]
+        # Plain ints: an IntFlag's iteration and & cost about 2 us a bit, on a switching cycle.
+        return [name for value, name in _FAULT_BITS if bits & value]
+
+
+_FAULT_BITS = tuple((int(f), f.name) for f in Fault if f)  # (value, name) of each bit, lowest first
+MODES = tuple(LoopMode)  # by value: MODES[v] is LoopMode(v) without the enum's lookup

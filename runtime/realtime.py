@@ -13,7 +13,9 @@ why (never a silent failure), and restores the previous setting on exit:
 - :func:`cpu_affinity`: pin to a set of CPUs.
 - :func:`timer_slack`: ``prctl(PR_SET_TIMERSLACK)`` (default 50 us for a normal thread; the
   kernel ignores slack for real-time threads, so it only matters under SCHED_OTHER).
-- :func:`gc_paused`: collect, then disable the cyclic garbage collector for the loop.
+- :func:`gc_paused`: collect (and optionally freeze what survives), then disable the cyclic
+  garbage collector for the loop; :func:`collect_young` does the young generations' due
+  collections where the loop has time to spare.
 
 :func:`realtime` applies a :class:`RealtimeSettings` with all of them and yields a
 :class:`RealtimeReport`. Scheduler, affinity and timer slack are **per thread** on Linux:
@@ -269,18 +271,43 @@ def timer_slack(slack_ns: int) -> Iterator[Outcome]:
 
 
 @contextlib.contextmanager
-def gc_paused(collect: bool = True) -> Iterator[Outcome]:
-    """Collect (optionally), then keep the cyclic GC disabled for the context."""
+def gc_paused(collect: bool = True, freeze: bool = False) -> Iterator[Outcome]:
+    """Collect (optionally), then keep the cyclic GC disabled for the context. ``freeze``:
+    after the collection, move every object alive to the GC's permanent generation
+    (``gc.freeze``) until the context ends, so that a collection inside it (:func:`collect_young`)
+    or after it never traverses what existed before it; not done if something else froze
+    objects already (its freeze is not ours to undo)."""
     was_enabled = gc.isenabled()
     found = gc.collect() if collect else None
+    frozen = freeze and gc.get_freeze_count() == 0
+    if frozen:
+        gc.freeze()
     gc.disable()
     try:
         detail = ("collected %d unreachable objects, " % found if found is not None else "") + \
+                 (f"froze {gc.get_freeze_count()} objects, " if frozen else "") + \
                  f"disabled (was {'enabled' if was_enabled else 'already disabled'})"
         yield Outcome("gc", "disabled", not gc.isenabled(), "disabled", detail)
     finally:
+        if frozen:
+            gc.unfreeze()
         if was_enabled:
             gc.enable()
+
+
+def collect_young() -> int:
+    """Do now what the disabled cyclic GC would have done by now for the young generations:
+    generation 0 once its count passes its threshold, with generation 1 once that one's would
+    too (never the oldest: a full collection traverses everything not frozen). For a caller with
+    time to spare, such as a cycle thread that finished early. Returns the generation
+    collected, or -1 (nothing due: the common case, a call costs well under a microsecond)."""
+    count0, count1, _ = gc.get_count()
+    threshold0, threshold1, _ = gc.get_threshold()
+    if count0 <= threshold0 or threshold0 == 0:
+        return -1
+    generation = 1 if count1 + 1 > threshold1 else 0
+    gc.collect(generation)
+    return generation
 
 
 # --- all of them ---------------------------------------------------------------------------

@@ -99,7 +99,11 @@ class CycleLog:
         """CSV cells of the run's rows ``start`` to ``stop`` (half open, all still held)."""
         if not self.first_row <= start <= stop <= self.rows:
             raise ValueError(f"rows {start}..{stop} are not held (held: {self.first_row}..{self.rows})")
-        rows = np.arange(start, stop) % self.capacity
+        first = start % self.capacity
+        # A slice where the rows do not wrap: a view, where an index array would copy each block
+        # (the copies were most of a few rows' cost, and CycleStream formats a few at a time).
+        rows = (slice(first, first + stop - start) if first + stop - start <= self.capacity
+                else np.arange(start, stop) % self.capacity)
         blocks = [_cells(values[rows], cell) for _, values, cell in self._blocks()]
         return [[c for part in row for c in part] for row in zip(*blocks)]
 

@@ -25,7 +25,7 @@ from protocol.coefficients import CoefficientSet, SignatureVerifier
 from runtime.can_io import CanIO
 from runtime.clock import Clock
 from runtime.config import SupervisorConfig
-from runtime.executor import Executor, OverrunPolicy, RunStats
+from runtime.executor import CycleProbe, Executor, OverrunPolicy, RunStats
 from runtime.io_map import RuntimeIo, runtime_io
 from runtime.record import CycleLog, ring_rows
 from runtime.supervisor import Supervisor
@@ -123,9 +123,9 @@ class Runtime:
 
     def run(self, clock: Clock, cycles: int | None = None, policy: OverrunPolicy = OverrunPolicy.SKIP,
             sync: bool = False, input_wait_s: float = 0.0, stop=None, disable_gc: bool = True,
-            judge_age: bool = True) -> RunStats:
+            judge_age: bool = True, probe: CycleProbe | None = None) -> RunStats:
         """Run ``cycles`` cycles (default: the run's length given at construction) on ``clock``; see
-        :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s``, ``stop`` and
+        :class:`runtime.executor.Executor` for ``sync``, ``input_wait_s``, ``stop``, ``probe`` and
         ``disable_gc`` (the garbage collector off inside a wall-time loop). ``judge_age``: in
         wall time, frames older than the detection timeout by their receive stamp are stale
         (:meth:`runtime.can_io.CanIO.use_clock`); False where the bus stamps frames on another
@@ -133,7 +133,8 @@ class Runtime:
         if judge_age:
             self.io.use_clock(clock, self.supervisor.Ts)
         self.executor = Executor(self.supervisor, self.io, clock, self.log, policy, disable_gc=disable_gc,
-                                 telemetry=self._ring, sync=sync, input_wait_s=input_wait_s, stop=stop)
+                                 telemetry=self._ring, sync=sync, input_wait_s=input_wait_s, stop=stop,
+                                 probe=probe)
         return self.executor.run(self.cycles if cycles is None else cycles)
 
     def close(self) -> None:

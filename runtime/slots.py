@@ -31,6 +31,9 @@ class ControllerSlot:
         self.out_idx = np.array([io.output_index(b.signal) for b in coeffs.outputs], dtype=np.intp)
         self.dep = dependency(coeffs)  # m_c x p_c
         self.groups = groups(self.dep, coeffs)  # lists of local output indices
+        # Where the slot's inputs (outputs) are one ascending run of the runtime's, a slice of
+        # them is its vector: a view costs a third of a gather (None: gathered by index).
+        self.in_run, self.out_run = _run(self.in_idx), _run(self.out_idx)
         self.y = np.zeros(len(self.in_idx))
         self.r = np.zeros(len(self.in_idx))
         self.target = np.zeros(len(self.out_idx))
@@ -135,3 +138,10 @@ def groups(dep: np.ndarray, coeffs: CoefficientSet) -> list[list[int]]:
     for j in range(m):
         comps.setdefault(root(j), []).append(j)
     return list(comps.values())
+
+
+def _run(index: np.ndarray) -> slice | None:
+    """``index`` as a slice if it is one ascending run (``a, a+1, ..., b-1``), else None."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return None

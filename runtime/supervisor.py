@@ -52,13 +52,14 @@ from runtime.commands import (
     Acknowledge, Command, Refusal, Result, Rollback, SelectController, SetManualOutput, SetMode,
     SetSetpoint, to_json,
 )
+from runtime._limits import limit
 from runtime.config import Recovery, Substitute, SupervisorConfig
 from runtime.detection import FaultDetector
 from runtime.io_map import RuntimeIo
 from runtime.kernel import ControllerKernel
 from runtime.kernels import make_kernel
 from runtime.lti import LtiKernel
-from runtime.modes import Fault, LoopMode
+from runtime.modes import MODES, Fault, LoopMode
 from runtime.slots import ControllerSlot
 from runtime.transitions import Request, decide
 
@@ -210,7 +211,7 @@ class Supervisor:
         self._out_bits = np.zeros(m, dtype=np.int64)
         self._tmp_m = np.zeros(m, dtype=np.int64)
         self._any_faults = False  # some loop has a fault bit (kept by _map_faults)
-        self._no_faults, self._all_m = bytes(8 * m), b"\x01" * m  # bytes of no faults, of all True
+        self._no_faults = bytes(8 * m)  # the bytes of no faults
         self._sources_dirty = True  # modes or the assignment changed: sources are recomputed
         self._dynamic: list[int] = []  # FALLBACK loops whose substitute is judged every cycle
         self._resuming = False  # restarting from the feedback after a stall
@@ -237,7 +238,6 @@ class Supervisor:
         self._gather: list = []
         self._plan_sources = np.full(m, -99, dtype=np.int64)  # forces the first plan
         self._all_by_runs = False  # kept by _plan
-        self._lo, self._hi = np.zeros(m), np.zeros(m)
         self._quantum, self._offset = io.output_grid
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.events: deque[Event] = deque(maxlen=MAX_EVENTS)  # the newest; the sink sees every one
@@ -351,7 +351,8 @@ class Supervisor:
             with np.errstate(over="ignore", invalid="ignore"):
                 self._control(k, y, switching)
         self._report_faults(k)
-        np.copyto(self._source, self._source_now)  # a numerical fault may have switched a loop after all
+        if self._source_now.tobytes() != self._source.tobytes():
+            np.copyto(self._source, self._source_now)  # a numerical fault may have switched a loop after all
         det.record_applied(self.u)
         self._emit_state()  # what detection changed (modes) this cycle
         return self.u
@@ -403,6 +404,10 @@ class Supervisor:
         (input, loop) pairs, only when some input has a fault), plus mismatch; NUMERICAL carries
         over from the last cycle (it is re-judged after the controllers step)."""
         det, faults = self._detector, self.faults
+        if not (det.any_bits or det.any_mismatch) and faults.tobytes() == self._no_faults:
+            self._any_faults = False
+            np.add(self._clean, 1, out=self._clean)  # the usual cycle: no fault before, none now
+            return
         np.bitwise_and(faults, _NUMERICAL, out=faults)
         if det.any_bits and len(self._fed_in):
             det.input_bits.take(self._fed_in, out=self._fed_bits)
@@ -435,7 +440,7 @@ class Supervisor:
         # Only these can act (a request moves its group, whose other members then cannot:
         # a FAULT leaves a group with a blocking fault, a RECOVERED a healthy one).
         for j in np.flatnonzero(self._need).tolist():
-            mode = LoopMode(int(self.modes[j]))
+            mode = MODES[self.modes[j]]
             if mode is LoopMode.AUTO and self.faults[j] & _BLOCKING:
                 self._request(j, Request.FAULT, k, origin="detection")
             elif (mode is LoopMode.FALLBACK and self._policies[j].recovery is Recovery.AUTO
@@ -493,20 +498,24 @@ class Supervisor:
                                               & (self._source[slot.out_idx] != slot.uid)))
             if only_new and not newly:
                 continue
-            y.take(slot.in_idx, out=slot.y)
-            self.setpoints.take(slot.in_idx, out=slot.r)
-            if any_bad:
-                bad.take(slot.in_idx, out=slot.bad_local)
-                np.copyto(slot.y, slot.r, where=slot.bad_local)
+            if slot.in_run is not None and not any_bad and not newly:  # the usual cycle: views
+                ys, rs = y[slot.in_run], self.setpoints[slot.in_run]
+            else:
+                ys, rs = slot.y, slot.r
+                y.take(slot.in_idx, out=ys)
+                self.setpoints.take(slot.in_idx, out=rs)
+                if any_bad:
+                    bad.take(slot.in_idx, out=slot.bad_local)
+                    np.copyto(ys, rs, where=slot.bad_local)
             if not only_new:
                 slot.repaired = slot.kernel.repair(slot.poisoned)
             if newly and self._tracking:
                 self.u.take(slot.out_idx, out=slot.target)
-                residual = slot.kernel.align(slot.target, slot.y, slot.r)
+                residual = slot.kernel.align(slot.target, ys, rs)
                 if residual > 1e-9 * max(1.0, float(np.max(np.abs(slot.target)))):
                     self._event(self.cycle, "switch", None,
                                 f"{slot.name}: alignment leaves {residual:.3g} (rate limit ramps it)")
-            slot.raw = slot.kernel.step(slot.y, slot.r)
+            slot.raw = slot.kernel.step(ys, rs)
             if slot.kernel.safe_move:
                 self.safe_moves += 1
 
@@ -514,8 +523,10 @@ class Supervisor:
         """NUMERICAL while a loop's assigned controller gives a non-finite output (active or
         on standby); a loop it drives in AUTO goes to FALLBACK in this same cycle.
         SAFE_MOVE marks the loops whose driving controller fell back to its safe move."""
-        if all(not slot.kernel.safe_move and _finite(slot.raw) and not (slot.repaired and slot.poisoned.any())
-               for slot in self._slots):
+        for slot in self._slots:
+            if slot.kernel.safe_move or not _finite(slot.raw) or (slot.repaired and slot.poisoned.any()):
+                break
+        else:  # the usual cycle (a loop, not all() over a generator: a tenth of the cost)
             if self._any_faults:
                 np.bitwise_and(self.faults, ~np.int64(_NUMERICAL | _SAFE_MOVE), out=self.faults)
             return False
@@ -575,23 +586,13 @@ class Supervisor:
                 self.solver_iterations[loops] = kernel.solver_iterations
                 self.solve_time_s[loops] = kernel.solve_time_s
                 self._solver_written = True
-        np.isfinite(desired, out=self._ok_m)
-        if self._ok_m.tobytes() != self._all_m:
-            np.logical_not(self._ok_m, out=self._ok_m)
-            np.copyto(desired, u, where=self._ok_m)  # a non-finite raw output holds (NUMERICAL)
-        np.subtract(u, du, out=self._lo)
-        np.add(u, du, out=self._hi)
-        np.maximum(desired, self._lo, out=desired)
-        np.minimum(desired, self._hi, out=desired)
-        np.maximum(desired, self._u_min, out=desired)
-        np.minimum(desired, self._u_max, out=desired)
-        # What the actuator frame can carry: the applied value is exactly the sent one.
-        np.subtract(desired, self._offset, out=desired)
-        np.divide(desired, self._quantum, out=desired)
-        np.rint(desired, out=desired)
-        np.multiply(desired, self._quantum, out=desired)
-        np.add(desired, self._offset, out=u)
+        # A non-finite raw output holds (NUMERICAL); then the rate and range limits, and what the
+        # actuator frame can carry, so the applied value is exactly the sent one.
+        limit(desired, u, du, self._u_min, self._u_max, self._offset, self._quantum)
         for slot in self._slots:
+            if self._tracking and slot.out_run is not None:
+                slot.kernel.commit(u[slot.out_run])  # a view, read only by the commit
+                continue
             u.take(slot.out_idx, out=slot.target)
             if not self._tracking:  # naive: a standby controller believes its own output
                 np.copyto(slot.target, slot.raw, where=self._source_now[slot.out_idx] != slot.uid)
@@ -646,7 +647,8 @@ class Supervisor:
         uids = tuple(slot.uid for slot in self._slots)
         if uids != self._edge_uids:
             m = len(io.outputs)
-            keys = np.unique(np.concatenate([slot.pair_in * m + slot.pair_out for slot in self._slots]))
+            keys = np.sort(np.concatenate([slot.pair_in * m + slot.pair_out for slot in self._slots]))
+            keys = keys[np.diff(keys, prepend=-1) != 0]  # unique (np.unique would load numpy.ma at start-up)
             self._detector.set_edges(keys // m, keys % m)
             self._edge_uids = uids
         self._fed_in, self._fed_out = np.concatenate(fed_in), np.concatenate(fed_out)
@@ -691,7 +693,8 @@ class Supervisor:
         """Apply ``request`` to loop ``j``'s group, atomically."""
         loops = self._group(j)
         healthy, why = self._healthy(loops)
-        decisions = [decide(LoopMode(int(self.modes[i])), request, healthy, why) for i in loops]
+        modes = self.modes.tolist()
+        decisions = [decide(MODES[modes[i]], request, healthy, why) for i in loops]
         refused = [d for d in decisions if not d.accepted]
         if refused:
             reason = refused[0].reason
@@ -699,7 +702,7 @@ class Supervisor:
             self._event(k, "refused", self.io.loop_label(j), f"{request.value} from {origin}: {reason}")
             return Result(False, k, reason, code)
         for i, d in zip(loops, decisions):
-            old = LoopMode(int(self.modes[i]))
+            old = MODES[modes[i]]
             if d.next_mode is not old:
                 if d.next_mode is LoopMode.MANUAL:
                     self.manual[i] = self.u[i]  # AUTO -> MANUAL starts where the output is
@@ -943,7 +946,7 @@ class Supervisor:
     def state(self) -> SupervisorState:
         """The persistent state now (O(controllers + loops + history); rare: on a change)."""
         io = self.io
-        modes = tuple((io.outputs[j], LoopMode(int(mode)).name) for j, mode in enumerate(self.modes))
+        modes = tuple((io.outputs[j], MODES[mode].name) for j, mode in enumerate(self.modes.tolist()))
         return SupervisorState(
             cycle=self.cycle,
             controllers=tuple(_record(slot, tuple(io.outputs[j] for j in np.flatnonzero(self.active == s)))

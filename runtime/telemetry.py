@@ -10,7 +10,10 @@ as JSON and puts one sample per cycle on ``fieldloop/<bench>/runtime/telemetry``
      "integrity_errors": 0, "timeouts": 0}
 
 If the publisher falls behind by more than the ring, the oldest rows are dropped and counted
-(``dropped``): telemetry never slows the loop.
+(``dropped``): telemetry never slows the loop. It encodes a few rows per hold of the
+interpreter lock (about 50 us a row here) and pauses after each group
+(:func:`runtime.lock_pacing.pause_until_next`): a 1 kHz loop's 20 rows at once held it for
+about a millisecond, which the cycle thread, woken meanwhile, waited for.
 """
 
 from __future__ import annotations
@@ -23,7 +26,10 @@ import numpy as np
 
 from protocol import keys
 from runtime.io_map import RuntimeIo
+from runtime.lock_pacing import pause_until_next
 from runtime.modes import Fault, LoopMode
+
+_ROWS_PER_HOLD = 2  # rows encoded and put per hold of the interpreter lock
 
 
 def telemetry_key(bench: str) -> str:
@@ -74,14 +80,15 @@ class TelemetryPublisher:
     def close(self) -> None:
         self._stop.set()
         self._thread.join()
-        self._flush()
+        self._flush(final=True)
         self._pub.undeclare()
 
     def _run(self) -> None:
         while not self._stop.wait(self._period):
             self._flush()
 
-    def _flush(self) -> None:
+    def _flush(self, final: bool = False) -> None:
+        """Publish the rows written since the last flush; ``final``: at once, without pauses."""
         ring = self._ring
         head = ring.head
         if head - self._next > ring.capacity:
@@ -95,6 +102,11 @@ class TelemetryPublisher:
                 self._pub.put(json.dumps(row))
                 self.published += 1
             self._next += 1
+            if not final and self._next % _ROWS_PER_HOLD == 0 and self._next < head:
+                pause_until_next(self._head, ring.head)
+
+    def _head(self) -> int:
+        return self._ring.head
 
     def _row(self, r: int) -> dict:
         ring = self._ring

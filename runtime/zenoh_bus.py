@@ -1,26 +1,35 @@
 """Plant I/O over Zenoh, behind python-can's bus interface: the same frames, other wires.
 
 ``ZenohBus`` is what ``--bus zenoh`` gives the runtime's CAN adapter and the plant node instead
-of a CAN bus, so neither changes: every frame a node sends is one Zenoh sample on
-``fieldloop/<bench>/<node>/<Message>`` (protocol.keys.frame_key) carrying the frame's bytes as
-its sender protected them (protocol.zenoh_sample: why bytes, not values), and every sample of
-another node's message is handed to ``recv`` as that frame. The receiver's E2E checks
-(CRC under the data ID, alive counter, timeout, freshness, signal ranges) therefore apply
-exactly as on CAN. A sample that fails its own check (size, CRC over key and payload, version,
-length, a frame ID that is not its key's message) is counted in ``bad_samples`` and, for an
-E2E-protected message, handed on as a frame of that message with no data, which the E2E check
-refuses as BAD_LENGTH: the receiver counts an integrity error on that message's loops, as for
-a damaged frame on CAN. A bad sample of an unprotected message (SYNC, heartbeat) is dropped.
+of a CAN bus, so neither changes: the frames a node sends in one cycle go out as one Zenoh
+sample on ``fieldloop/<bench>/<node>/cycle`` (protocol.keys.cycle_key) carrying each frame's ID
+and bytes as its sender protected them (protocol.zenoh_sample: why bytes, not values), and
+every frame of another node's sample that this node receives per the DBC is handed to ``recv``
+as that frame. The receiver's E2E checks (CRC under the data ID, alive counter, timeout,
+freshness, signal ranges) therefore apply exactly as on CAN. A sample that fails its own check
+(size, CRC over key and payload, version, frame count, length, a frame ID its key's node does
+not send) is counted in ``bad_samples`` and every E2E-protected message of that node this one
+receives is handed on as a frame with no data, which the E2E check refuses as BAD_LENGTH: the
+receiver counts an integrity error on those messages' loops, as for damaged frames on CAN.
+Unprotected messages of a bad sample (SYNC, heartbeat) are dropped.
 
-One publisher per message the node sends and one subscriber per message it receives, declared
-up front: no key is built, looked up or matched per frame. Plant I/O is published at
+**Where a cycle ends.** Only the sender knows: with ``batch_cycles`` the bus gathers what
+``send`` is given and puts it on the wire at :meth:`ZenohBus.end_of_cycle`
+(runtime.bus.CycleBatchingBus), which the runtime's CAN adapter calls after its cycle's write
+and its SYNC, and the plant node after each exchange's frames. Without it (the default) every
+frame is a sample of its own at once, so a sender that never says where its cycles end loses
+nothing. A batch never holds more than :data:`~protocol.zenoh_sample.MAX_FRAMES`: the frame
+that fills it sends it.
+
+One publisher (this node's cycle key) and one subscriber per other sending node, declared up
+front: no key is built, looked up or matched per frame. Plant I/O is published at
 ``REAL_TIME`` priority, so the runtime's telemetry on the same session never queues ahead of
 it. The receive queue is bounded (:data:`QUEUE_FRAMES`): a flooding peer costs the oldest
 frames (``overflowed``), never the receiver's memory.
 
 Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
 peer, or mutual TLS with access control), or as a client of a router. The access control admits
-plant I/O by these keys: the plant's frames under ``fieldloop/<bench>/plant/``, the runtime's
+plant I/O by these keys: the plant's samples under ``fieldloop/<bench>/plant/``, the runtime's
 under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.zenoh_link.SENDS).
 """
 
@@ -35,57 +44,78 @@ import zenoh
 
 from protocol import keys
 from protocol.database import e2e_data_id
-from protocol.zenoh_sample import MAX_SAMPLE_LENGTH, SampleError, decode_frame, encode_frame, key_crc
+from protocol.zenoh_sample import (
+    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, SampleError, decode_cycle, encode_cycle, key_crc,
+)
 
-QUEUE_FRAMES = 1024  # about 170 cycles of the boiler's six frames: far more than a reader ever lags
+QUEUE_FRAMES = 1024  # about 340 cycles of the boiler plant's three frames: far more than a reader ever lags
 
 
 class _Outgoing:
-    __slots__ = ("key", "prefix", "publisher", "seq")
+    """This node's cycle key, its counter and the frames gathered since the last sample."""
+
+    __slots__ = ("key", "prefix", "publisher", "seq", "batch")
 
     def __init__(self, session: zenoh.Session, key: str):
         self.key, self.prefix = key, key_crc(key)
         self.publisher = session.declare_publisher(key, priority=zenoh.Priority.REAL_TIME)
         self.seq = 0
+        self.batch: list[tuple[int, bytes]] = []
 
 
 class _Incoming:
-    __slots__ = ("key", "prefix", "frame_id", "extended", "protected", "last_seq")
+    """Another node's cycle key: what its samples may hold (``sends``), which of it this node
+    takes (``takes``: frame ID -> extended), and the E2E-protected ones among those."""
 
-    def __init__(self, key: str, message):
+    __slots__ = ("key", "prefix", "sends", "takes", "protected", "last_seq")
+
+    def __init__(self, key: str, sends: list, takes: list):
         self.key, self.prefix = key, key_crc(key)
-        self.frame_id, self.extended = message.frame_id, message.is_extended_frame
-        self.protected = e2e_data_id(message) is not None
+        self.sends = frozenset(m.frame_id for m in sends)
+        self.takes = {m.frame_id: m.is_extended_frame for m in takes}
+        self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
         self.last_seq: int | None = None
 
 
 class ZenohBus:
     """One node's plant I/O over Zenoh (duck-types the parts of ``can.BusABC`` that CanIO and
-    the plant node use: ``send``, ``recv``, ``shutdown``)."""
+    the plant node use: ``send``, ``recv``, ``shutdown``; and ``end_of_cycle``)."""
 
     def __init__(self, session: zenoh.Session, db, bench: str, node: str, wakeup: threading.Condition | None = None,
-                 wake_on: frozenset[int] | None = None):
-        """``node``: this node's name in the DBC (``Plant``, ``Runtime``); it publishes the
+                 wake_on: frozenset[int] | None = None, batch_cycles: bool = False):
+        """``node``: this node's name in the DBC (``Plant``, ``Runtime``); it sends the
         messages the DBC says it sends and receives those every other node sends. ``wakeup``:
-        notified on every frame received (default: one of its own); buses sharing one let a
-        single thread wait for whichever of them has news. ``wake_on``: notify only for frames
-        with these IDs (None: every frame; what the others are, a waiter does not wait for)."""
+        notified on every sample received (default: one of its own); buses sharing one let a
+        single thread wait for whichever of them has news. ``wake_on``: notify only for samples
+        holding a frame with one of these IDs (None: every sample; what the others are, a
+        waiter does not wait for). ``batch_cycles``: gather frames until :meth:`end_of_cycle`
+        (one sample per cycle); False: one sample per frame, sent at once."""
         self.node = node
         self._ready = wakeup if wakeup is not None else threading.Condition()
         self._wake_on = wake_on
+        self._batching = batch_cycles
         self._queue: collections.deque[can.Message] = collections.deque()
-        self._out: dict[int, _Outgoing] = {}
+        self._out: _Outgoing | None = None
         self._subscribers: list = []
         self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
         self.lost_samples = 0  # gaps in a sender's 32-bit counter
         self.overflowed = 0  # frames dropped from a full receive queue
+        self.samples_sent = 0  # samples this node put (one per cycle when batching)
+        by_sender: dict[str, list] = {}
+        for m in db.messages:
+            for sender in m.senders:
+                by_sender.setdefault(sender, []).append(m)
+        own = by_sender.get(node, [])
+        self._sends = frozenset(m.frame_id for m in own)
         try:
-            for m in db.messages:
-                if node in m.senders:
-                    self._out[m.frame_id] = _Outgoing(session, keys.frame_key(bench, node.lower(), m.name))
-                for sender in (m.senders if node not in m.senders else ()):
-                    entry = _Incoming(keys.frame_key(bench, sender.lower(), m.name), m)
-                    self._subscribers.append(session.declare_subscriber(entry.key, self._receiver(entry)))
+            if own:
+                self._out = _Outgoing(session, keys.cycle_key(bench, node.lower()))
+            for sender, sent in by_sender.items():
+                takes = [m for m in sent if m.frame_id not in self._sends]  # never its own messages
+                if sender == node or not takes:
+                    continue
+                entry = _Incoming(keys.cycle_key(bench, sender.lower()), sent, takes)
+                self._subscribers.append(session.declare_subscriber(entry.key, self._receiver(entry)))
         except BaseException:
             self.shutdown()  # what was declared so far
             raise
@@ -93,15 +123,30 @@ class ZenohBus:
     # --- python-can side ----------------------------------------------------------------------
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        out = self._out.get(msg.arbitration_id)
-        if out is None:
-            raise can.CanError(f"{self.node} does not send frame 0x{msg.arbitration_id:X} in this DBC")
+        """Gather ``msg`` for this cycle's sample (sent at once without ``batch_cycles``, or
+        when the batch is full); can.CanError for a frame this node does not send or one too
+        long for a sample, so the sender learns of it, not the receiver."""
+        frame_id, data = msg.arbitration_id, bytes(msg.data)
+        if frame_id not in self._sends:
+            raise can.CanError(f"{self.node} does not send frame 0x{frame_id:X} in this DBC")
+        if len(data) > MAX_DATA_LENGTH:
+            raise can.CanError(f"frame 0x{frame_id:X} of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
+        batch = self._out.batch
+        batch.append((frame_id, data))
+        if not self._batching or len(batch) >= MAX_FRAMES:
+            self.end_of_cycle()
+
+    def end_of_cycle(self) -> None:
+        """Put the frames gathered since the last sample on the wire, as one sample (none if
+        there are none)."""
+        out = self._out
+        if out is None or not out.batch:
+            return
         out.seq = (out.seq + 1) & 0xFFFFFFFF
-        try:
-            payload = encode_frame(out.key, msg.arbitration_id, out.seq, bytes(msg.data), out.prefix)
-        except SampleError as exc:
-            raise can.CanError(str(exc)) from exc
+        payload = encode_cycle(out.key, out.seq, out.batch, out.prefix)  # cannot fail: send checked each frame
+        out.batch.clear()
         out.publisher.put(payload)
+        self.samples_sent += 1
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         with self._ready:
@@ -122,49 +167,63 @@ class ZenohBus:
             return self._ready.wait_for(lambda: self.holds(frame_id), timeout)
 
     def matched(self) -> bool:
-        """True once every message this node sends has a subscriber somewhere (a peer that
-        starts exchanging before then loses its first frames)."""
-        return all(out.publisher.matching_status.matching for out in self._out.values())
+        """True once this node's cycle key has a subscriber somewhere (a peer that starts
+        exchanging before then loses its first samples)."""
+        return self._out is None or self._out.publisher.matching_status.matching
 
     def shutdown(self) -> None:
-        for sub in self._subscribers:
-            sub.undeclare()
-        for out in self._out.values():
-            out.publisher.undeclare()
-        self._subscribers, self._out = [], {}
+        try:
+            self.end_of_cycle()  # what was gathered goes out, not down with the bus
+        finally:
+            for sub in self._subscribers:
+                sub.undeclare()
+            if self._out is not None:
+                self._out.publisher.undeclare()
+            self._subscribers, self._out = [], None
 
     # --- Zenoh side (its threads) -------------------------------------------------------------
 
     def _receiver(self, entry: _Incoming):
+        wake_on = self._wake_on
+
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload
             try:
                 if len(payload) > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
                     raise SampleError(entry.key, "size", f"sample of {len(payload)} bytes, at most "
                                                          f"{MAX_SAMPLE_LENGTH}")
-                frame = decode_frame(entry.key, payload.to_bytes(), entry.frame_id, entry.prefix)
+                cycle = decode_cycle(entry.key, payload.to_bytes(), entry.sends, entry.prefix)
             except SampleError:
                 with self._ready:
                     self.bad_samples += 1
-                    if entry.protected:
-                        self._put(entry, b"")
+                    stamp = time.time()
+                    for frame_id, extended in entry.protected:
+                        self._put(frame_id, extended, b"", stamp)
+                    if wake_on is None or any(frame_id in wake_on for frame_id, _ in entry.protected):
+                        self._ready.notify_all()
                 return
+            takes = entry.takes
             with self._ready:
                 if entry.last_seq is not None:
-                    gap = (frame.seq - entry.last_seq) & 0xFFFFFFFF
+                    gap = (cycle.seq - entry.last_seq) & 0xFFFFFFFF
                     if 1 < gap < 0x80000000:
                         self.lost_samples += gap - 1
-                entry.last_seq = frame.seq
-                self._put(entry, frame.data)
+                entry.last_seq = cycle.seq
+                stamp = time.time()
+                wake = wake_on is None
+                for frame_id, data in cycle.frames:
+                    extended = takes.get(frame_id)
+                    if extended is not None:  # None: a message this node sends too, not one it takes
+                        self._put(frame_id, extended, data, stamp)
+                        wake = wake or frame_id in wake_on
+                if wake:
+                    self._ready.notify_all()
 
         return on_sample
 
-    def _put(self, entry: _Incoming, data: bytes) -> None:
-        """Queue a frame (the caller holds ``_ready``)."""
+    def _put(self, frame_id: int, extended: bool, data: bytes, stamp: float) -> None:
+        """Queue a frame received at ``stamp`` (time.time(), s); the caller holds ``_ready``."""
         if len(self._queue) >= QUEUE_FRAMES:
             self._queue.popleft()
             self.overflowed += 1
-        self._queue.append(can.Message(arbitration_id=entry.frame_id, data=data, is_extended_id=entry.extended,
-                                       timestamp=time.time()))
-        if self._wake_on is None or entry.frame_id in self._wake_on:
-            self._ready.notify_all()
+        self._queue.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended, timestamp=stamp))

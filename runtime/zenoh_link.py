@@ -35,6 +35,7 @@ querier's TLS link, or the operator name its attachment claims; others are refus
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import json
 import re
@@ -47,7 +48,7 @@ from typing import Any, Callable, Sequence
 import zenoh
 
 from protocol import keys
-from protocol.bench_certs import ROLES, common_name, existing_role_files
+from protocol.bench_identity import ROLES, common_name, existing_role_files
 from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
 from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
 from runtime.commands import CommandError, Refusal, Result, from_json
@@ -58,6 +59,7 @@ from runtime.telemetry import telemetry_key
 # A request the cycle thread took just as its submitter gave up: its answer comes within the
 # same boundary (bounded work), so this is only ever reached if the cycle thread died.
 _TAKEN_WAIT_S = 10.0
+MAX_QUEUED_EVENTS = 4096  # events waiting for the publishing thread: far more than a burst of switches
 
 
 _HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
@@ -398,6 +400,7 @@ class ZenohLink:
                 self.session.declare_queryable(keys.status_key(bench), self._on_status),
             ]
             self._events = self.session.declare_publisher(keys.events_key(bench))
+            self._outbox = _EventOutbox(lambda event: self._events.put(json.dumps(event.as_dict())))
             self._token = self.session.liveliness().declare_token(keys.alive_key(bench, keys.RUNTIME_NODE))
         except BaseException:
             self.session.close()  # its listener would hold the port until the process exits
@@ -410,10 +413,17 @@ class ZenohLink:
         return self._refusals.count
 
     def publish_event(self, event: Event) -> None:
-        """An event sink for the supervisor (called on the cycle thread: events are rare)."""
-        self._events.put(json.dumps(event.as_dict()))
+        """An event sink for the supervisor, called on the cycle thread: the event is queued,
+        and serialized and put by the link's own thread (a mode switch logs several at once)."""
+        self._outbox.add(event)
+
+    @property
+    def events_dropped(self) -> int:
+        """Events never published because the outbox was full (the oldest go first)."""
+        return self._outbox.dropped
 
     def close(self) -> None:
+        self._outbox.close()  # what is queued goes out first
         self._token.undeclare()
         for entity in self._declared:
             entity.undeclare()
@@ -558,6 +568,46 @@ def _source_zid(query: zenoh.Query) -> str | None:
     """The Zenoh session the querier says it is (source info is set by the sender, unchecked)."""
     info = query.source_info
     return str(info.source_id.zid) if info is not None else None
+
+
+class _EventOutbox:
+    """Events in order, from the cycle thread to a publishing thread: bounded
+    (:data:`MAX_QUEUED_EVENTS`, the oldest dropped and counted), never blocking the caller."""
+
+    def __init__(self, publish: Callable[[Event], None]):
+        self._publish = publish
+        self._queue: collections.deque[Event] = collections.deque()
+        self._ready = threading.Condition()
+        self._closing = False
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._run, name="fieldloop-events", daemon=True)
+        self._thread.start()
+
+    def add(self, event: Event) -> None:
+        with self._ready:
+            if len(self._queue) >= MAX_QUEUED_EVENTS:
+                self._queue.popleft()
+                self.dropped += 1
+            self._queue.append(event)
+            self._ready.notify()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        with self._ready:
+            self._closing = True
+            self._ready.notify()
+        self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        while True:
+            with self._ready:
+                self._ready.wait_for(lambda: self._queue or self._closing)
+                if not self._queue:
+                    return  # closing, and everything is out
+                event = self._queue.popleft()
+            try:
+                self._publish(event)
+            except Exception:  # noqa: BLE001 - a closed session: the remaining events have nowhere to go
+                return
 
 
 class _RefusalLog:

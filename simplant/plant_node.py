@@ -85,6 +85,9 @@ class PlantBusNode(ABC):
     ):
         """``safe_u``: actuator name -> value on watchdog trip (absent: hold last)."""
         self.bus = bus
+        # A bus that puts a cycle's frames on the wire together (Zenoh) is told where each
+        # exchange's frames end; simplant knows only the bus, so it asks the bus by name.
+        self._end_of_cycle = getattr(bus, "end_of_cycle", None)
         self.wiring = wiring
         self.t = 0.0
         self.u = np.array(u0, dtype=float)  # applied inputs
@@ -277,6 +280,8 @@ class PlantBusNode(ABC):
             hb = self._plan.heartbeat
             self._send(hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
         self._counter = (self._counter + 1) & 0xF
+        if self._end_of_cycle is not None:
+            self._end_of_cycle()
 
     def _sensor_readings(self, y: np.ndarray) -> list[float]:
         """What each transmitter reads now (wiring order, bus units), faults applied."""

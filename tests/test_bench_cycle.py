@@ -12,9 +12,11 @@ def test_the_quick_cycle_bench_prints_a_row_per_size_and_every_target(capsys):
     assert cycle.main(["--quick", "--cycles", "12"]) == 0
     text = capsys.readouterr().out
     assert "command: python -m bench.cycle --quick --cycles 12" in text and "noisy single-machine" in text
-    rows = re.findall(r"^\| (boiler|\d+ loops) \| (\d+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \|$", text, re.M)
+    rows = re.findall(r"^\| (boiler|\d+ loops) \| (\d+) \| ([\d.]+) \| ([\d.]+) \| ([\d.]+) \| "
+                      r"([\d.]+) / ([\d.]+) / ([\d.]+) \|$", text, re.M)
     assert [int(r[1]) for r in rows] == list(cycle.SIZES)
     assert all(float(r[2]) > 0 and float(r[3]) > 0 for r in rows)
+    assert all(float(r[i]) > 0 for r in rows for i in (5, 6, 7))  # read, update, write
     assert re.search(r"^growth: cycle\(1000\) / cycle\(100\) = [\d.]+", text, re.M)
     assert len(re.findall(r"^target: .*: (met|not met)$", text, re.M)) == 4
 

@@ -2,26 +2,44 @@
 
 from __future__ import annotations
 
+import builtins
+import csv
 import gc
 import io
 import json
 import os
 import shutil
+import threading
+import time
 
+import can
+import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
-from fieldloop.timing_drill import PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS
+from fieldloop.plant_timing import ExchangeTimes, TimedPlantNode, serve, twin_of
+from fieldloop.cycle_probe import ThreadProbe
+from fieldloop.timing_cycles import MAX_LISTED, Window, overrun_rows, policy_actions
+from fieldloop.timing_drill import (
+    PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS, WARM_UP_CYCLES, DrillConfig, plant_settings,
+)
 from fieldloop.timing_plant import PlantProcess, PlantSetup
 from fieldloop_cli.drill import drill
 from protocol.errors import ConfigurationError
 from runtime import realtime as rt
+from runtime.clock import WallClock
+from runtime.executor import Executor
+from runtime.record import CycleLog
+from simplant.node import Scenario
 
 # One xdist worker runs this whole module (README line 2: --dist loadgroup): two real-time
 # drills at once, each pinning a SCHED_FIFO loop, can starve each other's SCHED_OTHER plant child
 pytestmark = pytest.mark.xdist_group("realtime")
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+CAUSES = ("late wake-up", "host stall", "switched out", "mode change", "after a skip", "long cycle")
 SETTINGS = ("pm_qos", "scheduler", "affinity", "timer_slack", "gc")
 
 
@@ -58,7 +76,8 @@ def _check_report(report, tmp_path):
     # The written report is the printed one; the PNG and the CSV exist.
     assert json.loads((tmp_path / "drill.json").read_text()) == report
     assert (tmp_path / "lateness.png").read_bytes()[:8] == PNG_MAGIC
-    assert (tmp_path / "cycles.csv").read_text().count("\n") == report["cycles"] + 1
+    # The CSV holds the warm-up's rows too (k below warm_up.cycles), before the measured ones.
+    assert (tmp_path / "cycles.csv").read_text().count("\n") == report["warm_up"]["executed"] + report["cycles"] + 1
 
 
 def _gone(pid: int) -> bool:
@@ -69,15 +88,47 @@ def _gone(pid: int) -> bool:
     return False
 
 
+def _watch_cycle_thread_io(monkeypatch) -> list:
+    """Record every file opened and directory read by the cycle thread while it runs a cycle."""
+    cycle_thread, touched = [], []
+    real_cycle = Executor._cycle
+
+    def cycle(self, *args):
+        cycle_thread[:] = [threading.get_ident()]
+        try:
+            real_cycle(self, *args)
+        finally:
+            cycle_thread.clear()
+
+    def watched(module, name):
+        real = getattr(module, name)
+
+        def call(*args, **kwargs):
+            if cycle_thread == [threading.get_ident()]:
+                touched.append((name, args[:1]))
+            return real(*args, **kwargs)
+        monkeypatch.setattr(module, name, call)
+
+    monkeypatch.setattr(Executor, "_cycle", cycle)
+    for module, name in ((builtins, "open"), (io, "open"), (os, "open"), (os, "scandir"), (os, "listdir"),
+                         (os, "stat"), (os, "lstat")):
+        watched(module, name)
+    return touched
+
+
 @pytest.fixture(scope="module")
 def default_drill(tmp_path_factory):
-    """One quick drill with no options (the plant in its own process), read by several tests."""
+    """One quick drill with no options (the plant in its own process), read by several tests;
+    the third item: the files and directories its cycle thread touched in its cycles."""
     out = tmp_path_factory.mktemp("drill")
-    return _drill(out), out
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        touched = _watch_cycle_thread_io(monkeypatch)
+        report = _drill(out)
+    return report, out, touched
 
 
 def test_quick_drill_reports_the_documented_keys_and_writes_the_histogram(default_drill):
-    report, tmp_path = default_drill
+    report, tmp_path, _ = default_drill
     _check_report(report, tmp_path)
     assert report["rate_hz"] == 500 and report["spin_us"] == 0 and report["gc_in_loop"] is False
     assert report["realtime"]["gc"]["granted"] is True  # the runtime's default in wall time
@@ -111,6 +162,77 @@ def test_the_plant_runs_in_its_own_process_on_the_unix_bus_and_is_gone_afterward
     assert not os.path.exists(plant["channel"])  # the bus directory is removed with the child
 
 
+def test_the_measured_cycles_start_after_a_reported_warm_up(default_drill):
+    report, tmp_path, _ = default_drill
+    warm = report["warm_up"]
+    assert warm["cycles"] == WARM_UP_CYCLES and 1 <= warm["executed"] <= WARM_UP_CYCLES
+    assert warm["executed"] + warm["skipped_deadlines"] == WARM_UP_CYCLES
+    assert set(warm["first_cycle_us"]) == {"lateness", "compute", "io"}
+    with open(tmp_path / "cycles.csv", encoding="utf-8") as fh:
+        ks = [int(row["k"]) for row in csv.DictReader(fh)]
+    assert ks[0] == 0 and ks[warm["executed"]] >= WARM_UP_CYCLES > ks[warm["executed"] - 1]
+    assert report["cycles"] + report["overrun_policy"]["skipped_deadlines"] == report["cycles_planned"]
+
+
+def test_every_measured_overrun_is_listed_with_a_cause(default_drill):
+    report = default_drill[0]
+    listed, counted = report["overruns"], report["overrun_policy"]["overruns"]
+    assert len(listed) == min(counted, MAX_LISTED)
+    for row in listed:
+        assert row["k"] >= WARM_UP_CYCLES
+        assert row["cause"] in CAUSES
+        assert row["finished_us"] == pytest.approx(row["lateness_us"] + row["compute_us"] + row["io_us"], abs=0.2)
+        assert row["cpu_us"] >= 0 and row["faults"] >= 0 and row["switches"] >= 0  # the drill's probe
+
+
+def test_an_overrun_is_told_apart_by_where_its_time_went():
+    period = 1e-3
+    log, probe = CycleLog(9, ["y"], ["u"]), ThreadProbe(9)
+    # k 0 is the warm-up; then a late wake-up, a host stall, a mode change, a cycle after a skip, one
+    # switched out, a long one.
+    for k, late, mode, overrun, cpu_us, wall_us, switches in [
+            (0, 0.0, 2, True, 900, 900, 0), (1, 0.7e-3, 2, True, 300, 300, 0), (2, 0.0, 2, True, 100, 900, 0),
+            (3, 0.0, 3, True, 800, 800, 0), (5, 0.0, 3, True, 900, 900, 0), (6, 0.0, 3, True, 100, 900, 1),
+            (7, 0.0, 3, True, 900, 900, 0), (8, 0.0, 3, False, 200, 200, 0)]:
+        r = log.slot()
+        log.k[r], log.lateness[r], log.mode[r], log.overrun[r], log.compute[r] = k, late, mode, overrun, wall_us * 1e-6
+        log.rows += 1
+        n = probe.rows
+        probe.cpu_ns[n], probe.wall_ns[n], probe.switches[n] = cpu_us * 1000, wall_us * 1000, switches
+        probe.rows += 1
+    rows = overrun_rows(Window(log, 1), [], period, probe)
+    assert [(row["k"], row["cause"]) for row in rows] == [
+        (1, "late wake-up"), (2, "host stall"), (3, "mode change"), (5, "after a skip"), (6, "switched out"),
+        (7, "long cycle")]
+    assert rows[1]["away_us"] == 800.0 and rows[1]["switches"] == 0 and rows[4]["switches"] == 1
+    assert policy_actions(Window(log, 1), "skip", 8)["skipped_deadlines"] == 1  # deadline 4
+
+
+def test_the_garbage_collector_is_frozen_and_paused_in_the_drills_loop(default_drill):
+    report = default_drill[0]
+    assert report["realtime"]["gc"]["granted"] is True and report["gc_in_loop"] is False
+    # The loop's only collection is the one before it (the executor's, generation 2): a young
+    # generation is collected only when due, which a drill this short never is.
+    assert report["runtime"]["gc_collections"][:2] == [0, 0]
+
+
+def test_the_plant_process_follows_the_runtimes_real_time_settings_one_notch_down():
+    cpus = sorted(os.sched_getaffinity(0))
+    settings = rt.RealtimeSettings(fifo_priority=80, affinity=(cpus[0],))
+    others = tuple(cpus[1:]) or None
+    assert plant_settings(DrillConfig(realtime=settings)) == (79, others)
+    assert plant_settings(DrillConfig(realtime=rt.RealtimeSettings(fifo_priority=1))) == (1, None)
+    assert plant_settings(DrillConfig(realtime=settings, plant_follows_realtime=False)) == (None, None)
+    assert plant_settings(DrillConfig()) == (None, None)  # a plain runtime: a plain plant
+    assert plant_settings(DrillConfig(realtime=rt.RealtimeSettings(affinity=tuple(cpus)))) == (None, None)
+
+
+def test_the_cycle_thread_opens_no_file_and_reads_no_directory(default_drill):
+    report, _, touched = default_drill
+    assert report["cycles"] > 0
+    assert touched == []
+
+
 def test_the_in_thread_plant_stays_available_for_comparison(tmp_path):
     report = _drill(tmp_path, "--plant-thread")
     _check_report(report, tmp_path)
@@ -130,10 +252,12 @@ def test_a_plant_child_that_never_gets_its_epoch_leaves_at_once(tmp_path):
     (b'{"channel": "d"}\n', "setup"),
     (b"not json\n", "setup"),
     (b'{"channel": "d", "Ts": 6' + b" " * 70000 + b"}\n", "setup"),
-    (b'{"channel": "", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": []}\n', "setup.channel"),
-    (b'{"channel": "d", "Ts": -6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": []}\n', "setup.Ts"),
-    (b'{"channel": "d", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": [[1]]}\n',
-     "setup.load_steps"),
+    (b'{"channel": "", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": [], "fifo_priority": null, '
+     b'"affinity": null}\n', "setup.channel"),
+    (b'{"channel": "d", "Ts": -6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": [], '
+     b'"fifo_priority": null, "affinity": null}\n', "setup.Ts"),
+    (b'{"channel": "d", "Ts": 6, "rate_hz": 1, "horizon_s": 6, "step_s": 0.5, "load_steps": [[1]], '
+     b'"fifo_priority": null, "affinity": null}\n', "setup.load_steps"),
 ])
 def test_the_plant_childs_setup_line_is_bounded_and_refused_by_field(line, field):
     with pytest.raises(ConfigurationError) as err:
@@ -141,9 +265,48 @@ def test_the_plant_childs_setup_line_is_bounded_and_refused_by_field(line, field
     assert err.value.field == field
 
 
-def test_the_plant_childs_setup_line_round_trips():
-    setup = PlantSetup("/tmp/d", 6.0, 1000.0, 600.0, 0.5, ((600.0, 30.0),))
+@given(priority=st.none() | st.integers(1, 99), cpus=st.none() | st.lists(st.integers(0, 4095), min_size=1,
+                                                                            max_size=8).map(tuple),
+       steps=st.lists(st.tuples(st.floats(0, 1e6), st.floats(-1e3, 1e3)), max_size=4).map(tuple))
+def test_the_plant_childs_setup_line_round_trips(priority, cpus, steps):
+    setup = PlantSetup("/tmp/d", 6.0, 1000.0, 600.0, 0.5, steps, priority, cpus)
     assert PlantSetup.from_line(setup.to_line()) == setup
+
+
+@pytest.mark.parametrize("name, value", [
+    ("fifo_priority", 0), ("fifo_priority", 100), ("fifo_priority", True), ("fifo_priority", 7.5),
+    ("affinity", []), ("affinity", [-1]), ("affinity", [4096]), ("affinity", [True]), ("affinity", "0"),
+])
+def test_the_plant_childs_scheduling_is_refused_by_field_when_out_of_range(name, value):
+    data = json.loads(PlantSetup("/tmp/d", 6.0, 100.0, 60.0).to_line())
+    data[name] = value
+    with pytest.raises(ConfigurationError) as err:
+        PlantSetup.from_line(json.dumps(data).encode() + b"\n")
+    assert err.value.field == f"setup.{name}"
+
+
+def test_the_plants_first_exchange_is_half_a_period_before_the_first_deadline_like_every_other(db):
+    bus = can.Bus(interface="virtual", channel=f"first-exchange-{os.getpid()}")
+    try:
+        node, twin = TimedPlantNode(bus, db), twin_of(db, Scenario(), 0.5)
+        clock = WallClock(time_scale=600.0, epoch_ns=time.monotonic_ns() + 50_000_000)  # Ts = 6 s: 10 ms
+        times = serve(node, clock, 6.0, 3.0, 12.0, threading.Event(), twin)
+    finally:
+        bus.shutdown()
+    assert node.history_t.tolist() == [-3.0, 3.0, 9.0]  # loop time k * Ts - offset, from k = 0
+    assert times.n == 3 and bool(np.all(times.busy_ns[:3] > 0))
+    assert len(twin.history_t) > 0  # the twin ran first, on a bus of its own that drops everything
+
+
+def test_exchange_timing_counts_the_exchanges_whose_frames_came_after_their_deadline():
+    times = ExchangeTimes(4)
+    for k, (late_us, busy_us) in enumerate([(10, 100), (400, 200), (150, 400), (0, 499)]):
+        times.record(k * 6.0 - 3.0, late_us * 1000, busy_us * 1000)
+    times.record(99.0, 0, 0)  # beyond the capacity: not kept
+    summary = times.summary(6.0, 3.0, 500e-6)  # half a 1 ms period
+    assert summary["exchanges"] == 4 and summary["after_deadline"] == 2
+    assert summary["worst"] == [[1, 400.0, 200.0], [2, 150.0, 400.0]]
+    assert summary["duration_us"]["max"] == 499.0 and summary["lateness_us"]["max"] == 400.0
 
 
 def test_a_missing_bench_file_is_refused_by_name():
@@ -210,6 +373,24 @@ def test_gc_is_collected_disabled_and_re_enabled():
         assert outcome.granted and not gc.isenabled()
         assert "collected" in outcome.detail
     assert gc.isenabled()
+
+
+def test_gc_freezes_what_lives_at_the_start_and_thaws_it_at_the_end():
+    assert gc.get_freeze_count() == 0
+    with rt.gc_paused(freeze=True) as outcome:
+        assert gc.get_freeze_count() > 0 and "froze" in outcome.detail
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+
+
+def test_collect_young_collects_only_what_is_due():
+    with rt.gc_paused():
+        gc.collect()
+        assert rt.collect_young() == -1  # nothing allocated: nothing due
+        threshold = gc.get_threshold()[0]
+        garbage = [[] for _ in range(threshold + 1)]
+        assert rt.collect_young() in (0, 1)
+        assert gc.get_count()[0] < threshold  # the young generation was collected
+        del garbage
 
 
 def test_pm_qos_request_is_withdrawn_on_exit():

@@ -1,6 +1,6 @@
 """Progress of long design work: the library's ``progress(done, total)`` callbacks (a fixed
 total, ending at ``done == total`` even when the work stops early) and the command line's
-rich bar on stderr (stdout keeps only the command's own output)."""
+click progress bar on stderr (stdout keeps only the command's own output)."""
 
 import re
 

@@ -27,7 +27,7 @@ from runtime.commands import SetMode, to_json
 from runtime.io_map import runtime_io
 from runtime.modes import LoopMode
 from runtime.supervisor import Supervisor
-from runtime.zenoh_link import ZenohLink, ZenohSettings, peer_config, secure_config
+from runtime.zenoh_link import SENDS, ZenohLink, ZenohSettings, peer_config, secure_config
 from tests.conftest import BASELINE
 
 BENCH = "secure"
@@ -146,6 +146,20 @@ def test_without_certificates_the_allow_list_goes_by_the_claimed_operator(db):
             accepted = alice.command(MANUAL_FIRING)
     assert refused["refusal"] == "UNAUTHORIZED" and "claimed operator 'mallory'" in refused["reason"]
     assert accepted["accepted"] is True and link.refused == 1
+
+
+def _admitted(role: str, message: str, key: str) -> bool:
+    """Whether Zenoh's access control lets a ``role`` peer send ``message`` on ``key``."""
+    return any(message in messages and any(zenoh.KeyExpr(p).includes(zenoh.KeyExpr(key)) for p in patterns)
+               for messages, patterns in SENDS[role])
+
+
+@pytest.mark.parametrize(("role", "other"), [("plant", "runtime"), ("runtime", "plant")])
+def test_the_access_control_admits_cycle_samples_on_the_senders_own_key_only(role, other):
+    own_key, other_key = keys.cycle_key("any-bench", role), keys.cycle_key("any-bench", other)
+    assert _admitted(role, "put", own_key) and _admitted(role, "declare_subscriber", other_key)
+    assert not _admitted(role, "put", other_key)  # a plant cannot pose as the runtime, nor the reverse
+    assert not _admitted("operator", "put", own_key)
 
 
 def test_certs_new_writes_a_ca_and_each_roles_identity_with_private_keys_0600(tmp_path):

@@ -13,6 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+# Two decades either side of a truncation threshold: wide enough that rounding never moves a
+# Hankel singular value across it, narrow enough that a cut there is still negligible.
+GAP_WINDOW = 100.0
+
 
 class FrequencyError(ValueError):
     """A grid, a system or an evaluation point was rejected."""
@@ -172,13 +176,37 @@ def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float) -> StateSpace:
         Wo = scipy.linalg.solve_discrete_lyapunov(stable_A.T, sys.C.T @ sys.C)
     Lc, Lo = _psd_factor(Wc), _psd_factor(Wo)
     U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
-    r = int(np.sum(hsv > rtol * hsv[0])) if hsv.size and hsv[0] > 0 else 0
+    r = truncation_order(hsv, rtol)
     if r == 0:
         return _empty(sys)
     root = 1.0 / np.sqrt(hsv[:r])
     T = Lc @ Vt[:r].T * root[None, :]
     Ti = (root[:, None] * U[:, :r].T) @ Lo.T
     return StateSpace(Ti @ sys.A @ T, Ti @ sys.B, sys.C @ T, sys.D, sys.Ts)
+
+
+def truncation_order(hsv: np.ndarray, rtol: float, window: float = GAP_WINDOW) -> int:
+    """How many of the Hankel singular values ``hsv`` (descending) to keep: those above
+    ``rtol * hsv[0]``, with the cut moved to the widest gap within ``window`` (a factor) on
+    either side of that threshold.
+
+    A value near the threshold is decided by rounding (the gramians' last bits differ between
+    machines and BLAS kernels), so a plain threshold gives one machine an extra state; at a
+    gap of the spectrum the order is the same wherever it is computed. Values below the
+    window (rounding, or an exactly uncontrollable or unobservable mode) are always dropped;
+    what a cut within the window drops changes the transfer function by at most twice the
+    sum of the dropped values (the balanced-truncation bound), about ``rtol * window`` of it."""
+    if not hsv.size or not hsv[0] > 0:
+        return 0
+    top, floor = rtol * window * hsv[0], rtol / window * hsv[0]
+    first, last = int(np.sum(hsv > top)), int(np.sum(hsv > floor))
+    if first == last:
+        return first  # nothing near the threshold: the plain cut is at a gap already
+    # Cut r keeps hsv[:r]; its gap is hsv[r-1] / hsv[r], the dropped side counted at least
+    # ``floor`` (so the values below the window do not make an infinite gap of their own).
+    gaps = [hsv[r - 1] / max(hsv[r], floor) if r < hsv.size else hsv[r - 1] / floor
+            for r in range(max(first, 1), last + 1)]
+    return max(first, 1) + int(np.argmax(gaps))
 
 
 def _psd_factor(W: np.ndarray) -> np.ndarray:

@@ -219,6 +219,14 @@ def test_encode_takes_a_numpy_slice():
     assert codec.encode(np.array([0.0, *SENSORS])[1:], 3) == codec.encode(SENSORS, 3)
 
 
+def test_encode_takes_numpy_scalars_and_ints_as_the_same_numbers():
+    np = pytest.importorskip("numpy")
+    codec = CompiledCodec(load_database(), "BoilerSensors")
+    # Values whose quotients are exact in float32 too, so every type rounds to the same raw value.
+    values = (np.float32(1.0), np.int64(6), np.float32(500.0), 438)
+    assert codec.encode(values, 3) == codec.encode((1.0, 6.0, 500.0, 438.0), 3)
+
+
 def test_decode_refuses_a_payload_of_the_wrong_length_naming_the_message():
     with pytest.raises(DecodeError, match="BoilerSensors: expected 8 bytes, got 7"):
         CompiledCodec(load_database(), "BoilerSensors").decode(bytes(7))

@@ -1,5 +1,5 @@
-"""The Zenoh frame-sample codec: round trip, bounds before parsing, every corruption caught and
-named by its field."""
+"""The Zenoh cycle-sample codec: round trip, bounds before parsing, every corruption caught and
+named by its field, and nothing but a SampleError out of any payload."""
 
 import struct
 import zlib
@@ -8,95 +8,144 @@ import pytest
 from hypothesis import given, strategies as st
 
 from protocol.zenoh_sample import (
-    FORMAT, MAX_DATA_LENGTH, MAX_SAMPLE_LENGTH, MIN_SAMPLE_LENGTH, SampleError, decode_frame, encode_frame,
+    FORMAT, MAX_DATA_LENGTH, MAX_FRAME_ID, MAX_FRAMES, MAX_SAMPLE_LENGTH, MIN_SAMPLE_LENGTH, SampleError,
+    decode_cycle, encode_cycle,
 )
 
-KEY = "fieldloop/b/plant/BoilerSensors"
-SENSORS = 0x100
-frames = st.binary(min_size=0, max_size=MAX_DATA_LENGTH)
+KEY = "fieldloop/b/plant/cycle"
+PLANT_SENDS = frozenset({0x100, 0x101, 0x701})  # BoilerSensors, BoilerActuatorFeedback, Heartbeat_Plant
+EXCHANGE = [(0x100, bytes(range(8))), (0x101, bytes(8)), (0x701, b"\x05")]
+FIELDS = {"size", "crc", "version", "count", "length", "frame_id"}
+
+frames = st.lists(st.tuples(st.integers(0, MAX_FRAME_ID), st.binary(max_size=MAX_DATA_LENGTH)), max_size=MAX_FRAMES)
+plant_frames = st.lists(st.tuples(st.sampled_from(sorted(PLANT_SENDS)), st.binary(max_size=8)), min_size=1,
+                        max_size=6)
 
 
-def _resealed(key: str, body: bytes) -> bytes:
+def _sealed(key: str, body: bytes) -> bytes:
     """``body`` with a valid CRC for ``key``: what a sender that follows the format but lies
     in a field would put."""
     return body + struct.pack("<I", zlib.crc32(body, zlib.crc32(key.encode())))
 
 
-@given(st.integers(0, 0x1FFFFFFF), st.integers(0, 2**32 - 1), frames)
-def test_a_frame_round_trips(frame_id, seq, data):
-    sample = decode_frame(KEY, encode_frame(KEY, frame_id, seq, data), frame_id)
-    assert (sample.frame_id, sample.seq, sample.data) == (frame_id, seq, data)
+def _refusal(payload: bytes, sends=PLANT_SENDS) -> SampleError:
+    with pytest.raises(SampleError) as err:
+        decode_cycle(KEY, payload, sends)
+    return err.value
 
 
-@given(frames, st.data())
-def test_any_single_byte_corruption_fails_the_crc(data, draw):
-    payload = bytearray(encode_frame(KEY, SENSORS, 7, data))
+@given(st.integers(0, 2**32 - 1), frames)
+def test_a_cycle_of_frames_round_trips_in_order(seq, sent):
+    sample = decode_cycle(KEY, encode_cycle(KEY, seq, sent))
+    assert sample.seq == seq and sample.frames == tuple(sent)
+
+
+@given(plant_frames, st.data())
+def test_any_single_byte_corruption_fails_the_crc(sent, draw):
+    payload = bytearray(encode_cycle(KEY, 7, sent))
     index = draw.draw(st.integers(0, len(payload) - 1))
     payload[index] ^= draw.draw(st.integers(1, 255))
-    with pytest.raises(SampleError) as err:
-        decode_frame(KEY, bytes(payload), SENSORS)
-    assert err.value.field == "crc"
+    assert _refusal(bytes(payload)).field == "crc"
 
 
-@given(frames, st.data())
-def test_a_truncated_sample_is_refused(data, draw):
-    payload = encode_frame(KEY, SENSORS, 7, data)
+@given(plant_frames, st.data())
+def test_a_truncated_sample_is_refused(sent, draw):
+    payload = encode_cycle(KEY, 7, sent)
     cut = draw.draw(st.integers(0, len(payload) - 1))
-    with pytest.raises(SampleError) as err:
-        decode_frame(KEY, payload[:cut], SENSORS)
-    assert err.value.field in ("size", "crc")
+    assert _refusal(payload[:cut]).field in ("size", "crc")
 
 
-@given(st.binary(min_size=MAX_SAMPLE_LENGTH + 1, max_size=4 * MAX_SAMPLE_LENGTH))
-def test_an_oversized_sample_is_refused_by_its_size(payload):
-    with pytest.raises(SampleError, match=r"size: sample of \d+ bytes") as err:
-        decode_frame(KEY, payload)
-    assert err.value.field == "size"
+@given(st.integers(MAX_SAMPLE_LENGTH + 1, 4 * MAX_SAMPLE_LENGTH), st.binary(max_size=64))
+def test_an_oversized_sample_is_refused_by_its_size(size, start):
+    err = _refusal(start + bytes(size - len(start)))
+    assert err.field == "size" and err.key == KEY and "sample of" in str(err)
 
 
 @given(st.binary(max_size=2 * MAX_SAMPLE_LENGTH))
 def test_arbitrary_bytes_decode_or_raise_a_sample_error_only(payload):
     try:
-        sample = decode_frame(KEY, payload)
+        decode_cycle(KEY, payload, PLANT_SENDS)
     except SampleError as exc:
-        assert exc.key == KEY and exc.field in ("size", "crc", "version", "length")
+        assert exc.key == KEY and exc.field in FIELDS
+    # any other exception fails the test
+
+
+@given(st.integers(0, 255), st.binary(max_size=MAX_SAMPLE_LENGTH - MIN_SAMPLE_LENGTH + 16))
+def test_any_well_sealed_body_decodes_within_bounds_or_raises_a_sample_error_only(count, rest):
+    # Past the CRC and the version: what a sender that seals whatever it likes gets from the parser.
+    try:
+        sample = decode_cycle(KEY, _sealed(KEY, struct.pack("<BIB", FORMAT, 7, count) + rest), PLANT_SENDS)
+    except SampleError as exc:
+        assert exc.key == KEY and exc.field in FIELDS
     else:
-        assert len(sample.data) <= MAX_DATA_LENGTH
+        assert len(sample.frames) <= MAX_FRAMES
+        assert all(f in PLANT_SENDS and len(d) <= MAX_DATA_LENGTH for f, d in sample.frames)
 
 
-@given(st.sampled_from(["fieldloop/b/plant/BoilerActuatorFeedback", "fieldloop/c/plant/BoilerSensors",
-                        "fieldloop/b/runtime/BoilerSensors"]))
+@given(plant_frames, st.data())
+def test_a_well_sealed_sample_with_a_lying_count_is_refused_by_its_count_or_length(sent, draw):
+    body = bytearray(encode_cycle(KEY, 7, sent)[:-4])
+    body[5] = draw.draw(st.integers(0, 255).filter(lambda n: n != len(sent)))
+    assert _refusal(_sealed(KEY, bytes(body))).field in ("count", "length", "frame_id")
+
+
+@given(st.sampled_from(["fieldloop/b/runtime/cycle", "fieldloop/c/plant/cycle", "fieldloop/b/operator/cycle"]))
 def test_a_sample_under_another_key_fails_its_crc(other):
     with pytest.raises(SampleError) as err:
-        decode_frame(other, encode_frame(KEY, SENSORS, 7, bytes(8)))
+        decode_cycle(other, encode_cycle(KEY, 7, EXCHANGE))
     assert err.value.field == "crc"
 
 
-def test_a_well_sealed_frame_of_another_message_is_refused_by_its_frame_id():
-    with pytest.raises(SampleError, match="frame 0x101 on the key of frame 0x100") as err:
-        decode_frame(KEY, encode_frame(KEY, 0x101, 7, bytes(8)), SENSORS)
-    assert err.value.field == "frame_id"
+def test_a_well_sealed_frame_of_a_message_the_node_does_not_send_is_refused_by_its_frame_id():
+    err = _refusal(encode_cycle(KEY, 7, EXCHANGE + [(0x200, bytes(8))]))  # BoilerActuators: the runtime's
+    assert err.field == "frame_id" and "frame 0x200" in err.reason
 
 
 def test_another_format_version_is_refused_not_guessed_at():
-    body = struct.pack("<BIIB", FORMAT + 1, SENSORS, 7, 8) + bytes(8)
+    assert _refusal(_sealed(KEY, struct.pack("<BIB", FORMAT + 1, 7, 0))).field == "version"
+    assert _refusal(_sealed(KEY, struct.pack("<BIIB", 1, 0x100, 7, 0))).field == "version"  # a one-frame sample
+
+
+def test_a_count_above_the_bound_is_refused_before_any_frame_is_read():
+    err = _refusal(_sealed(KEY, struct.pack("<BIB", FORMAT, 7, MAX_FRAMES + 1)))
+    assert err.field == "count" and f"at most {MAX_FRAMES}" in err.reason
+
+
+def test_bytes_after_the_last_frame_are_refused():
+    err = _refusal(_sealed(KEY, encode_cycle(KEY, 7, EXCHANGE)[:-4] + b"\x00"))
+    assert err.field == "count" and "1 bytes after its 3 frames" in err.reason
+
+
+def test_a_length_beyond_the_payload_is_refused():
+    body = struct.pack("<BIB", FORMAT, 7, 1) + struct.pack("<IB", 0x100, 8) + bytes(6)
+    err = _refusal(_sealed(KEY, body))
+    assert err.field == "length" and "says 8 data bytes" in err.reason
+
+
+def test_a_frame_longer_than_can_fd_allows_is_refused_even_when_the_payload_holds_it():
+    body = struct.pack("<BIB", FORMAT, 7, 1) + struct.pack("<IB", 0x100, MAX_DATA_LENGTH + 1)
+    assert _refusal(_sealed(KEY, body + bytes(MAX_DATA_LENGTH + 1)), sends=None).field == "length"
+
+
+def test_an_identifier_beyond_29_bits_is_refused():
+    body = struct.pack("<BIB", FORMAT, 7, 1) + struct.pack("<IB", MAX_FRAME_ID + 1, 0)
+    assert _refusal(_sealed(KEY, body), sends=None).field == "frame_id"
+
+
+@pytest.mark.parametrize(("sent", "field"), [
+    ([(0x100, b"")] * (MAX_FRAMES + 1), "count"),
+    ([(0x100, bytes(MAX_DATA_LENGTH + 1))], "length"),
+    ([(MAX_FRAME_ID + 1, b"")], "frame_id"),
+    ([(-1, b"")], "frame_id"),
+], ids=["too-many-frames", "too-long", "beyond-29-bits", "negative"])
+def test_what_no_reader_would_accept_is_not_encoded(sent, field):
     with pytest.raises(SampleError) as err:
-        decode_frame(KEY, _resealed(KEY, body), SENSORS)
-    assert err.value.field == "version"
+        encode_cycle(KEY, 1, sent)
+    assert err.value.field == field
 
 
-def test_a_length_field_that_disagrees_with_the_payload_is_refused():
-    body = struct.pack("<BIIB", FORMAT, SENSORS, 7, 6) + bytes(8)
-    with pytest.raises(SampleError, match="says 6 data bytes, carries 8") as err:
-        decode_frame(KEY, _resealed(KEY, body), SENSORS)
-    assert err.value.field == "length"
-
-
-def test_a_frame_longer_than_can_fd_allows_is_not_encoded():
-    with pytest.raises(SampleError) as err:
-        encode_frame(KEY, SENSORS, 1, bytes(MAX_DATA_LENGTH + 1))
-    assert err.value.field == "length"
-
-
-def test_an_empty_frame_is_the_smallest_sample():
-    assert len(encode_frame(KEY, SENSORS, 1, b"")) == MIN_SAMPLE_LENGTH
+def test_the_bounds_are_an_empty_sample_and_a_full_one():
+    assert len(encode_cycle(KEY, 1, [])) == MIN_SAMPLE_LENGTH
+    full = [(0x100, bytes(MAX_DATA_LENGTH))] * MAX_FRAMES
+    payload = encode_cycle(KEY, 1, full)
+    assert len(payload) == MAX_SAMPLE_LENGTH and decode_cycle(KEY, payload).frames == tuple(full)

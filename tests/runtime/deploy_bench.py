@@ -1,7 +1,6 @@
 """A plant and a runtime over a virtual CAN bus in virtual time, stepped by the test, with a
 Zenoh link on a free loopback port: the bench the deployment tests share."""
 
-import socket
 import threading
 from pathlib import Path
 
@@ -17,14 +16,9 @@ from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
 from runtime.zenoh_link import ZenohLink
 from simplant.node import LoadStep, PlantNode, Scenario
+from tests.conftest import free_port
 
 PI = Path(__file__).resolve().parents[2] / "examples" / "boiler_pi.json"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class DeployBench:

@@ -25,7 +25,8 @@ from runtime.kernels import make_kernel
 from runtime.supervisor import MAX_EVENTS, MAX_SLOTS, Deployment, Supervisor
 from runtime.zenoh_link import ZenohLink
 from simplant.node import Scenario
-from tests.runtime.deploy_bench import DeployBench, free_port
+from tests.conftest import free_port
+from tests.runtime.deploy_bench import DeployBench
 
 REPO = Path(__file__).resolve().parents[2]
 PI = REPO / "examples" / "boiler_pi.json"

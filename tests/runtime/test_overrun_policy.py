@@ -1,7 +1,10 @@
 """Overrun detection and policy, driven by a scripted clock (deterministic, no real sleeps)."""
 
+import gc
+
 import numpy as np
 
+from runtime import executor
 from runtime.clock import Clock
 from runtime.executor import Executor, OverrunPolicy
 from runtime.io_map import runtime_io
@@ -112,3 +115,73 @@ def test_an_overloaded_runtime_still_runs_cycles_after_each_stall(db, baseline_c
     Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), OverloadedClock(baseline_coeffs.Ts, {}), log,
              OverrunPolicy.SKIP).run(40)
     assert log.rows > 0  # a stall skips to the next deadline, which then runs however late it is
+
+
+def _events(db, coeffs, policy, durations, n=10, io_type=None):
+    rio = runtime_io(db)
+    core = Supervisor(rio, {"main": coeffs})
+    log = CycleLog(n, list(rio.inputs), list(rio.outputs))
+    stats = Executor(core, (io_type or NullIO)(rio), ScriptedClock(coeffs.Ts, durations), log, policy).run(n)
+    return stats, log, [e.kind for e in core.events]
+
+
+def test_a_cycle_that_ends_within_a_period_of_the_next_deadline_skips_it_and_is_no_stall(db, baseline_coeffs):
+    # Cycle 3 ends at 4.5 Ts: deadline 4 is skipped, the plant holding the last output for it; nothing
+    # was away long enough for the actuators to move, so the supervisor does not start over.
+    stats, log, events = _events(db, baseline_coeffs, OverrunPolicy.SKIP, {3: 1.5 * baseline_coeffs.Ts})
+    assert stats.overruns == 1 and stats.skipped_deadlines == 1
+    assert log.view("k").tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9]
+    assert "stall" not in events and "resume" not in events
+
+
+def test_a_cycle_that_ends_more_than_a_period_after_the_next_deadline_is_a_stall(db, baseline_coeffs):
+    stats, log, events = _events(db, baseline_coeffs, OverrunPolicy.SKIP, {3: 2.5 * baseline_coeffs.Ts})
+    assert stats.skipped_deadlines == 2 and events.count("stall") == 1
+
+
+class SilentNodeIO(NullIO):
+    """A bus on which one node's heartbeat is never heard."""
+
+    def nodes_silent(self, cycles):
+        return ["Plant"]
+
+
+def test_a_node_is_reported_lost_only_once_it_has_been_silent_for_the_heartbeat_cycles(db, baseline_coeffs):
+    rio = runtime_io(db)
+    core = Supervisor(rio, {"main": baseline_coeffs})
+    log = CycleLog(12, list(rio.inputs), list(rio.outputs))
+    Executor(core, SilentNodeIO(rio), ScriptedClock(baseline_coeffs.Ts, {}), log, heartbeat_cycles=5).run(12)
+    assert [e.cycle for e in core.events if e.kind == "node_lost"] == [5]  # not at the start: nobody was silent yet
+
+
+class GcWatchingIO(NullIO):
+    """Records, at every read, whether the cyclic GC is enabled and how many objects are frozen."""
+
+    def __init__(self, rio):
+        super().__init__(rio)
+        self.seen = []
+
+    def read(self, y, fb, wait_s=0.0, max_frames=None):
+        self.seen.append((gc.isenabled(), gc.get_freeze_count()))
+        super().read(y, fb, wait_s, max_frames)
+
+
+def test_in_wall_time_the_gc_is_frozen_and_disabled_in_the_loop_and_restored_after(db, baseline_coeffs):
+    rio = runtime_io(db)
+    io = GcWatchingIO(rio)
+    log = CycleLog(5, list(rio.inputs), list(rio.outputs))
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    Executor(Supervisor(rio, {"main": baseline_coeffs}), io, ScriptedClock(baseline_coeffs.Ts, {}), log).run(5)
+    assert all(not enabled and frozen > 0 for enabled, frozen in io.seen) and len(io.seen) == 5
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_young_garbage_is_collected_only_after_a_cycle_with_half_a_period_to_spare(db, baseline_coeffs, monkeypatch):
+    after = []
+    monkeypatch.setattr(executor, "collect_young", lambda: after.append(int(log.k[log.rows - 1])) or -1)
+    Ts = baseline_coeffs.Ts
+    rio = runtime_io(db)
+    clock = ScriptedClock(Ts, {2: 0.6 * Ts, 4: 1.5 * Ts})  # cycle 2 leaves 0.4 Ts, cycle 4 overruns
+    log = CycleLog(8, list(rio.inputs), list(rio.outputs))
+    Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), clock, log).run(8)
+    assert after == [0, 1, 3, 6, 7]  # not 2 (0.4 Ts to spare), 4 (overran) or 5 (skipped)

@@ -1,12 +1,16 @@
-"""runtime.runtime.Runtime: who owns the bus, and the cycle log's column names."""
+"""runtime.runtime.Runtime: who owns the bus, the cycle log's column names, and where its state is written."""
+
+import threading
 
 import can
 import pytest
 
+from fieldloop import runtime_state
 from protocol.coefficients import load_coefficients
+from runtime.clock import VirtualClock
 from runtime.runtime import Runtime
 from simplant.multi_boiler_node import load_multi_boiler_database
-from tests.conftest import REPO
+from tests.conftest import BASELINE, REPO
 
 
 @pytest.fixture
@@ -65,3 +69,27 @@ def test_log_columns_are_bare_signal_names_unless_two_messages_share_one(db, bas
     pi = load_coefficients(REPO / "examples" / "multi_boiler_pi.json", db=multi)
     log = Runtime(bus, multi, {"pi": pi}, 1).log
     assert log.input_names[2] == "UB1Sensors.DrumLevel" and log.output_names[0] == "UB1Actuators.FeedwaterFlow"
+
+
+def test_the_supervisors_state_is_persisted_on_the_writers_thread_never_the_cycle_thread(
+        db, baseline_coeffs, bus, tmp_path, monkeypatch):
+    writes = []
+    real_write = runtime_state.atomic_write
+
+    def recorded(path, data):
+        writes.append((threading.current_thread().name, path.name))
+        real_write(path, data)
+
+    monkeypatch.setattr(runtime_state, "atomic_write", recorded)
+    store = runtime_state.StateStore(tmp_path)
+    store.put_file(baseline_coeffs.sha256, BASELINE.read_bytes())
+    writes.clear()
+    writer = runtime_state.StateWriter(store)
+    with Runtime(bus, db, {"pi": baseline_coeffs}, 5) as runtime:
+        runtime.supervisor.set_state_sink(writer.offer)
+        # No plant on the bus: the inputs time out and the loops fall back, a change of state.
+        runtime.run(VirtualClock(lambda t: None))
+        assert writer.wait_durable(10.0)
+    writer.close()
+    assert (tmp_path / runtime_state.STATE_FILE).exists()
+    assert writes and {name for name, _ in writes} == {"state-writer"}

@@ -1,6 +1,6 @@
-"""Plant I/O over Zenoh (peer, 127.0.0.1): the boiler loop closes over frame samples exactly as
-over CAN, corrupted samples reach the supervisor as integrity errors, and the E2E checks refuse
-a frame under another message's key as on CAN."""
+"""Plant I/O over Zenoh (peer, 127.0.0.1): the boiler loop closes over one sample per node and
+cycle exactly as over CAN, corrupted samples reach the supervisor as integrity errors, and the
+E2E checks refuse a frame sealed as another message's as on CAN."""
 
 import socket
 import time
@@ -15,7 +15,7 @@ from fieldloop.hil import BusConfig
 from protocol.coefficients import load_coefficients
 from protocol.database import e2e_data_id
 from protocol.e2e import protect
-from protocol.zenoh_sample import encode_frame
+from protocol.zenoh_sample import MAX_SAMPLE_LENGTH, encode_cycle
 from runtime.can_io import CanIO
 from runtime.clock import VirtualClock
 from runtime.executor import Executor
@@ -54,9 +54,10 @@ def sessions():
 
 
 def _closed_loop(db, sessions, cycles, meddle=None):
-    """Plant and runtime over Zenoh in virtual time: each side waits for the other's frame."""
-    plant_bus = ZenohBus(sessions[0], db, "zt", "Plant")
-    runtime_bus = ZenohBus(sessions[1], db, "zt", "Runtime")
+    """Plant and runtime over Zenoh in virtual time: each side waits for the other's frames.
+    Returns the supervisor, the runtime's adapter, its log and both buses (shut down)."""
+    plant_bus = ZenohBus(sessions[0], db, "zt", "Plant", batch_cycles=True)
+    runtime_bus = ZenohBus(sessions[1], db, "zt", "Runtime", batch_cycles=True)
     _until(lambda: plant_bus.matched() and runtime_bus.matched())  # declarations reach the peer
     try:
         plant = PlantNode(plant_bus, db, scenario=Scenario((LoadStep(300.0, 30.0),)))
@@ -73,7 +74,7 @@ def _closed_loop(db, sessions, cycles, meddle=None):
             plant.advance_to(t)
 
         Executor(sup, io, VirtualClock(advance), log, input_wait_s=2.0).run(cycles)
-        return sup, io, log, plant
+        return sup, io, log, (plant_bus, runtime_bus)
     finally:
         plant_bus.shutdown()
         runtime_bus.shutdown()
@@ -87,15 +88,23 @@ def test_the_boiler_loop_over_zenoh_matches_the_loop_over_can(db, sessions):
     assert np.array_equal(log.view("u"), can_log.view("u"))  # the same frames, other wires
 
 
+def test_each_node_puts_one_sample_per_cycle(db, sessions):
+    _, io, _, (plant_bus, runtime_bus) = _closed_loop(db, sessions, 20)
+    assert runtime_bus.samples_sent == 20  # actuators, status and heartbeat of a cycle: one sample
+    assert plant_bus.samples_sent == 20  # sensors, feedback and heartbeat of an exchange: one sample
+    assert io.counters().frames_tx == 20 * 3 and io.counters().integrity_errors == 0
+    assert runtime_bus.lost_samples == plant_bus.lost_samples == 0
+
+
 def test_corrupted_samples_become_integrity_errors_on_their_loop(db, sessions):
     intruder = sessions[0]
 
     def meddle(t):
-        if 120.0 <= t <= 150.0:  # someone writes garbage on the plant's sensor key
-            intruder.put("fieldloop/zt/plant/BoilerSensors", b"\x00" * 22)
+        if 120.0 <= t <= 150.0:  # someone writes garbage on the plant's cycle key
+            intruder.put("fieldloop/zt/plant/cycle", b"\x00" * 42)
 
-    sup, io, log, _ = _closed_loop(db, sessions, 40, meddle)
-    assert io.counters().integrity_errors >= 3
+    sup, io, log, (_, runtime_bus) = _closed_loop(db, sessions, 40, meddle)
+    assert io.counters().integrity_errors >= 3 and runtime_bus.bad_samples >= 3
     faults = [e for e in sup.events if e.kind == "fault"]
     assert faults and "INTEGRITY" in faults[0].detail
 
@@ -108,29 +117,41 @@ def _put_once_heard(session, key, payload):
     publisher.undeclare()
 
 
-def _runtime_bus_receiving(db, sessions, bench, puts):
-    """A runtime's bus after ``puts`` (key, payload) from the other peer have been delivered."""
+def _runtime_bus_receiving(db, sessions, bench, puts, frames_expected):
+    """A runtime's bus after ``puts`` (key, payload) from the other peer have been delivered,
+    and the first ``frames_expected`` frames it received."""
     bus = ZenohBus(sessions[1], db, bench, "Runtime")
     for key, payload in puts:
         _put_once_heard(sessions[0], key, payload)
     deadline = time.monotonic() + 10.0  # loopback delivery time is the machine's, not ours
     frames = []
-    while len(frames) < len(puts) and time.monotonic() < deadline:
+    while len(frames) < frames_expected and time.monotonic() < deadline:
         msg = bus.recv(timeout=0.05)
         if msg is not None:
             frames.append(msg)
     return bus, frames
 
 
-def test_a_sample_replayed_under_another_key_is_refused(db, sessions):
-    feedback_key = "fieldloop/zr/plant/BoilerActuatorFeedback"
-    payload = encode_frame(feedback_key, 0x101, 1, bytes(8))
-    puts = [(f"fieldloop/zr/plant/{m}", payload) for m in ("BoilerSensors", "BoilerActuatorFeedback")]
-    bus, frames = _runtime_bus_receiving(db, sessions, "zr", puts)
+PROTECTED_FROM_PLANT = [0x100, 0x101]  # BoilerSensors, BoilerActuatorFeedback (the heartbeat has no E2E)
+
+
+def test_a_sample_sealed_for_another_key_is_refused_and_its_protected_frames_arrive_empty(db, sessions):
+    payload = encode_cycle("fieldloop/other/plant/cycle", 1, [(0x100, bytes(8)), (0x101, bytes(8))])
+    bus, frames = _runtime_bus_receiving(db, sessions, "zr", [("fieldloop/zr/plant/cycle", payload)], 2)
     try:
-        assert bus.bad_samples == 1  # only the feedback key's CRC matches
-        refused = next(m for m in frames if m.arbitration_id == 0x100)
-        assert len(refused.data) == 0  # handed on as a frame its E2E check refuses (BAD_LENGTH)
+        assert bus.bad_samples == 1
+        assert sorted(m.arbitration_id for m in frames) == PROTECTED_FROM_PLANT
+        assert all(len(m.data) == 0 for m in frames)  # handed on as frames their E2E check refuses (BAD_LENGTH)
+    finally:
+        bus.shutdown()
+
+
+def test_a_sample_holding_a_frame_its_node_does_not_send_is_refused_whole(db, sessions):
+    key = "fieldloop/zn/plant/cycle"
+    payload = encode_cycle(key, 1, [(0x100, bytes(8)), (0x200, bytes(8))])  # BoilerActuators: the runtime's
+    bus, frames = _runtime_bus_receiving(db, sessions, "zn", [(key, payload)], 2)
+    try:
+        assert bus.bad_samples == 1 and [len(m.data) for m in frames] == [0, 0]
     finally:
         bus.shutdown()
 
@@ -140,12 +161,12 @@ def test_a_resealed_frame_of_another_message_fails_its_e2e_crc_as_on_can(db, ses
     # check (its CRC is no MAC); the runtime's E2E check, under the sensor message's data ID, is
     # what refuses it, exactly as for a frame sent under the wrong CAN ID.
     data = protect(bytes(8), e2e_data_id(db.get_message_by_name("BoilerActuatorFeedback")), 1)
-    key = "fieldloop/zm/plant/BoilerSensors"
+    key = "fieldloop/zm/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zm", "Runtime")
     try:
         io = CanIO(bus, db, runtime_io(db))
         y, fb = np.zeros(len(io.io.inputs)), np.zeros(len(io.io.outputs))
-        _put_once_heard(sessions[0], key, encode_frame(key, 0x100, 1, data))
+        _put_once_heard(sessions[0], key, encode_cycle(key, 1, [(0x100, data)]))
         deadline = time.monotonic() + 10.0
         while io.counters().frames_rx == 0 and time.monotonic() < deadline:
             io.read(y, fb, wait_s=0.05)
@@ -154,17 +175,27 @@ def test_a_resealed_frame_of_another_message_fails_its_e2e_crc_as_on_can(db, ses
         bus.shutdown()
 
 
+def test_lost_samples_are_counted_by_the_gap_in_their_sequence(db, sessions):
+    key = "fieldloop/zl/plant/cycle"
+    puts = [(key, encode_cycle(key, seq, [(0x701, b"\x05")])) for seq in (1, 2, 5)]  # 3 and 4 never came
+    bus, frames = _runtime_bus_receiving(db, sessions, "zl", puts, 3)
+    try:
+        assert len(frames) == 3 and bus.lost_samples == 2 and bus.bad_samples == 0
+    finally:
+        bus.shutdown()
+
+
 def test_a_flooding_peer_costs_the_oldest_frames_never_the_receivers_memory(db, sessions):
-    key = "fieldloop/zf/plant/BoilerSensors"
+    key = "fieldloop/zf/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zf", "Runtime")
     try:
-        flood = QUEUE_FRAMES + 200
+        flood = QUEUE_FRAMES // 2 + 100  # two frames a sample
         # BLOCK: Zenoh itself drops none of the flood on a loaded machine, so every frame reaches the queue.
         publisher = sessions[0].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         _until(lambda: publisher.matching_status.matching)
         for seq in range(1, flood + 1):
-            publisher.put(encode_frame(key, 0x100, seq, bytes(8)))
-        _until(lambda: bus.overflowed + QUEUE_FRAMES >= flood, timeout_s=20.0)
+            publisher.put(encode_cycle(key, seq, [(0x100, bytes(8)), (0x101, bytes(8))]))
+        _until(lambda: bus.overflowed + QUEUE_FRAMES >= 2 * flood, timeout_s=20.0)
         held = 0
         while bus.recv(timeout=0.0) is not None:
             held += 1
@@ -175,8 +206,9 @@ def test_a_flooding_peer_costs_the_oldest_frames_never_the_receivers_memory(db, 
 
 
 def test_an_oversized_sample_is_refused_before_it_is_read(db, sessions):
-    bus, frames = _runtime_bus_receiving(db, sessions, "zo", [("fieldloop/zo/plant/BoilerSensors", bytes(4096))])
+    puts = [("fieldloop/zo/plant/cycle", bytes(MAX_SAMPLE_LENGTH + 1))]
+    bus, frames = _runtime_bus_receiving(db, sessions, "zo", puts, 2)
     try:
-        assert bus.bad_samples == 1 and [len(m.data) for m in frames] == [0]  # refused: BAD_LENGTH on its loops
+        assert bus.bad_samples == 1 and [len(m.data) for m in frames] == [0, 0]  # refused: BAD_LENGTH on its loops
     finally:
         bus.shutdown()

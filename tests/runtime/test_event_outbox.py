@@ -1,0 +1,45 @@
+"""The Zenoh link publishes events from its own thread: the cycle thread only queues them, in
+order, bounded (the oldest dropped and counted), and what is queued at close still goes out."""
+
+import threading
+
+from runtime.supervisor import Event
+from runtime.zenoh_link import MAX_QUEUED_EVENTS, _EventOutbox
+
+
+def _event(i: int) -> Event:
+    return Event(i, "mode", "FiringRate", f"AUTO -> FALLBACK ({i})")
+
+
+def test_events_are_published_in_order_on_another_thread_and_flushed_at_close():
+    seen, threads = [], set()
+
+    def publish(event):
+        seen.append(event.cycle)
+        threads.add(threading.get_ident())
+
+    box = _EventOutbox(publish)
+    for i in range(100):
+        box.add(_event(i))
+    box.close()
+    assert seen == list(range(100))
+    assert threading.get_ident() not in threads
+
+
+def test_a_publisher_that_cannot_keep_up_loses_the_oldest_events_and_counts_them():
+    gate = threading.Event()
+    seen = []
+
+    def publish(event):
+        gate.wait(5.0)
+        seen.append(event.cycle)
+
+    box = _EventOutbox(publish)
+    box.add(_event(-1))  # taken by the thread, which then waits at the gate
+    n = MAX_QUEUED_EVENTS + 10
+    for i in range(n):
+        box.add(_event(i))  # never blocks
+    gate.set()
+    box.close()
+    assert 10 <= box.dropped <= 11  # the first event may still have been queued when the flood began
+    assert seen[-MAX_QUEUED_EVENTS:] == list(range(n - MAX_QUEUED_EVENTS, n))
