@@ -9,7 +9,10 @@ frames keep their reception timestamps. The writer follows the file suffix (``ca
 
 from __future__ import annotations
 
+import collections
 import copy
+import threading
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -54,9 +57,6 @@ class TappedBus:
     cycle thread only appends to a deque (python-can's writers format text, which is slow)."""
 
     def __init__(self, bus, paths: Sequence[str | Path]):
-        import collections
-        import threading
-
         self._bus = bus
         self._writers = [can.Logger(str(p)) for p in paths]
         self._pending: collections.deque = collections.deque()
@@ -73,10 +73,14 @@ class TappedBus:
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._bus.send(msg, timeout=timeout)
-        import time
-
         msg.timestamp = time.time()  # python-can leaves sent frames unstamped
         self._pending.append(msg)
+
+    def end_of_cycle(self) -> None:
+        """Forwarded to a batching bus (runtime.bus.CycleBatchingBus); nothing on another."""
+        end = getattr(self._bus, "end_of_cycle", None)
+        if end is not None:
+            end()
 
     def __getattr__(self, name):  # errors, reconnects, up... of the wrapped bus
         return getattr(self._bus, name)

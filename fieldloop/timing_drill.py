@@ -416,11 +416,14 @@ def plant_settings(config: DrillConfig) -> tuple[int | None, tuple[int, ...] | N
     other processes, or preempted where the pinned runtime wakes) makes the runtime's inputs
     time out and its loops fall back, and the drill would measure the plant. So with
     ``plant_follows_realtime``: under a SCHED_FIFO runtime the plant runs SCHED_FIFO one priority
-    below it, and with the runtime pinned the plant is pinned to the other CPUs, if any."""
+    below it (none below 1: then SCHED_OTHER), and with the runtime pinned the plant is pinned to
+    the other CPUs, if any."""
     rt = config.realtime
     if not config.plant_follows_realtime:
         return None, None
-    priority = max(rt.fifo_priority - 1, 1) if rt.fifo_priority is not None else None
+    # One below; a runtime at the lowest FIFO priority (1) leaves the plant SCHED_OTHER, as an
+    # equal priority on a shared CPU could delay the runtime's wake-up behind a plant exchange.
+    priority = rt.fifo_priority - 1 if rt.fifo_priority is not None and rt.fifo_priority > 1 else None
     others = sorted(set(os.sched_getaffinity(0)) - set(rt.affinity)) if rt.affinity is not None else []
     return priority, (tuple(others) if others else None)
 

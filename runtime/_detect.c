@@ -11,7 +11,7 @@
  *
  * The plan holds references to the detector's own numpy arrays (so the Python side sees the
  * same state), validated once at construction: C-contiguous, aligned, native, of the stated
- * dtype and length. Per call, the caller's vectors (y, the flags, the feedback, the applied
+ * dtype and length; the index arrays it copies (and checks) into memory of its own. Per call, the caller's vectors (y, the flags, the feedback, the applied
  * outputs) are read through numpy's C API, strided or not (runtime/_step_buffers.h). No allocation, no Python object
  * created per call but the returned int.
  *
@@ -25,6 +25,7 @@
 #include <numpy/arrayobject.h>
 #include <math.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "_step_buffers.h" /* Vec, borrow_as, VEC_AT: shared with the controller steps */
 
@@ -57,6 +58,7 @@ typedef struct {
     Bits bits;
     PyObject *arrays[N_ARRAYS];
     void *data[N_ARRAYS];
+    npy_intp *indices; /* the plan's own copy of the edge and start indices (checked once) */
 } DetectionPlan;
 
 static void
@@ -66,6 +68,8 @@ plan_clear(DetectionPlan *self)
         Py_CLEAR(self->arrays[i]);
         self->data[i] = NULL;
     }
+    PyMem_Free(self->indices);
+    self->indices = NULL;
     self->p = self->m = self->edges = self->starts = self->window = 0;
 }
 
@@ -154,7 +158,22 @@ plan_init(DetectionPlan *self, PyObject *args, PyObject *kwds)
             return -1;
         }
     }
-    /* Indices are checked once here, so the cycle can index without bounds checks. */
+    /* Indices are copied and checked once here, so the cycle indexes without bounds checks
+     * whatever happens to the Python arrays afterwards. */
+    const int index_roles[4] = {EDGE_IN, EDGE_OUT, STARTS, WITH_EDGES};
+    const Py_ssize_t index_counts[4] = {edges, edges, n_starts, n_starts};
+    self->indices = PyMem_Malloc((size_t)(2 * edges + 2 * n_starts + 1) * sizeof(npy_intp));
+    if (self->indices == NULL) {
+        plan_clear(self);
+        PyErr_NoMemory();
+        return -1;
+    }
+    npy_intp *copy = self->indices;
+    for (int i = 0; i < 4; i++) {
+        memcpy(copy, self->data[index_roles[i]], (size_t)index_counts[i] * sizeof(npy_intp));
+        self->data[index_roles[i]] = copy;
+        copy += index_counts[i];
+    }
     const npy_intp *ein = self->data[EDGE_IN], *eout = self->data[EDGE_OUT];
     const npy_intp *st = self->data[STARTS], *we = self->data[WITH_EDGES];
     for (Py_ssize_t e = 0; e < edges; e++) {
@@ -197,6 +216,11 @@ callable_with(const DetectionPlan *self, Py_ssize_t nargs, Py_ssize_t expected, 
 {
     if (self->arrays[STATE] == NULL) {
         PyErr_SetString(PyExc_RuntimeError, "DetectionPlan: not initialized (or its initialization failed)");
+        return 0;
+    }
+    const int64_t *state = self->data[STATE]; /* a Python array: checked at every call */
+    if (state[RING_POS] < 0 || state[RING_POS] >= self->window || (state[NEWEST] != 0 && state[NEWEST] != 1)) {
+        PyErr_SetString(PyExc_RuntimeError, "DetectionPlan: state out of range");
         return 0;
     }
     if (nargs != expected) {

@@ -12,7 +12,8 @@
  *
  * The same IEEE operations in the same order as the numpy formulation in
  * runtime/supervisor.py had (a maximum or minimum with a NaN is NaN, rint rounds half to
- * even), so the applied outputs are identical bit for bit.
+ * even), so the applied outputs are the same (only the sign of a zero left in the scratch
+ * `desired`, and a NaN's payload, may differ from numpy's).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

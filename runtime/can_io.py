@@ -42,7 +42,6 @@ from protocol.codec import MessageCodec, Receiver
 from protocol.compiled_codec import CompiledCodec
 from protocol.e2e import E2EChecker, E2EStatus, crc_ok
 from protocol.errors import ConfigurationError, ProtocolError
-from runtime.bus import CycleBatchingBus
 from runtime.clock import Clock
 from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
 from runtime.inproc_bus import InProcBus
@@ -155,9 +154,11 @@ class CanIO:
         # No can.Message per frame where the bus takes bytes (the in-process bus is ours).
         self._transmit: Callable[[int, bytes], None] = (
             bus.send_bytes if isinstance(bus, InProcBus) else self._send_message)
-        # A batching bus puts a cycle's frames on the wire when the cycle's writing is done.
-        self._end_of_cycle: Callable[[], None] | None = (
-            bus.end_of_cycle if isinstance(bus, CycleBatchingBus) else None)
+        # A batching bus (runtime.bus.CycleBatchingBus) puts a cycle's frames on the wire when
+        # the cycle's writing is done. Looked up, not isinstance-checked: a wrapper that forwards
+        # attributes (a capture tap) passes it on, and from Python 3.12 a runtime protocol check
+        # no longer sees forwarded attributes.
+        self._end_of_cycle: Callable[[], None] | None = getattr(bus, "end_of_cycle", None)
         self._status = CompiledCodec(db, STATUS_MESSAGE)
         self._status_values: list[float] = [0] * len(self._status.signal_names)  # modes OFF: no such loop
         self._status_cycle = _position(self._status, "CycleCounter", STATUS_MESSAGE)

@@ -49,7 +49,9 @@ class FaultDetector:
     Which inputs drive which outputs is a list of edges (input, output), not a p x m matrix, so
     the per-cycle work is linear in inputs, outputs and edges: :meth:`set_edges` names every
     pair any loaded controller could use, :meth:`set_fed` the pairs the assignment uses now.
-    The per-cycle arithmetic runs in C (``runtime/_detect.c``) on the arrays held here."""
+    The per-cycle arithmetic runs in C (``runtime/_detect.c``) on the arrays held here; the
+    vectors a cycle passes in must be 1-D numpy arrays of their exact length, float64 values
+    and bool flags (strided views are fine): anything else is a ValueError, not a conversion."""
 
     def __init__(self, io: RuntimeIo, config: SupervisorConfig, u0: np.ndarray):
         p, m = len(io.inputs), len(io.outputs)

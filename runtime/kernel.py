@@ -13,7 +13,9 @@ Contract, per cycle, for every kernel the supervisor holds:
    same cycle return the same output (the supervisor re-steps after :meth:`align`);
 3. ``commit(u_applied)`` exactly once, with the output the plant was sent.
 
-No method allocates after construction, and none raises in the loop: a kernel reports trouble
+The vectors a kernel is given (``y``, ``r``, ``u_applied``) may be views of the supervisor's
+and the executor's own buffers: a kernel reads them during the call, and never writes them
+or keeps a reference to them. No method allocates after construction, and none raises in the loop: a kernel reports trouble
 through a non-finite output (a NUMERICAL fault) or through :attr:`safe_move` (it fell back to a
 preplanned move this cycle, for example an MPC whose QP solver did not converge).
 """

@@ -129,6 +129,8 @@ class ZenohBus:
         frame_id, data = msg.arbitration_id, bytes(msg.data)
         if frame_id not in self._sends:
             raise can.CanError(f"{self.node} does not send frame 0x{frame_id:X} in this DBC")
+        if self._out is None:
+            raise can.CanError(f"{self.node}: the bus is shut down")
         if len(data) > MAX_DATA_LENGTH:
             raise can.CanError(f"frame 0x{frame_id:X} of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
         batch = self._out.batch
@@ -142,9 +144,9 @@ class ZenohBus:
         out = self._out
         if out is None or not out.batch:
             return
+        batch, out.batch = out.batch, []  # a frame sent meanwhile goes into the next sample
         out.seq = (out.seq + 1) & 0xFFFFFFFF
-        payload = encode_cycle(out.key, out.seq, out.batch, out.prefix)  # cannot fail: send checked each frame
-        out.batch.clear()
+        payload = encode_cycle(out.key, out.seq, batch, out.prefix)  # cannot fail: send checked each frame
         out.publisher.put(payload)
         self.samples_sent += 1
 

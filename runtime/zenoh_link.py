@@ -400,12 +400,13 @@ class ZenohLink:
                 self.session.declare_queryable(keys.status_key(bench), self._on_status),
             ]
             self._events = self.session.declare_publisher(keys.events_key(bench))
-            self._outbox = _EventOutbox(lambda event: self._events.put(json.dumps(event.as_dict())))
             self._token = self.session.liveliness().declare_token(keys.alive_key(bench, keys.RUNTIME_NODE))
         except BaseException:
             self.session.close()  # its listener would hold the port until the process exits
             raise
         self.rejected = 0  # deployments refused before reaching the loop
+        # Last: its thread runs until close(), which a failed declaration above never reaches.
+        self._outbox = _EventOutbox(lambda event: self._events.put(json.dumps(event.as_dict())))
 
     @property
     def refused(self) -> int:
@@ -419,8 +420,9 @@ class ZenohLink:
 
     @property
     def events_dropped(self) -> int:
-        """Events never published because the outbox was full (the oldest go first)."""
-        return self._outbox.dropped
+        """Events never published: the outbox was full (the oldest go first), publishing one
+        failed, or the link was closed."""
+        return self._outbox.dropped + self._outbox.failed
 
     def close(self) -> None:
         self._outbox.close()  # what is queued goes out first
@@ -572,19 +574,24 @@ def _source_zid(query: zenoh.Query) -> str | None:
 
 class _EventOutbox:
     """Events in order, from the cycle thread to a publishing thread: bounded
-    (:data:`MAX_QUEUED_EVENTS`, the oldest dropped and counted), never blocking the caller."""
+    (:data:`MAX_QUEUED_EVENTS`, the oldest dropped and counted), never blocking the caller; an
+    event that cannot be published is counted (``failed``) and the next one tried."""
 
     def __init__(self, publish: Callable[[Event], None]):
         self._publish = publish
         self._queue: collections.deque[Event] = collections.deque()
         self._ready = threading.Condition()
         self._closing = False
-        self.dropped = 0
+        self.dropped = 0  # overflowed, or added after close
+        self.failed = 0  # the publisher raised
         self._thread = threading.Thread(target=self._run, name="fieldloop-events", daemon=True)
         self._thread.start()
 
     def add(self, event: Event) -> None:
         with self._ready:
+            if self._closing:
+                self.dropped += 1  # nothing publishes any more
+                return
             if len(self._queue) >= MAX_QUEUED_EVENTS:
                 self._queue.popleft()
                 self.dropped += 1
@@ -592,6 +599,7 @@ class _EventOutbox:
             self._ready.notify()
 
     def close(self, timeout_s: float = 2.0) -> None:
+        """Publish what is queued (for at most ``timeout_s``), then stop."""
         with self._ready:
             self._closing = True
             self._ready.notify()
@@ -606,8 +614,9 @@ class _EventOutbox:
                 event = self._queue.popleft()
             try:
                 self._publish(event)
-            except Exception:  # noqa: BLE001 - a closed session: the remaining events have nowhere to go
-                return
+            except Exception:  # noqa: BLE001 - one event lost (counted), never the thread
+                with self._ready:
+                    self.failed += 1
 
 
 class _RefusalLog:

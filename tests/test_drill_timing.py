@@ -211,9 +211,9 @@ def test_an_overrun_is_told_apart_by_where_its_time_went():
 def test_the_garbage_collector_is_frozen_and_paused_in_the_drills_loop(default_drill):
     report = default_drill[0]
     assert report["realtime"]["gc"]["granted"] is True and report["gc_in_loop"] is False
-    # The loop's only collection is the one before it (the executor's, generation 2): a young
-    # generation is collected only when due, which a drill this short never is.
-    assert report["runtime"]["gc_collections"][:2] == [0, 0]
+    # The run's only full collection is the one before the loop (the executor's): in it, the
+    # young generations are collected only in a cycle's spare time, the oldest never.
+    assert report["runtime"]["gc_collections"][2] == 1
 
 
 def test_the_plant_process_follows_the_runtimes_real_time_settings_one_notch_down():
@@ -221,7 +221,7 @@ def test_the_plant_process_follows_the_runtimes_real_time_settings_one_notch_dow
     settings = rt.RealtimeSettings(fifo_priority=80, affinity=(cpus[0],))
     others = tuple(cpus[1:]) or None
     assert plant_settings(DrillConfig(realtime=settings)) == (79, others)
-    assert plant_settings(DrillConfig(realtime=rt.RealtimeSettings(fifo_priority=1))) == (1, None)
+    assert plant_settings(DrillConfig(realtime=rt.RealtimeSettings(fifo_priority=1))) == (None, None)  # none below
     assert plant_settings(DrillConfig(realtime=settings, plant_follows_realtime=False)) == (None, None)
     assert plant_settings(DrillConfig()) == (None, None)  # a plain runtime: a plain plant
     assert plant_settings(DrillConfig(realtime=rt.RealtimeSettings(affinity=tuple(cpus)))) == (None, None)

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-# Two decades either side of a truncation threshold: wide enough that rounding never moves a
-# Hankel singular value across it, narrow enough that a cut there is still negligible.
+# Two decades either side of a truncation threshold: wide enough to reach past the factors by
+# which tiny Hankel singular values differ between machines, narrow enough that a cut there is
+# still negligible.
 GAP_WINDOW = 100.0
 
 
@@ -147,13 +148,15 @@ def minimal(sys: StateSpace, rtol: float = 1e-9, axis_tol: float = 1e-9) -> Stat
     if sys.n == 0:
         return sys
     stable, unstable = split_unstable(sys, axis_tol)
-    parts = [_truncate(stable, stable.A, rtol)]
+    parts = [_truncate(stable, stable.A, rtol, at_gap=True)]
     if unstable.n:
         if sys.Ts is None:
             stand_in = -unstable.A - (1.0 + float(np.max(np.abs(unstable.A)))) * np.eye(unstable.n)
         else:
             stand_in = unstable.A / (2.0 * float(np.max(np.abs(np.linalg.eigvals(unstable.A)))))
-        parts.append(_truncate(unstable, stand_in, rtol))
+        # The plain cut: the stand-in's values bound no error of the unstable part, and every
+        # unstable mode that is there at all must stay (the unstable-pole count depends on it).
+        parts.append(_truncate(unstable, stand_in, rtol, at_gap=False))
     A = scipy.linalg.block_diag(*[q.A for q in parts])
     B = np.vstack([q.B for q in parts])
     C = np.hstack([q.C for q in parts])
@@ -164,8 +167,9 @@ def _empty(sys: StateSpace) -> StateSpace:
     return StateSpace(np.zeros((0, 0)), np.zeros((0, sys.B.shape[1])), np.zeros((sys.C.shape[0], 0)), sys.D, sys.Ts)
 
 
-def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float) -> StateSpace:
-    """Square-root balanced truncation of ``sys`` using the gramians of ``(stable_A, B, C)``."""
+def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float, at_gap: bool) -> StateSpace:
+    """Square-root balanced truncation of ``sys`` using the gramians of ``(stable_A, B, C)``;
+    ``at_gap``: the order by :func:`truncation_order`, else every value above ``rtol * hsv[0]``."""
     if sys.n == 0:
         return _empty(sys)
     if sys.Ts is None:
@@ -176,7 +180,10 @@ def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float) -> StateSpace:
         Wo = scipy.linalg.solve_discrete_lyapunov(stable_A.T, sys.C.T @ sys.C)
     Lc, Lo = _psd_factor(Wc), _psd_factor(Wo)
     U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
-    r = truncation_order(hsv, rtol)
+    if at_gap:
+        r = truncation_order(hsv, rtol)
+    else:
+        r = int(np.sum(hsv > rtol * hsv[0])) if hsv.size and hsv[0] > 0 else 0
     if r == 0:
         return _empty(sys)
     root = 1.0 / np.sqrt(hsv[:r])
@@ -186,27 +193,27 @@ def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float) -> StateSpace:
 
 
 def truncation_order(hsv: np.ndarray, rtol: float, window: float = GAP_WINDOW) -> int:
-    """How many of the Hankel singular values ``hsv`` (descending) to keep: those above
-    ``rtol * hsv[0]``, with the cut moved to the widest gap within ``window`` (a factor) on
-    either side of that threshold.
+    """How many of the Hankel singular values ``hsv`` (descending) of a stable system to keep:
+    those above ``rtol * hsv[0]``, with the cut moved to the widest gap of the spectrum within
+    ``window`` (a factor) on either side of that threshold.
 
-    A value near the threshold is decided by rounding (the gramians' last bits differ between
-    machines and BLAS kernels), so a plain threshold gives one machine an extra state; at a
-    gap of the spectrum the order is the same wherever it is computed. Values below the
-    window (rounding, or an exactly uncontrollable or unobservable mode) are always dropped;
-    what a cut within the window drops changes the transfer function by at most twice the
-    sum of the dropped values (the balanced-truncation bound), about ``rtol * window`` of it."""
+    Values that small come out of the upstream fits and gramians differing by factors between
+    machines and BLAS kernels, so a plain threshold among them gives one machine an extra
+    state. At a wide gap the order is the same wherever it is computed. A gap is measured
+    within the window only (both its sides clipped to the window's ends), so a value that
+    moves across an end of the window does not move the cut either. Values below the window
+    are always dropped, values above it always kept; what a cut within it drops changes the
+    transfer function by at most twice the sum of the dropped values (the balanced-truncation
+    bound), about ``rtol * window`` of it at most."""
     if not hsv.size or not hsv[0] > 0:
         return 0
     top, floor = rtol * window * hsv[0], rtol / window * hsv[0]
-    first, last = int(np.sum(hsv > top)), int(np.sum(hsv > floor))
-    if first == last:
+    first, last = max(int(np.sum(hsv > top)), 1), int(np.sum(hsv > floor))
+    if first >= last:
         return first  # nothing near the threshold: the plain cut is at a gap already
-    # Cut r keeps hsv[:r]; its gap is hsv[r-1] / hsv[r], the dropped side counted at least
-    # ``floor`` (so the values below the window do not make an infinite gap of their own).
-    gaps = [hsv[r - 1] / max(hsv[r], floor) if r < hsv.size else hsv[r - 1] / floor
-            for r in range(max(first, 1), last + 1)]
-    return max(first, 1) + int(np.argmax(gaps))
+    inside = np.clip(np.append(hsv, 0.0), floor, top)  # hsv[r] for r = size counts as below
+    cuts = range(first, last + 1)  # cut r keeps hsv[:r]: its gap is hsv[r-1] / hsv[r], clipped
+    return max(cuts, key=lambda r: (inside[r - 1] / inside[r], r))  # a tie keeps more states
 
 
 def _psd_factor(W: np.ndarray) -> np.ndarray:

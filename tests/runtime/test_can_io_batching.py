@@ -6,6 +6,7 @@ import can
 import numpy as np
 import pytest
 
+from fieldloop.buslog import TappedBus
 from protocol.database import load_database
 from runtime.bus import CycleBatchingBus
 from runtime.can_io import CanIO
@@ -78,3 +79,13 @@ def test_a_sync_goes_on_the_wire_at_once(network):
 
 def test_a_plain_bus_is_not_a_batching_one(network):
     assert not isinstance(network.open("ch"), CycleBatchingBus)
+
+
+def test_a_capture_tap_over_a_batching_bus_still_ends_each_cycle(network, tmp_path):
+    bus = GatheringBus(network.open("ch"))
+    tapped = TappedBus(bus, [tmp_path / "bus.log"])
+    io = CanIO(tapped, DB, RIO)
+    _write(io, 0)
+    _write(io, 1)
+    tapped.shutdown()
+    assert len(bus.batches) == 2 and all(len(b) == 3 for b in bus.batches)

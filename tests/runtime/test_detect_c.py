@@ -1,5 +1,8 @@
 """The fault detector's compiled cycle (runtime/_detect.c) against the rules written out plainly.
 
+(The compiled cycle replaced a numpy formulation; the two were compared bit for bit on random
+streams when it did. The reference here is independent of both.)
+
 The reference below is the detector's documented rules, one value at a time in Python floats:
 timeout, integrity bursts in a ring, range, stale (unchanged while the fed outputs travelled,
 off its setpoint) and actuator mismatch against the last two commands. Random streams with
@@ -110,13 +113,23 @@ def test_the_compiled_detector_follows_the_rules_exactly_on_hostile_streams(io, 
     lo, hi = io.input_range[:, 0], io.input_range[:, 1]
     sp = rng.uniform(lo, hi)
     y, u = sp.copy(), u0.copy()
-    for _ in range(60):
+    strided = np.zeros(2 * p)  # the caller's vectors may be views with a stride
+    for cycle in range(60):
+        if cycle == 30:  # a deployment changes the edges: the travel of the pairs kept carries over
+            edges = sorted(e for e in edges if rng.random() < 0.6)
+            fed = {e for e in fed if e in edges}
+            det.set_edges(np.array([e[0] for e in edges], dtype=np.intp), np.array([e[1] for e in edges], dtype=np.intp))
+            det.set_fed(np.array([e[0] for e in sorted(fed)], dtype=np.intp),
+                        np.array([e[1] for e in sorted(fed)], dtype=np.intp))
+            ref.edges, ref.fed = edges, fed
+            ref.moved = {e: ref.moved[e] for e in edges}
         y = _values(rng, lo, hi, y)
         valid, now, timeout = rng.random(p) < 0.9, rng.random(p) < 0.15, rng.random(p) < 0.05
         fb = u + rng.normal(0, 1, m) * (rng.random(m) < 0.3)
         fb[rng.random(m) < 0.05] = np.nan
         fb_valid = rng.random(m) < 0.9
-        det.inputs(y, valid, now, timeout, sp)
+        strided[::2] = y
+        det.inputs(strided[::2], valid, now, timeout, sp)
         det.actuators(fb, fb_valid)
         bits = ref.inputs(y.tolist(), valid.tolist(), now.tolist(), timeout.tolist(), sp.tolist())
         assert det.input_bits.tolist() == bits

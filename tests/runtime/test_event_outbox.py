@@ -43,3 +43,20 @@ def test_a_publisher_that_cannot_keep_up_loses_the_oldest_events_and_counts_them
     box.close()
     assert 10 <= box.dropped <= 11  # the first event may still have been queued when the flood began
     assert seen[-MAX_QUEUED_EVENTS:] == list(range(n - MAX_QUEUED_EVENTS, n))
+
+
+def test_an_event_that_cannot_be_published_is_counted_and_the_next_ones_still_go_out():
+    seen = []
+
+    def publish(event):
+        if event.cycle == 3:
+            raise TypeError("not serializable")
+        seen.append(event.cycle)
+
+    box = _EventOutbox(publish)
+    for i in range(6):
+        box.add(_event(i))
+    box.close()
+    assert seen == [0, 1, 2, 4, 5] and box.failed == 1
+    box.add(_event(6))  # after close: counted, not queued for nobody
+    assert box.dropped == 1

@@ -111,6 +111,13 @@ def test_frames_gathered_when_the_bus_shuts_down_are_put_not_dropped(db):
     assert _frames(session.puts) == [((0x100, bytes(8)),)]
 
 
+def test_a_frame_sent_after_shutdown_is_refused_to_its_sender(db):
+    bus = ZenohBus(RecordingSession(), db, "zb", "Plant", batch_cycles=True)
+    bus.shutdown()
+    with pytest.raises(can.CanError, match="shut down"):
+        bus.send(_msg(0x100))
+
+
 @pytest.mark.parametrize(("frame_id", "data", "says"), [
     (0x200, bytes(8), "Plant does not send frame 0x200"),  # BoilerActuators: the runtime's
     (0x100, bytes(65), "frame 0x100 of 65 bytes, at most 64"),
