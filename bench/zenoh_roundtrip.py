@@ -12,7 +12,10 @@ Baseline, same run, same two processes, same Zenoh sessions and endpoints, in bl
 rounds taken in turn with the measured path's: a bare ping-pong of one payload the size of the
 plant's cycle sample at the same priority, with a subscriber callback on each side. The ratio
 says what fieldloop's framing and the runtime cycle add on top of Zenoh itself. Target: the
-round trip within 2x the bare one.
+round trip within 2x the bare one. A reference row, taken in the same blocks: the same echo
+sent from a Python thread that waits for the ping (as a runtime's cycle thread waits for its
+inputs) instead of from Zenoh's callback: what the one thread hop every cycle-thread design has
+costs, so the rest of the gap is fieldloop's own.
 
     python -m bench.zenoh_roundtrip [--rounds 2000] [--quick]
 """
@@ -59,9 +62,12 @@ def responder(endpoint: str, rounds: int) -> None:
     from runtime.zenoh_link import peer_config
 
     session = zenoh.open(peer_config(connect=[endpoint]))
-    # Baseline: echo every ping as a pong.
+    # Baseline: echo every ping as a pong, from Zenoh's callback.
     pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong", priority=zenoh.Priority.REAL_TIME)
     sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/ping", lambda s: pong.put(s.payload))
+    # Reference: the same echo from a thread that waits for the ping, as a runtime's cycle
+    # thread waits for its inputs (the one thread hop every cycle-thread design has).
+    hop = _HopEcho(session)
     db = load_database()
     runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime", batch_cycles=True), db,
                       {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
@@ -84,7 +90,45 @@ def responder(endpoint: str, rounds: int) -> None:
         io.write(u, sup.modes, sup.faults, k)  # without the controller: the last command again
         k += 1
     sub.undeclare()
+    hop.close()
     session.close()
+
+
+class _HopEcho:
+    """Echoes ``bare-hop/ping`` as ``bare-hop/pong`` from a Python thread of its own."""
+
+    def __init__(self, session):
+        import zenoh
+
+        self._ready = threading.Condition()
+        self._pending: list[bytes] = []
+        self._stop = False
+        self._pong = session.declare_publisher(f"fieldloop/{BENCH}/bare-hop/pong", priority=zenoh.Priority.REAL_TIME)
+        self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare-hop/ping", self._on_ping)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _on_ping(self, sample) -> None:
+        with self._ready:
+            self._pending.append(sample.payload.to_bytes())
+            self._ready.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._ready:
+                self._ready.wait_for(lambda: self._pending or self._stop)
+                if self._stop:
+                    return
+                payload = self._pending.pop(0)
+            self._pong.put(payload)
+
+    def close(self) -> None:
+        with self._ready:
+            self._stop = True
+            self._ready.notify()
+        self._thread.join(2.0)
+        self._sub.undeclare()
+        self._pong.undeclare()
 
 
 # --- the plant side (this process) ------------------------------------------------------------------
@@ -108,17 +152,18 @@ def measure(rounds: int) -> dict:
         db = load_database()
         bus = ZenohBus(session, db, BENCH, "Plant", batch_cycles=True)
         plant = PlantNode(bus, db)
-        bare = _Bare(session)
+        bare, hop = _Bare(session, "bare"), _Bare(session, "bare-hop")
         deadline = time.monotonic() + 10.0
-        while not (bus.matched() and bare.matched()) and time.monotonic() < deadline:
+        while not (bus.matched() and bare.matched() and hop.matched()) and time.monotonic() < deadline:
             time.sleep(0.005)  # declarations reach both peers
-        paths: dict[str, list[float]] = {"bare": [], "frames": [], "fieldloop": []}
+        paths: dict[str, list[float]] = {"bare": [], "bare_hop": [], "frames": [], "fieldloop": []}
         t = 0.0
         # Blocks of every path in turn: a shared machine's load then weighs on all alike.
         for k0 in range(0, 2 * rounds, _BLOCK):
             n = min(_BLOCK, 2 * rounds - k0)
-            if k0 % (2 * _BLOCK) == 0:  # one bare block per two framed ones
+            if k0 % (2 * _BLOCK) == 0:  # one bare block and one hop block per two framed ones
                 paths["bare"] += bare.rounds(min(_BLOCK, rounds - len(paths["bare"])))
+                paths["bare_hop"] += hop.rounds(min(_BLOCK, rounds - len(paths["bare_hop"])))
             framed = paths["fieldloop" if _with_controller(k0) else "frames"]
             for _ in range(n):
                 t += 6.0
@@ -130,6 +175,7 @@ def measure(rounds: int) -> dict:
                 framed.append(time.perf_counter() - start)
         child.wait(30.0)
         bare.close()
+        hop.close()
         bus.shutdown()
     finally:
         if child.poll() is None:
@@ -150,14 +196,15 @@ def _with_controller(k: int) -> bool:
 
 class _Bare:
     """The baseline: one payload the size of a cycle sample, echoed by the other process, with
-    the same publisher priority as plant I/O."""
+    the same publisher priority as plant I/O; ``name`` ``bare``: echoed from Zenoh's callback,
+    ``bare-hop``: from a thread waiting for it (:class:`_HopEcho`)."""
 
-    def __init__(self, session):
+    def __init__(self, session, name: str):
         import zenoh
 
         self._got = threading.Event()
-        self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/pong", lambda s: self._got.set())
-        self._ping = session.declare_publisher(f"fieldloop/{BENCH}/bare/ping", priority=zenoh.Priority.REAL_TIME)
+        self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/{name}/pong", lambda s: self._got.set())
+        self._ping = session.declare_publisher(f"fieldloop/{BENCH}/{name}/ping", priority=zenoh.Priority.REAL_TIME)
 
     def rounds(self, n: int) -> list[float]:
         payload = bytes(SAMPLE_BYTES)
@@ -187,6 +234,7 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     print("|---|---|---|---|---|---|---|", file=out)
     bare = result["bare"]
     for name, label in (("bare", f"bare Zenoh ping-pong, {SAMPLE_BYTES} B (baseline)"),
+                        ("bare_hop", "the same, echoed from a thread that waits for the ping (reference)"),
                         ("frames", "sensor frames -> CanIO read, write -> actuator frame (no controller step)"),
                         ("fieldloop", "sensor frames -> runtime cycle -> actuator frame (ZenohBus)")):
         r = result[name]
@@ -197,6 +245,10 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
         ratio = result[name]["p50_us"] / bare["p50_us"]
         print(f"target: round trip p50 within {TARGET_RATIO:g}x the bare ping-pong's, {what}: {ratio:.2f}x: "
               f"{'met' if ratio <= TARGET_RATIO else 'not met'}", file=out)
+    hop = result["bare_hop"]["p50_us"]
+    print(f"reference: the whole runtime cycle against the echo with a thread hop: "
+          f"{result['fieldloop']['p50_us'] / hop:.2f}x (the hop alone: {hop / bare['p50_us']:.2f}x the bare echo)",
+          file=out)
 
 
 def main(argv=None) -> None:
