@@ -1,7 +1,6 @@
 """The main job: boiler plant + baseline PI over the virtual CAN bus, in virtual time."""
 
 import json
-import socket
 import threading
 import time
 
@@ -11,6 +10,7 @@ from click.testing import CliRunner
 from fieldloop.boiler import HilConfig, run_hil
 from fieldloop.hil import BusConfig
 from fieldloop_cli.main import cli
+from tests.conftest import free_port
 
 # Documented bounds for the 30 kpph load step at minute 10 (README, "The main job").
 BOUNDS = {"drum_level": 0.10, "header_pressure": 0.005, "steam_temperature": 5.0}  # m, MPa, degC
@@ -67,16 +67,10 @@ def test_hil_figures_are_identical_across_two_runs(db, baseline_coeffs, standard
     assert (log.view("u") == standard_run[1].view("u")).all()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_hil_json_output_has_the_documented_keys(tmp_path):
     result = CliRunner().invoke(
         cli, ["hil", "--json", "--minutes", "20", "--out", str(tmp_path), "--channel", "test-hil-cli",
-              "--zenoh", f"tcp/127.0.0.1:{_free_port()}"]
+              "--zenoh", f"tcp/127.0.0.1:{free_port()}"]
     )
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)  # stderr carries the warning that signatures are not enforced
@@ -122,7 +116,7 @@ def test_hil_figures_come_from_the_plant_not_from_what_the_runtime_saw(standard_
 def test_hil_serves_status_over_zenoh_while_it_runs_in_wall_time(db, baseline_coeffs):
     from fieldloop.remote import RuntimeClient
 
-    port = _free_port()
+    port = free_port()
     config = HilConfig(minutes=20.0, clock="wall", rate_hz=50.0, zenoh_listen=(f"tcp/127.0.0.1:{port}",),
                        bench="hil")
     answers = {}

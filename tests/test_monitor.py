@@ -1,7 +1,6 @@
 """fieldloop monitor: the view model folds telemetry and events; the command shows a live bench."""
 
 import json
-import socket
 import threading
 import time
 
@@ -23,6 +22,7 @@ from runtime.supervisor import Supervisor
 from runtime.telemetry import TelemetryPublisher, TelemetryRing
 from runtime.zenoh_link import ZenohLink
 from simplant.node import LoadStep, PlantNode, Scenario
+from tests.conftest import free_port
 
 LOOPS = ("FeedwaterFlow", "FiringRate", "SprayFlow")
 INPUTS = ("DrumLevel", "HeaderPressure", "SteamTemp", "HeaderLoad")
@@ -168,12 +168,6 @@ def test_a_frame_before_any_sample_says_it_is_waiting(units):
 # --- end to end over Zenoh -------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class _Runtime:
     """Plant + runtime on a virtual bus in virtual time, publishing telemetry and events on
     Zenoh from a thread, one cycle every few ms; FiringRate toggles MANUAL/AUTO every 10."""
@@ -212,7 +206,7 @@ class _Runtime:
 
 
 def test_monitor_once_renders_a_live_runtime_seen_over_zenoh(db, baseline_coeffs):
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     runtime = _Runtime(db, baseline_coeffs, "mon", endpoint)
     try:
         result = CliRunner().invoke(monitor, ["--bench", "mon", "--connect", endpoint, "--once",
@@ -228,7 +222,7 @@ def test_monitor_once_renders_a_live_runtime_seen_over_zenoh(db, baseline_coeffs
 
 
 def test_monitor_once_fails_clearly_when_no_runtime_publishes(db):
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     result = CliRunner().invoke(monitor, ["--bench", "nobody", "--connect", endpoint, "--once",
                                           "--seconds", "0.5"])
     assert result.exit_code == 1
@@ -237,7 +231,7 @@ def test_monitor_once_fails_clearly_when_no_runtime_publishes(db):
 
 
 def test_monitor_without_once_runs_live_for_the_given_seconds(db, baseline_coeffs):
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     runtime = _Runtime(db, baseline_coeffs, "live", endpoint)
     try:
         started = time.monotonic()

@@ -8,7 +8,6 @@ import json
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,19 +20,13 @@ from fieldloop.remote import RemoteError, RuntimeClient
 from fieldloop.runtime_state import DISCARDED_FILE, LEGACY_FILE, STATE_FILE, decode
 from runtime.commands import Rollback, SelectController, SetManualOutput, SetMode, SetSetpoint
 from runtime.modes import LoopMode
-from tests.conftest import BASELINE, REPO
+from tests.conftest import BASELINE, REPO, free_port
 
 HIGH = REPO / "examples" / "boiler_pi_high_load.json"
 FIRING = REPO / "examples" / "boiler_mpc_firing.json"  # a single-loop controller (FiringRate)
 SEED = 20240611
 KILLS = 20
 RATE_HZ = 20
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _run_args(state: Path, *extra: str, coeffs: Path = BASELINE) -> list[str]:
@@ -126,7 +119,7 @@ def test_a_runtime_killed_at_random_cycles_comes_back_exactly_as_it_was(tmp_path
     rng = random.Random(SEED)
     cuts = sorted(rng.choices(range(len(SCRIPT) + 1), k=KILLS - 1))  # the script's ops done in each life
     chunks = [SCRIPT[a:b] for a, b in zip([0, *cuts], [*cuts, len(SCRIPT)])]
-    state, port = tmp_path / "state", _free_port()
+    state, port = tmp_path / "state", free_port()
     rt = _Runtime(state, port, f"truth-{os.getpid()}", tmp_path / "runtime.log", tmp_path / "life-0")
     try:
         for life, chunk in enumerate(chunks):

@@ -2,7 +2,6 @@
 cycle exactly as over CAN, corrupted samples reach the supervisor as integrity errors, and the
 E2E checks refuse a frame sealed as another message's as on CAN."""
 
-import socket
 import time
 from pathlib import Path
 
@@ -25,14 +24,9 @@ from runtime.supervisor import Supervisor
 from runtime.zenoh_bus import QUEUE_FRAMES, ZenohBus
 from runtime.zenoh_link import peer_config
 from simplant.node import LoadStep, PlantNode, Scenario
+from tests.conftest import free_port
 
 PI = Path(__file__).resolve().parents[2] / "examples" / "boiler_pi.json"
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _until(condition, timeout_s=10.0):
@@ -44,7 +38,7 @@ def _until(condition, timeout_s=10.0):
 
 @pytest.fixture
 def sessions():
-    port = _free_port()
+    port = free_port()
     a = zenoh.open(peer_config(listen=[f"tcp/127.0.0.1:{port}"]))
     b = zenoh.open(peer_config(connect=[f"tcp/127.0.0.1:{port}"]))
     _until(lambda: a.info.peers_zid() and b.info.peers_zid())
