@@ -76,6 +76,17 @@ class TappedBus:
         msg.timestamp = time.time()  # python-can leaves sent frames unstamped
         self._pending.append(msg)
 
+    def send_bytes(self, arbitration_id: int, data: bytes) -> None:
+        """A classic 11-bit data frame as (ID, bytes): sent as the wrapped bus takes it, captured
+        as a message."""
+        send_bytes = getattr(self._bus, "send_bytes", None)
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=time.time())
+        if send_bytes is not None:
+            send_bytes(arbitration_id, data)
+        else:
+            self._bus.send(msg)
+        self._pending.append(msg)
+
     def end_of_cycle(self) -> None:
         """Forwarded to a batching bus (runtime.bus.CycleBatchingBus); nothing on another."""
         end = getattr(self._bus, "end_of_cycle", None)

@@ -44,7 +44,6 @@ from protocol.e2e import E2EChecker, E2EStatus, crc_ok
 from protocol.errors import ConfigurationError, ProtocolError
 from runtime.clock import Clock
 from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
-from runtime.inproc_bus import InProcBus
 from runtime.io_map import ACK_MESSAGE, COMMAND_MESSAGE, RuntimeIo
 
 if TYPE_CHECKING:
@@ -151,9 +150,9 @@ class CanIO:
         for f in io.feedback:
             self._fb_index.append(None if f is None else p + sum(x is not None for x in self._fb_index))
         self._outputs = _output_messages(db, io.outputs)
-        # No can.Message per frame where the bus takes bytes (the in-process bus is ours).
-        self._transmit: Callable[[int, bytes], None] = (
-            bus.send_bytes if isinstance(bus, InProcBus) else self._send_message)
+        # No can.Message per frame where the bus takes a frame as (ID, bytes): the in-process
+        # and the Zenoh bus, and a capture tap over either.
+        self._transmit: Callable[[int, bytes], None] = getattr(bus, "send_bytes", None) or self._send_message
         # A batching bus (runtime.bus.CycleBatchingBus) puts a cycle's frames on the wire when
         # the cycle's writing is done. Looked up, not isinstance-checked: a wrapper that forwards
         # attributes (a capture tap) passes it on, and from Python 3.12 a runtime protocol check

@@ -64,6 +64,18 @@ class _DataFrame(SharedFrame):
     error_state_indicator = False
 
 
+def data_frame(arbitration_id: int, data: bytes, timestamp: float, channel: str | None = None) -> SharedFrame:
+    """A received, read-only classic data frame with an 11-bit ID (``data``: bytes, at most 8;
+    ``timestamp``: s), built with four slot writes instead of can.Message's checks and twelve."""
+    frame = object.__new__(_DataFrame)
+    _set(frame, "arbitration_id", arbitration_id)
+    _set(frame, "channel", channel)
+    _set(frame, "dlc", len(data))
+    _set(frame, "data", data)
+    _set(frame, "timestamp", timestamp)
+    return frame
+
+
 def _shared(msg: can.Message, timestamp: float, channel: str, is_rx: bool) -> SharedFrame:
     # can.Message.__init__ assigns every attribute, which SharedFrame forbids: fill the slots here.
     frame = object.__new__(SharedFrame)
@@ -184,13 +196,8 @@ class InProcBus(can.BusABC):
             self.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
             return
         channel = self._channel
-        frame = object.__new__(_DataFrame)
-        _set(frame, "arbitration_id", arbitration_id)
-        _set(frame, "channel", channel.name)
-        _set(frame, "dlc", len(data))
-        _set(frame, "data", bytes(data))
         with channel.lock:
-            _set(frame, "timestamp", self._clock())
+            frame = data_frame(arbitration_id, bytes(data), self._clock(), channel.name)
             for bus in channel.buses:
                 if bus is not self:
                     bus._deliver(frame)

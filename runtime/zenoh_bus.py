@@ -47,6 +47,7 @@ from protocol.database import e2e_data_id
 from protocol.zenoh_sample import (
     MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, SampleError, decode_cycle, encode_cycle, key_crc,
 )
+from runtime.inproc_bus import data_frame
 
 QUEUE_FRAMES = 1024  # about 340 cycles of the boiler plant's three frames: far more than a reader ever lags
 
@@ -79,7 +80,8 @@ class _Incoming:
 
 class ZenohBus:
     """One node's plant I/O over Zenoh (duck-types the parts of ``can.BusABC`` that CanIO and
-    the plant node use: ``send``, ``recv``, ``shutdown``; and ``end_of_cycle``)."""
+    the plant node use: ``send``, ``recv``, ``shutdown``; and, as the in-process bus,
+    ``send_bytes``; and ``end_of_cycle``)."""
 
     def __init__(self, session: zenoh.Session, db, bench: str, node: str, wakeup: threading.Condition | None = None,
                  wake_on: frozenset[int] | None = None, batch_cycles: bool = False):
@@ -126,7 +128,10 @@ class ZenohBus:
         """Gather ``msg`` for this cycle's sample (sent at once without ``batch_cycles``, or
         when the batch is full); can.CanError for a frame this node does not send or one too
         long for a sample, so the sender learns of it, not the receiver."""
-        frame_id, data = msg.arbitration_id, bytes(msg.data)
+        self.send_bytes(msg.arbitration_id, bytes(msg.data))
+
+    def send_bytes(self, frame_id: int, data: bytes) -> None:
+        """:meth:`send` for a frame given as its ID and bytes (no can.Message built for it)."""
         if frame_id not in self._sends:
             raise can.CanError(f"{self.node} does not send frame 0x{frame_id:X} in this DBC")
         if self._out is None:
@@ -228,4 +233,7 @@ class ZenohBus:
         if len(self._queue) >= QUEUE_FRAMES:
             self._queue.popleft()
             self.overflowed += 1
-        self._queue.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended, timestamp=stamp))
+        # An 11-bit frame as the in-process bus builds it (read-only, a quarter of can.Message's
+        # cost: this runs on Zenoh's callback thread, for every frame of every sample).
+        self._queue.append(data_frame(frame_id, data, stamp) if not extended else
+                           can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))

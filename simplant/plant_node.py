@@ -88,6 +88,8 @@ class PlantBusNode(ABC):
         # A bus that puts a cycle's frames on the wire together (Zenoh) is told where each
         # exchange's frames end; simplant knows only the bus, so it asks the bus by name.
         self._end_of_cycle = getattr(bus, "end_of_cycle", None)
+        # A bus that takes a frame as (ID, bytes) is given it so: no can.Message per frame.
+        self._send_bytes = getattr(bus, "send_bytes", None)
         self.wiring = wiring
         self.t = 0.0
         self.u = np.array(u0, dtype=float)  # applied inputs
@@ -320,7 +322,10 @@ class PlantBusNode(ABC):
         return reading
 
     def _send(self, frame_id: int, data: bytes) -> None:
-        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        if self._send_bytes is not None:
+            self._send_bytes(frame_id, data)
+        else:
+            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
         self._tx += 1
 
 

@@ -89,3 +89,18 @@ def test_a_capture_tap_over_a_batching_bus_still_ends_each_cycle(network, tmp_pa
     _write(io, 1)
     tapped.shutdown()
     assert len(bus.batches) == 2 and all(len(b) == 3 for b in bus.batches)
+
+
+def test_a_capture_tap_over_a_bus_that_takes_bytes_captures_what_the_adapter_sends(network, tmp_path):
+    tapped = TappedBus(network.open("ch"), [tmp_path / "bus.log"])
+    plant = network.open("ch")
+    io = CanIO(tapped, DB, RIO)
+    _write(io, 0)
+    tapped.shutdown()
+    sent = [line.split()[2].split("#")[0] for line in (tmp_path / "bus.log").read_text().splitlines()]
+    ids = [f"{DB.get_message_by_name(n).frame_id:03X}" for n in ("BoilerActuators", "RuntimeStatus", "Heartbeat_Runtime")]
+    assert sent == ids  # captured, as sent
+    received = []
+    while (msg := plant.recv(timeout=0.0)) is not None:
+        received.append(msg.arbitration_id)
+    assert [f"{i:03X}" for i in received] == ids  # and on the wire
