@@ -1,5 +1,5 @@
 """The compiled parts: the LTI and the Laguerre MPC controller steps, the fault detector's
-cycle and the output limits in C (why: the comment at the top of each runtime/_*.c). Everything else is declared in
+cycle, the output limits, the receive table and the frame packer in C (why: the comment at the top of each runtime/_*.c). Everything else is declared in
 pyproject.toml; setup.py only because setuptools' pyproject table for extension modules is
 still experimental."""
 
@@ -16,5 +16,9 @@ setup(ext_modules=[
     Extension("runtime._detect", sources=["runtime/_detect.c"], include_dirs=[numpy.get_include()],
               depends=_SHARED),
     Extension("runtime._limits", sources=["runtime/_limits.c"], include_dirs=[numpy.get_include()],
+              depends=_SHARED),
+    Extension("runtime._receive", sources=["runtime/_receive.c"], include_dirs=[numpy.get_include()],
+              depends=_SHARED),
+    Extension("runtime._transmit", sources=["runtime/_transmit.c"], include_dirs=[numpy.get_include()],
               depends=_SHARED),
 ])

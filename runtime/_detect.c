@@ -27,7 +27,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#include "_step_buffers.h" /* Vec, borrow_as, VEC_AT: shared with the controller steps */
+#include "_step_buffers.h" /* Vec, borrow_as, VEC_AT, module_with_type: shared by the compiled parts */
 
 #define MAX_ITEMS (1 << 24) /* far above any bus: keeps every index product in range */
 
@@ -418,18 +418,5 @@ PyMODINIT_FUNC
 PyInit__detect(void)
 {
     import_array();
-    if (PyType_Ready(&DetectionPlanType) < 0) {
-        return NULL;
-    }
-    PyObject *mod = PyModule_Create(&module);
-    if (mod == NULL) {
-        return NULL;
-    }
-    Py_INCREF(&DetectionPlanType);
-    if (PyModule_AddObject(mod, "DetectionPlan", (PyObject *)&DetectionPlanType) < 0) {
-        Py_DECREF(&DetectionPlanType);
-        Py_DECREF(mod);
-        return NULL;
-    }
-    return mod;
+    return module_with_type(&module, &DetectionPlanType, "DetectionPlan");
 }

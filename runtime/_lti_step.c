@@ -14,7 +14,7 @@
  *     x(k+1) = x(k+1)- + Kaw (u_applied - u_raw), non-finite differences contributing 0,
  *
  * written in the style of the firmware it stands for: no allocation, bounded work, no
- * Python objects created per call except None. The plan holds buffer views of the kernel's
+ * Python objects created per call except None and the booleans. The plan holds buffer views of the kernel's
  * own numpy arrays (so the Python side sees the same state), acquired once at construction;
  * per call the caller's y, r or u_applied are read through numpy's C API (any aligned,
  * native 1-D float64 array or view, strided or not, of the plan's length): the buffer
@@ -42,7 +42,7 @@ typedef struct {
     int held;                    /* how many of the views above are held (for dealloc) */
 } StepPlan;
 
-#include "_step_buffers.h" /* is_float64, hold, Vec, borrow, item: shared with the other step */
+#include "_step_buffers.h" /* is_float64, hold, Vec, borrow, item, module_with_type: shared by the compiled parts */
 
 /* Back to the empty plan: no views held, every size zero (step and commit then refuse). */
 static void
@@ -147,7 +147,8 @@ plan_step(StepPlan *self, PyObject *const *args, Py_ssize_t nargs)
     Py_RETURN_NONE;
 }
 
-/* commit(u_applied): x = w[:n] + Kaw (u_applied - u_raw), non-finite differences as 0. */
+/* commit(u_applied): x = w[:n] + Kaw (u_applied - u_raw), non-finite differences as 0;
+ * returns whether every new state is finite (so the kernel's repair has nothing to look at). */
 static PyObject *
 plan_commit(StepPlan *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -160,7 +161,7 @@ plan_commit(StepPlan *self, PyObject *const *args, Py_ssize_t nargs)
     }
     const Py_ssize_t n = self->n, m = self->m;
     if (n == 0) {
-        Py_RETURN_NONE;
+        Py_RETURN_TRUE;
     }
     Vec ua;
     if (borrow(args[0], &ua, m, "u_applied") < 0) {
@@ -169,6 +170,7 @@ plan_commit(StepPlan *self, PyObject *const *args, Py_ssize_t nargs)
     double *z = self->z.buf;
     double *delta = self->delta.buf;
     const double *w = self->w.buf, *u_raw = self->u_raw.buf, *Kaw = self->Kaw.buf;
+    int finite = 1;
     for (Py_ssize_t k = 0; k < m; k++) {
         double d = item(&ua, k) - u_raw[k];
         delta[k] = isfinite(d) ? d : 0.0;
@@ -180,15 +182,17 @@ plan_commit(StepPlan *self, PyObject *const *args, Py_ssize_t nargs)
             acc += row[k] * delta[k];
         }
         z[i] = w[i] + acc;
+        finite &= isfinite(z[i]) != 0;
     }
-    Py_RETURN_NONE;
+    return PyBool_FromLong(finite);
 }
 
 static PyMethodDef plan_methods[] = {
     {"step", (PyCFunction)(void (*)(void))plan_step, METH_FASTCALL,
      "step(y, r): e = r - y; [x-; u_dev] = M [x; e]; u_raw = u0 + u_dev (into the bound buffers)."},
     {"commit", (PyCFunction)(void (*)(void))plan_commit, METH_FASTCALL,
-     "commit(u_applied): x = x- + Kaw (u_applied - u_raw); non-finite differences count as 0."},
+     "commit(u_applied) -> every new state finite: x = x- + Kaw (u_applied - u_raw); non-finite differences "
+     "count as 0."},
     {NULL, NULL, 0, NULL},
 };
 
@@ -216,18 +220,5 @@ PyMODINIT_FUNC
 PyInit__lti_step(void)
 {
     import_array();
-    if (PyType_Ready(&StepPlanType) < 0) {
-        return NULL;
-    }
-    PyObject *mod = PyModule_Create(&module);
-    if (mod == NULL) {
-        return NULL;
-    }
-    Py_INCREF(&StepPlanType);
-    if (PyModule_AddObject(mod, "StepPlan", (PyObject *)&StepPlanType) < 0) {
-        Py_DECREF(&StepPlanType);
-        Py_DECREF(mod);
-        return NULL;
-    }
-    return mod;
+    return module_with_type(&module, &StepPlanType, "StepPlan");
 }

@@ -47,7 +47,7 @@ typedef struct {
     int held;                        /* how many of the views above are held (for dealloc) */
 } MpcStep;
 
-#include "_step_buffers.h" /* is_float64, hold, Vec, borrow, item: shared with the other step */
+#include "_step_buffers.h" /* is_float64, hold, Vec, borrow, item, module_with_type: shared by the compiled parts */
 
 /* out[i] = sum_j M[i, j] x[j], left to right, M row-major rows x cols. */
 static inline void
@@ -324,18 +324,5 @@ PyMODINIT_FUNC
 PyInit__mpc_step(void)
 {
     import_array();
-    if (PyType_Ready(&MpcStepType) < 0) {
-        return NULL;
-    }
-    PyObject *mod = PyModule_Create(&module);
-    if (mod == NULL) {
-        return NULL;
-    }
-    Py_INCREF(&MpcStepType);
-    if (PyModule_AddObject(mod, "MpcStep", (PyObject *)&MpcStepType) < 0) {
-        Py_DECREF(&MpcStepType);
-        Py_DECREF(mod);
-        return NULL;
-    }
-    return mod;
+    return module_with_type(&module, &MpcStepType, "MpcStep");
 }

@@ -1,4 +1,5 @@
-/* Buffer helpers shared by the compiled parts (_lti_step.c, _mpc_step.c, _detect.c, _limits.c).
+/* Helpers shared by the compiled parts (_lti_step.c, _mpc_step.c, _detect.c, _limits.c,
+ * _receive.c, _transmit.c): buffer views and the module set-up.
  *
  * Included by each extension after <Python.h> and <numpy/arrayobject.h>; every function is
  * static (inline, so a module that does not use one is not warned about it), so each module has
@@ -77,5 +78,26 @@ item(const Vec *v, Py_ssize_t i)
 
 /* Item i of a borrowed vector of C type T. */
 #define VEC_AT(v, T, i) (*(const T *)((v).data + (i) * (v).stride))
+
+/* The module `def` holding its one type under `name`; NULL with the error set on failure.
+ * (import_array() stays in each PyInit_: it returns from the function it is written in.) */
+static inline PyObject *
+module_with_type(struct PyModuleDef *def, PyTypeObject *type, const char *name)
+{
+    if (PyType_Ready(type) < 0) {
+        return NULL;
+    }
+    PyObject *mod = PyModule_Create(def);
+    if (mod == NULL) {
+        return NULL;
+    }
+    Py_INCREF(type);
+    if (PyModule_AddObject(mod, name, (PyObject *)type) < 0) {
+        Py_DECREF(type);
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}
 
 #endif /* FIELDLOOP_STEP_BUFFERS_H */

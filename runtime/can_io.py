@@ -6,9 +6,11 @@ CRC, alive counter and the freshness rules of a periodic stream), keeps the late
 of each input and feedback signal, collects operator command frames, and closes the cycle on
 each receiver so silence becomes TIMEOUT after ``timeout_cycles`` cycles. :meth:`CanIO.write`
 sends the actuator frame(s), the RuntimeStatus frame, the runtime heartbeat and one CommandAck
-per command answered. Frames are packed and unpacked by the compiled codecs
-(:class:`protocol.compiled_codec.CompiledCodec`): values go between the vectors and the bytes
-with no dict per frame.
+per command answered. Input frames are checked and decoded by a receive table in C
+(``runtime/_receive.c``), output frames packed from the vectors by a frame packer in C
+(``runtime/_transmit.c``): protocol.e2e's checker and the compiled codecs
+(:class:`protocol.compiled_codec.CompiledCodec`) written for these vectors, held to them bit for
+bit by the tests; no dict and no Python number per signal on the cycle path.
 
 Frame age. Bound to a clock (:meth:`CanIO.use_clock`, or :meth:`CanIO.judge_age` for a bus
 that stamps on another clock), a frame whose receive timestamp (``msg.timestamp``, set by the
@@ -28,7 +30,6 @@ from __future__ import annotations
 
 import logging
 import math
-import operator
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -40,8 +41,11 @@ import numpy as np
 
 from protocol.codec import MessageCodec, Receiver
 from protocol.compiled_codec import CompiledCodec
-from protocol.e2e import E2EChecker, E2EStatus, crc_ok
-from protocol.errors import ConfigurationError, ProtocolError
+from protocol.crc import H2F_TABLE, XOR_OUT
+from protocol.e2e import COUNTER_MODULO, E2EStatus, crc_ok, data_id_crc
+from protocol.errors import ConfigurationError, EncodeError, ProtocolError
+from runtime._receive import EXACT_BITS, ReceiveTable
+from runtime._transmit import TransmitTable
 from runtime.clock import Clock
 from runtime.commands import COMMAND_AUTH_MESSAGE, Command, CommandError, Result, from_can
 from runtime.io_map import ACK_MESSAGE, COMMAND_MESSAGE, RuntimeIo
@@ -57,10 +61,9 @@ RUNTIME_SENDER = "Runtime"
 HEARTBEAT_MESSAGE = "Heartbeat_Runtime"
 NODE_OPERATIONAL = 5
 _MAX_STATUS_LOOPS = 3
+MAX_PACKED_BITS = 52  # an output signal's raw value must be exact in a float64
 _MODE_KEYS = tuple(f"Loop{i + 1}Mode" for i in range(_MAX_STATUS_LOOPS))
 _FAULT_KEYS = tuple(f"Loop{i + 1}Faults" for i in range(_MAX_STATUS_LOOPS))
-# Per frame: a module constant is one lookup, an enum member two.
-_OK, _STALE, _EARLY, _TIMEOUT = E2EStatus.OK, E2EStatus.STALE, E2EStatus.EARLY, E2EStatus.TIMEOUT
 
 
 @dataclass(frozen=True)
@@ -74,29 +77,6 @@ class IoCounters:
     commands_forged: int = 0  # CAN commands refused for a wrong or missing MAC (with a key)
     commands_replayed: int = 0  # CAN commands refused for a genuine MAC on a used freshness value
     frames_aged: int = 0  # input frames that checked OK but were older than the detection timeout: unused
-
-
-class _InputMessage:
-    """One received input message's state. Per-read fields are reset lazily, by the first frame
-    of the message in a read (``seen``): a read touches only the messages that sent frames."""
-
-    __slots__ = ("checker", "decode", "slots", "values", "held", "stamp", "held_stamp", "seen", "fresh_read",
-                 "errors", "timed_out", "flags", "written")
-
-    def __init__(self, checker: E2EChecker, codec: CompiledCodec):
-        self.checker = checker
-        self.decode = codec.decode
-        self.slots: list[tuple[int, int]] = []  # (position in the decoded tuple, receive-table row)
-        self.values: tuple[float, ...] | None = None  # latest good decode
-        self.held: tuple[float, ...] | None = None  # values at the start of read ``seen``
-        self.stamp = -math.inf  # receive time of the frame ``values`` came from
-        self.held_stamp = -math.inf
-        self.seen = -1  # the read that last took a frame of this message
-        self.fresh_read = -1  # the read that last took a good, fresh frame
-        self.errors = 0  # non-OK frames in read ``seen``
-        self.timed_out = True  # no good frame yet
-        self.flags = -1  # (timed out, integrity error) as last written to the flag vectors
-        self.written: tuple[float, ...] | None = None  # the values last copied into the value list
 
 
 class CanIO:
@@ -121,35 +101,37 @@ class CanIO:
         commands must be authenticated with; None: unauthenticated commands (a warning)."""
         if max_frames_per_cycle < 1:
             raise ConfigurationError("max_frames_per_cycle", "must be >= 1")
+        # protocol.e2e.E2EChecker's limits, which the receive table applies as it does
+        if not 1 <= max_delta_counter <= COUNTER_MODULO - 2:
+            raise ConfigurationError("max_delta_counter", f"must be 1..{COUNTER_MODULO - 2}, got {max_delta_counter}")
+        if timeout_cycles < 1:
+            raise ConfigurationError("timeout_cycles", f"must be >= 1, got {timeout_cycles}")
         self._max_frames = max_frames_per_cycle
         self._bus = bus
         self.io = io
-        self._inputs: dict[int, _InputMessage] = {}
-        # Inputs first (indices 0..p-1), then feedback (p..p+m'-1) in one receive table.
+        # Inputs first (rows 0..p-1), then feedback (p..p+m'-1) in one receive table.
         p = len(io.inputs)
         watched = list(io.inputs) + [f for f in io.feedback if f is not None]
-        for index, signal in enumerate(watched):
-            message, name = signal.split(".", 1)
-            codec = CompiledCodec(db, message)
-            if codec.data_id is None:
-                raise ConfigurationError(f"inputs[{index}]", f"{signal}: message is not E2E protected")
-            entry = self._inputs.get(codec.frame_id)
-            if entry is None:
-                # Sensors and feedback come once per cycle: the EARLY rule applies (protocol.e2e).
-                checker = E2EChecker(codec.data_id, codec.length, max_delta_counter, timeout_cycles, periodic=True)
-                entry = _InputMessage(checker, codec)
-                self._inputs[codec.frame_id] = entry
-            entry.slots.append((_position(codec, name, f"inputs[{index}]"), index))
-        self._timeout_cycles = timeout_cycles
-        self._now: Callable[[], float] | None = None  # the receive timestamps' clock (None: no age check)
-        self._max_age = math.inf
-        self._oldest = -math.inf  # this read's limit: a frame stamped before it is stale
-        self._aged = 0
         n_watched = len(watched)
         self._fb_index: list[int | None] = []  # per output: its row in the receive table
         for f in io.feedback:
             self._fb_index.append(None if f is None else p + sum(x is not None for x in self._fb_index))
+        self._valid = np.zeros(n_watched, dtype=bool)
+        self._integrity_now = np.zeros(n_watched, dtype=bool)
+        self._timeout_now = np.zeros(n_watched, dtype=bool)
+        # Sensors and feedback come once per cycle: the EARLY rule applies (protocol.e2e).
+        self._table = ReceiveTable(_input_messages(db, watched, max_delta_counter, timeout_cycles), n_watched, p,
+                                   tuple(-1 if k is None else k for k in self._fb_index), H2F_TABLE,
+                                   self._valid, self._integrity_now, self._timeout_now)
+        self._timeout_cycles = timeout_cycles
+        self._now: Callable[[], float] | None = None  # the receive timestamps' clock (None: no age check)
+        self._max_age = math.inf
+        # Output frames are packed in C (runtime/_transmit.c); a value it refuses is handed to
+        # the compiled codecs, whose EncodeError names the signal.
         self._outputs = _output_messages(db, io.outputs)
+        self._output_ids = tuple(codec.frame_id for codec, _, _ in self._outputs)
+        self._tx = TransmitTable(tuple(_transmit_message(codec, sources, "outputs") for codec, sources, _ in self._outputs),
+                                 len(io.outputs), H2F_TABLE)
         # No can.Message per frame where the bus takes a frame as (ID, bytes): the in-process
         # and the Zenoh bus, and a capture tap over either.
         self._transmit: Callable[[int, bytes], None] = getattr(bus, "send_bytes", None) or self._send_message
@@ -159,10 +141,13 @@ class CanIO:
         # no longer sees forwarded attributes.
         self._end_of_cycle: Callable[[], None] | None = getattr(bus, "end_of_cycle", None)
         self._status = CompiledCodec(db, STATUS_MESSAGE)
-        self._status_values: list[float] = [0] * len(self._status.signal_names)  # modes OFF: no such loop
+        self._status_values = np.zeros(len(self._status.signal_names))  # modes OFF: no such loop
+        self._status_tx = TransmitTable((_transmit_message(self._status, range(len(self._status_values)),
+                                                           STATUS_MESSAGE),), len(self._status_values), H2F_TABLE)
         self._status_cycle = _position(self._status, "CycleCounter", STATUS_MESSAGE)
         self._status_modes = [_position(self._status, k, STATUS_MESSAGE) for k in _MODE_KEYS]
         self._status_faults = [_position(self._status, k, STATUS_MESSAGE) for k in _FAULT_KEYS]
+        self._status_reported = b""  # the modes' and faults' bytes last copied into the values
         heartbeat = MessageCodec(db, HEARTBEAT_MESSAGE)
         self._heartbeat_id = heartbeat.frame_id
         self._heartbeat_frame = heartbeat.encode({"NodeState": NODE_OPERATIONAL})  # the same every cycle
@@ -185,16 +170,13 @@ class CanIO:
         self._ack_counter = 0
         self._frames_tx = 0
         self._frames_rx = 0
-        self._integrity = 0
-        self._timeouts = 0
-        self._latest: list[float] = [0.0] * n_watched  # per receive-table row: the value it holds
-        # Feedback rows p.. in output order for every output: one slice copy instead of a loop.
+        self._integrity = 0  # corrupted command frames (the receive table counts the inputs')
+        # Feedback rows p.. in output order for every output: the flags are a view, not a copy.
         self._fb_all = all(k == p + j for j, k in enumerate(self._fb_index))
-        self._valid = np.zeros(n_watched, dtype=bool)
-        self._integrity_now = np.zeros(n_watched, dtype=bool)
-        self._timeout_now = np.zeros(n_watched, dtype=bool)
-        self._fb_valid_view = self._valid[p:]
-        self._fb_valid_view.flags.writeable = False
+        self._fb_valid_view = _read_only(self._valid[p:])
+        self._input_valid = _read_only(self._valid[:p])
+        self._input_integrity = _read_only(self._integrity_now[:p])
+        self._input_timeout = _read_only(self._timeout_now[:p])
         self.commands: list[tuple[int, Command | CommandError]] = []  # (seq, command) this cycle
 
     # --- frame age -------------------------------------------------------------------------
@@ -231,7 +213,8 @@ class CanIO:
         input message to have arrived fresh this cycle (the plant's answer to the SYNC).
         ``max_frames``: this read's frame budget instead of one cycle's (after a stall, the
         whole backlog a bus queue holds, so the next cycle's frames are fresh ones)."""
-        self._oldest = -math.inf if self._now is None else self._now() - self._max_age
+        table = self._table
+        table.begin(-math.inf if self._now is None else self._now() - self._max_age)
         if self.commands:
             self.commands.clear()
         allowed = self._max_frames if max_frames is None else max_frames
@@ -239,55 +222,18 @@ class CanIO:
         if wait_s > 0:
             budget = self._drain(budget, time.monotonic() + wait_s)
         self._frames_rx += allowed - budget
-        self._close_inputs()
+        table.close(y, fb)  # timeouts, flags and values of every input message
         if self._pending is not None and self._pending_cycle < self._cycle:
             self._forged += 1  # its authentication did not come within a cycle: never applied
             self._pending = None
         self._cycle += 1
-        latest, p = self._latest, len(y)
-        y[:] = latest[:p]
-        if self._fb_all:
-            fb[:] = latest[p:]
-        else:
-            for j, k in enumerate(self._fb_index):
-                if k is not None:
-                    fb[j] = latest[k]
-
-    def _close_inputs(self) -> None:
-        """End the read on every input message: timeouts, counters, and the flag vectors and
-        value list, each written only where it changed (a clean cycle writes values only)."""
-        latest, oldest, cycle = self._latest, self._oldest, self._cycle
-        for entry in self._inputs.values():
-            status = entry.checker.end_cycle()
-            errors = entry.errors if entry.seen == cycle else 0
-            # By receive time too: a value held from before a stall is as old as its frame.
-            too_old = entry.stamp < oldest
-            timed_out = entry.values is None or status is _TIMEOUT or too_old
-            entry.timed_out = timed_out
-            if status is _TIMEOUT or (too_old and entry.values is not None):
-                self._timeouts += 1
-            if errors:
-                self._integrity += errors
-            flags = timed_out + 2 * (errors > 0)
-            if flags != entry.flags:
-                entry.flags = flags
-                for _, index in entry.slots:
-                    self._timeout_now[index] = timed_out
-                    self._integrity_now[index] = errors > 0
-                    self._valid[index] = not timed_out
-            if not timed_out and entry.values is not entry.written:
-                entry.written = values = entry.values
-                for position, index in entry.slots:
-                    latest[index] = values[position]
 
     def _drain(self, budget: int, deadline: float | None) -> int:
         """Take at most ``budget`` frames; returns the budget left. ``deadline`` None: what is
         queued now; else (SYNC mode) wait until every input message is fresh this read, or
-        ``deadline`` (``time.monotonic``) passes.
-
-        The input path is written out in the loop, not called: it runs once per frame, and at
-        hundreds of frames a cycle the call is a tenth of its cost."""
-        recv, inputs, cycle = self._bus.recv, self._inputs, self._cycle
+        ``deadline`` (``time.monotonic``) passes. An input frame goes to the receive table (its
+        E2E check, decode and the read's bookkeeping); any other to :meth:`_take_other`."""
+        recv, take, all_fresh = self._bus.recv, self._table.take, self._table.all_fresh
         while budget:
             if deadline is None:
                 msg = recv(timeout=0.0)
@@ -295,38 +241,14 @@ class CanIO:
                     break
             else:
                 remaining = deadline - time.monotonic()
-                if remaining <= 0 or all(e.fresh_read == cycle for e in inputs.values()):
+                if remaining <= 0 or all_fresh():
                     break
                 msg = recv(timeout=remaining)
                 if msg is None:
                     continue
             budget -= 1
-            entry = inputs.get(msg.arbitration_id)  # an input frame, nearly always: looked up first
-            if entry is None or msg.is_remote_frame or msg.is_error_frame:
+            if msg.is_remote_frame or msg.is_error_frame or not take(msg.arbitration_id, msg.data, msg.timestamp):
                 self._take_other(msg)
-                continue
-            if entry.seen != cycle:  # its first frame this read: the per-read state starts here
-                entry.seen = cycle
-                entry.held = entry.values
-                entry.held_stamp = entry.stamp
-                entry.errors = 0
-            data = bytes(msg.data)  # the same object when it is bytes already (the in-process bus)
-            status = entry.checker.check(data)  # wrong length is BAD_LENGTH
-            if status is _OK:
-                if msg.timestamp < self._oldest:
-                    self._aged += 1  # checked, so the counter follows the stream; too old to use
-                    continue
-                entry.values = entry.decode(data)
-                entry.stamp = msg.timestamp
-                entry.fresh_read = cycle
-            elif status is _STALE:
-                # Two frames with one counter: one is old, so neither is this cycle's value.
-                entry.values = entry.held
-                entry.stamp = entry.held_stamp
-                entry.fresh_read = -1
-                entry.errors += 1
-            elif status is not _EARLY:  # EARLY alone is a burst after a stall: no error
-                entry.errors += 1
         return budget
 
     def _take_other(self, msg: can.Message) -> None:
@@ -403,17 +325,19 @@ class CanIO:
 
     @property
     def input_valid(self) -> np.ndarray:
-        """Per input: a good value no older than the timeout exists."""
-        return self._valid[: len(self.io.inputs)]
+        """Per input: a good value no older than the timeout exists (a read-only view, until
+        the next read)."""
+        return self._input_valid
 
     @property
     def input_integrity_error(self) -> np.ndarray:
-        """Per input: a frame of its message failed its check this cycle."""
-        return self._integrity_now[: len(self.io.inputs)]
+        """Per input: a frame of its message failed its check this cycle (a read-only view)."""
+        return self._input_integrity
 
     @property
     def input_timeout(self) -> np.ndarray:
-        return self._timeout_now[: len(self.io.inputs)]
+        """Per input: its message timed out, or its value is older than the timeout (a view)."""
+        return self._input_timeout
 
     def feedback_valid(self, out: np.ndarray) -> np.ndarray:
         """Per output: a good feedback value exists (False where the DBC has none), until the
@@ -431,22 +355,36 @@ class CanIO:
         """Send actuator frames for ``u``, the status frame and the heartbeat."""
         counter = self._tx_counter
         transmit = self._transmit
-        outputs = u.tolist()  # Python floats, as the frames were always encoded from
-        for frame_id, encode, pick in self._outputs:
-            transmit(frame_id, encode(pick(outputs), counter))
+        frames = self._tx.encode(u, counter)
+        if frames is None:
+            self._refuse(u.tolist(), counter)
+        for frame_id, data in zip(self._output_ids, frames):
+            transmit(frame_id, data)
         # Loops beyond the status frame's three are not reported there (the log has them).
         status = self._status_values
         status[self._status_cycle] = cycle & 0xFFFF
-        modes, faults = modes[:_MAX_STATUS_LOOPS].tolist(), faults[:_MAX_STATUS_LOOPS].tolist()
-        for loop, (mode, fault) in enumerate(zip(modes, faults)):
-            status[self._status_modes[loop]] = mode
-            status[self._status_faults[loop]] = fault
-        transmit(self._status.frame_id, self._status.encode(status, counter))
+        modes, faults = modes[:_MAX_STATUS_LOOPS], faults[:_MAX_STATUS_LOOPS]
+        reported = modes.tobytes() + faults.tobytes()
+        if reported != self._status_reported:  # modes and faults change rarely: copied when they do
+            self._status_reported = reported
+            for loop, (mode, fault) in enumerate(zip(modes.tolist(), faults.tolist())):
+                status[self._status_modes[loop]] = mode
+                status[self._status_faults[loop]] = fault
+        frames = self._status_tx.encode(status, counter)
+        if frames is None:
+            self._status.encode(status.tolist(), counter)  # raises the EncodeError naming the value
+        transmit(self._status.frame_id, frames[0])
         transmit(self._heartbeat_id, self._heartbeat_frame)
         self._frames_tx += len(self._outputs) + 2
         self._tx_counter = (counter + 1) & 0xF
         if self._end_of_cycle is not None:
             self._end_of_cycle()
+
+    def _refuse(self, outputs: list[float], counter: int) -> None:
+        """Raise the compiled codec's EncodeError for the output value the packer refused."""
+        for codec, _, pick in self._outputs:
+            codec.encode(pick(outputs), counter)
+        raise EncodeError(self._status.name, None, "an output value the frame packer refused")  # unreachable
 
     def acknowledge(self, seq: int, result: Result) -> None:
         """Answer one CAN command with a CommandAck frame."""
@@ -472,17 +410,18 @@ class CanIO:
         return self.io.output_grid
 
     def counters(self) -> IoCounters:
-        return IoCounters(self._frames_tx, self._frames_rx, self._integrity, self._timeouts,
-                          self._forged, self._replayed, self._aged)
+        timeouts, integrity, aged = self._table.counts()
+        return IoCounters(self._frames_tx, self._frames_rx, integrity + self._integrity, timeouts,
+                          self._forged, self._replayed, aged)
 
     @property
     def integrity_count(self) -> int:
-        """Cumulative non-OK frames (no allocation: for per-cycle telemetry)."""
-        return self._integrity
+        """Cumulative non-OK frames (for per-cycle telemetry)."""
+        return self._table.counts()[1] + self._integrity
 
     @property
     def timeout_count(self) -> int:
-        return self._timeouts
+        return self._table.counts()[0]
 
 
 def _command_verifier(db, command: MessageCodec,
@@ -512,6 +451,63 @@ def _command_verifier(db, command: MessageCodec,
     return verifier, auth.frame_id
 
 
+def _input_messages(db, watched: Sequence[str], max_delta_counter: int, timeout_cycles: int) -> tuple:
+    """The receive table's messages (runtime._receive.ReceiveTable): per input message its
+    frame ID, length, E2E register and limits, and the watched signals' layouts with their
+    rows (the position of each signal in ``watched``)."""
+    messages: dict[str, tuple[CompiledCodec, list[tuple]]] = {}
+    for row, signal in enumerate(watched):
+        message, name = signal.split(".", 1)
+        field = f"inputs[{row}]"
+        if message not in messages:
+            codec = CompiledCodec(db, message)
+            if codec.data_id is None:
+                raise ConfigurationError(field, f"{signal}: message is not E2E protected")
+            messages[message] = (codec, [])
+        codec, fields = messages[message]
+        layout = codec.layouts[_position(codec, name, field)]
+        bits = layout.mask.bit_length()
+        if layout.integral and (abs(layout.scale) << bits) + abs(layout.offset) >= 1 << EXACT_BITS:
+            raise ConfigurationError(field, f"{signal}: {bits} bits at integer scale {layout.scale}, offset "
+                                     f"{layout.offset} can reach 2^{EXACT_BITS}, beyond the integers the runtime "
+                                     "decodes in exactly")
+        fields.append((row, layout.shift, bits, bool(layout.sign_bit), layout.little_endian, layout.integral,
+                       float(layout.scale), float(layout.offset)))
+    return tuple((codec.frame_id, codec.length, data_id_crc(codec.data_id) ^ XOR_OUT, max_delta_counter,
+                  timeout_cycles, tuple(fields)) for codec, fields in messages.values())
+
+
+def _output_sources(outputs: tuple[str, ...]) -> dict[str, dict[str, int]]:
+    """Per actuator message: its signals' positions in the output vector."""
+    grouped: dict[str, dict[str, int]] = {}
+    for index, signal in enumerate(outputs):
+        message, name = signal.split(".", 1)
+        grouped.setdefault(message, {})[name] = index
+    return grouped
+
+
+def _transmit_message(codec: CompiledCodec, sources, field: str) -> tuple:
+    """The frame packer's message (runtime._transmit.TransmitTable): its length, E2E register
+    (-1 unprotected) and per signal its value's position in ``sources`` (a mapping by signal
+    name, or positions in codec order), bits and range."""
+    fields = []
+    for k, layout in enumerate(codec.layouts):
+        bits = layout.mask.bit_length()
+        if bits > MAX_PACKED_BITS:
+            raise ConfigurationError(field, f"{codec.name}.{layout.name}: {bits} bits; an output signal carries at "
+                                     f"most {MAX_PACKED_BITS} (the integers a float64 holds exactly)")
+        source = sources[layout.name] if isinstance(sources, dict) else sources[k]
+        fields.append((source, layout.shift, bits, layout.little_endian, layout.integral, float(layout.scale),
+                       float(layout.offset), float(layout.low), float(layout.high)))
+    register = -1 if codec.data_id is None else data_id_crc(codec.data_id) ^ XOR_OUT
+    return codec.length, register, tuple(fields)
+
+
+def _read_only(view: np.ndarray) -> np.ndarray:
+    view.flags.writeable = False
+    return view
+
+
 def _position(codec: CompiledCodec, signal: str, field: str) -> int:
     """Where ``signal`` sits in ``codec``'s value tuple; ConfigurationError naming ``field``."""
     try:
@@ -520,23 +516,15 @@ def _position(codec: CompiledCodec, signal: str, field: str) -> int:
         raise ConfigurationError(field, f"message {codec.name} has no signal {signal!r}") from None
 
 
-def _output_messages(db, outputs: tuple[str, ...]) -> list[tuple[int, Callable, Callable[[list], Sequence]]]:
-    """Per actuator message: its frame ID, its encoder and the picker of its values (in codec
-    order) from the list of outputs: a slice where the outputs are consecutive, as they are
-    for the DBC's own order (cheaper than gathering them one by one)."""
-    grouped: dict[str, dict[str, int]] = {}
-    for index, signal in enumerate(outputs):
-        message, name = signal.split(".", 1)
-        grouped.setdefault(message, {})[name] = index
+def _output_messages(db, outputs: tuple[str, ...]) -> list[tuple[CompiledCodec, dict[str, int], Callable[[list], list]]]:
+    """Per actuator message: its codec, its signals' positions in the output vector, and the
+    picker of its values (in codec order) from the list of outputs (for the codec's refusal)."""
     result = []
-    for message, by_name in grouped.items():
+    for message, by_name in _output_sources(outputs).items():
         codec = CompiledCodec(db, message)
         missing = [s for s in codec.signal_names if s not in by_name]
         if missing:
             raise ConfigurationError("outputs", f"message {message}: signals {missing} are driven by no output")
         indices = [by_name[s] for s in codec.signal_names]
-        consecutive = indices == list(range(indices[0], indices[0] + len(indices))) if indices else True
-        pick = (operator.itemgetter(slice(indices[0] if indices else 0, (indices[-1] + 1) if indices else 0))
-                if consecutive else operator.itemgetter(*indices))
-        result.append((codec.frame_id, codec.encode, pick))
+        result.append((codec, by_name, lambda values, indices=indices: [values[i] for i in indices]))
     return result

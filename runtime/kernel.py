@@ -63,7 +63,8 @@ class ControllerKernel(ABC):
 
     @abstractmethod
     def repair(self, poisoned_outputs: np.ndarray) -> bool:
-        """Restart non-finite internal state; mark the outputs it feeds; True if any."""
+        """Restart non-finite internal state; mark the outputs it feeds in ``poisoned_outputs``
+        (read only when it returns True); True if any."""
 
     @abstractmethod
     def reset(self) -> None:

@@ -72,6 +72,7 @@ class LtiKernel(ControllerKernel):
             self._chunked = True
             self._build_chunks(c, chunks)
         self._z_ok = np.zeros(len(self._z), dtype=bool)
+        self._state_finite = False  # every state finite as the last commit left it (False: unknown)
         self._all_ok = b"\x01" * len(self._z)  # the bytes of an all-True _z_ok
         # Computed here, once: the switch-time alignment is then two small products.
         self._C_pinv = np.ascontiguousarray(np.linalg.pinv(c.C)) if n else np.zeros((0, m))
@@ -115,6 +116,7 @@ class LtiKernel(ControllerKernel):
     def reset(self, x: np.ndarray | None = None) -> None:
         """Set the state (zero by default: u_raw = u0 at zero error)."""
         self._z[self._state_pos] = 0.0 if x is None else x
+        self._state_finite = False
 
     def step(self, y: np.ndarray, r: np.ndarray) -> np.ndarray:
         """u_raw(k) = u0 + C x + D e with e = r - y; returns an internal buffer."""
@@ -136,11 +138,13 @@ class LtiKernel(ControllerKernel):
         would otherwise poison every state through the matrix product.
         """
         if not self._chunked:
-            self._plan.commit(u_applied)
+            self._state_finite = self._plan.commit(u_applied)
             return
         u_applied.take(self._out_perm, out=self._uap)
+        finite = True
         for plan, uc in self._commit_args:
-            plan.commit(uc)
+            finite = plan.commit(uc) and finite
+        self._state_finite = finite
 
     def align(self, u_target: np.ndarray, y: np.ndarray, r: np.ndarray) -> float:
         """Minimum-norm state correction so that ``step(y, r)`` gives ``u_target``."""
@@ -149,19 +153,20 @@ class LtiKernel(ControllerKernel):
         if self.n_states:
             np.dot(self._C_pinv, self._miss, out=self._dx)
             self._z[self._state_pos] += self._dx
+            self._state_finite = False
             self.step(y, r)
             np.subtract(u_target, self._u_raw, out=self._miss)
         return float(np.max(np.abs(self._miss))) if self._miss.size else 0.0
 
     def repair(self, poisoned_outputs: np.ndarray) -> bool:
-        """Zero every non-finite state; mark the outputs they feed in ``poisoned_outputs``.
+        """Zero every non-finite state; mark the outputs they feed in ``poisoned_outputs``
+        (written only when it returns True).
 
         Returns True if anything was repaired. Called before :meth:`step`, so one loop's
         overflow never reaches the others through the stacked product.
         """
         n = self.n_states
-        poisoned_outputs.fill(False)
-        if n == 0:
+        if self._state_finite or n == 0:  # the usual cycle: the C commit saw every state finite
             return False
         if n <= SMALL:
             if math.isfinite(sum(self._z[:n].tolist())):

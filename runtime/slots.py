@@ -62,7 +62,7 @@ class ControllerSlot:
     def output_ok(self, loop: int) -> bool:
         """The last raw output for global ``loop`` was finite and its states were healthy."""
         local = self.row[loop]
-        return bool(np.isfinite(self.raw[local]) and not self.poisoned[local])
+        return bool(np.isfinite(self.raw[local]) and not (self.repaired and self.poisoned[local]))
 
     def group_of(self, loop: int) -> list[int]:
         """Global loop indices of the group containing global loop ``loop``."""

@@ -198,7 +198,10 @@ class Supervisor:
         self.faults = np.zeros(m, dtype=np.int64)
         self._reported = np.zeros(m, dtype=np.int64)
         self.manual = self.u.copy()
-        self._clean = np.zeros(m, dtype=np.int64)
+        # Clean cycles of loop j: _maps - _unclean_at[j] (cycles counted by _map_faults since its
+        # last blocking fault): a count no usual cycle has to touch.
+        self._maps = 0
+        self._unclean_at = np.zeros(m, dtype=np.int64)
         self._source = np.full(m, _HOLD, dtype=np.int64)
         self._policies = [config.policy(name) for name in io.outputs]
         self._detector = FaultDetector(io, config, self.u)
@@ -406,7 +409,7 @@ class Supervisor:
         det, faults = self._detector, self.faults
         if not (det.any_bits or det.any_mismatch) and faults.tobytes() == self._no_faults:
             self._any_faults = False
-            np.add(self._clean, 1, out=self._clean)  # the usual cycle: no fault before, none now
+            self._maps += 1  # the usual cycle: no fault before, none now
             return
         np.bitwise_and(faults, _NUMERICAL, out=faults)
         if det.any_bits and len(self._fed_in):
@@ -418,11 +421,10 @@ class Supervisor:
             np.multiply(det.mismatch, _MISMATCH, out=self._tmp_m)
             np.bitwise_or(faults, self._tmp_m, out=faults)
         self._any_faults = faults.tobytes() != self._no_faults
-        np.add(self._clean, 1, out=self._clean)
+        self._maps += 1
         if self._any_faults:
             np.bitwise_and(faults, _BLOCKING, out=self._tmp_m)
-            np.equal(self._tmp_m, 0, out=self._ok_m)
-            np.multiply(self._clean, self._ok_m, out=self._clean)
+            np.copyto(self._unclean_at, self._maps, where=self._tmp_m != 0)
 
     def _fault_transitions(self, k: int) -> None:
         # Fast path: nothing to do unless an AUTO loop is faulty or a FALLBACK loop is due.
@@ -432,7 +434,8 @@ class Supervisor:
         np.not_equal(self._tmp_m, 0, out=self._ok_m)
         np.equal(self.modes, _AUTO_I, out=self._need)
         np.logical_and(self._need, self._ok_m, out=self._need)
-        np.greater_equal(self._clean, self._clean_cycles, out=self._ok_m)
+        np.subtract(self._maps, self._unclean_at, out=self._tmp_m)  # clean cycles per loop
+        np.greater_equal(self._tmp_m, self._clean_cycles, out=self._ok_m)
         np.logical_and(self._ok_m, self._auto_recovery, out=self._ok_m)
         np.equal(self.modes, _FALLBACK_I, out=self._in_fallback)
         np.logical_and(self._ok_m, self._in_fallback, out=self._ok_m)
@@ -444,7 +447,7 @@ class Supervisor:
             if mode is LoopMode.AUTO and self.faults[j] & _BLOCKING:
                 self._request(j, Request.FAULT, k, origin="detection")
             elif (mode is LoopMode.FALLBACK and self._policies[j].recovery is Recovery.AUTO
-                  and all(self._clean[i] >= self._policies[i].clean_cycles for i in self._group(j))):
+                  and all(self._maps - self._unclean_at[i] >= self._policies[i].clean_cycles for i in self._group(j))):
                 # A group comes back only when every member has been clean for its interval.
                 self._request(j, Request.RECOVERED, k, origin="detection")
 
@@ -547,7 +550,7 @@ class Supervisor:
                 faults[j] &= ~_NUMERICAL
                 continue
             faults[j] |= _NUMERICAL
-            self._clean[j] = 0
+            self._unclean_at[j] = self._maps
             if sourcing:
                 if int(self.modes[j]) == LoopMode.AUTO:
                     self._request(j, Request.FAULT, k, origin="detection")

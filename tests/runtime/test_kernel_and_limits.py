@@ -147,7 +147,21 @@ def test_repair_restarts_only_the_poisoned_state_and_names_the_outputs_it_feeds(
     assert kernel.repair(poisoned)
     assert poisoned.tolist() == [True, False, False]
     assert kernel.state.tolist() == [0.0, 0.25, -0.5]
-    assert not kernel.repair(poisoned) and not poisoned.any()  # healthy: nothing to do
+    assert not kernel.repair(poisoned)  # healthy: nothing to do (poisoned is read only after a repair)
+
+
+def test_a_state_the_commit_overflows_is_repaired_on_the_next_cycle(baseline_coeffs):
+    kernel = LtiKernel(baseline_coeffs)
+    sp = np.array(baseline_coeffs.setpoints)
+    poisoned = np.zeros(3, dtype=bool)
+    kernel.step(sp, sp)
+    kernel.commit(np.array(baseline_coeffs.u0))
+    assert not kernel.repair(poisoned)  # finite after the commit: nothing to look at
+    raw = kernel.step(sp, sp).copy()
+    kernel.commit(raw + np.array([0.0, 0.0, 1e307]))  # an anti-windup correction (Kaw 81) that overflows in C
+    assert not np.all(np.isfinite(kernel.state))
+    assert kernel.repair(poisoned) and poisoned.tolist() == [False, False, True]
+    assert np.all(np.isfinite(kernel.state))
 
 
 def test_a_non_finite_raw_output_adds_no_anti_windup_correction(baseline_coeffs):
