@@ -23,7 +23,6 @@ costs, so the rest of the gap is fieldloop's own.
 from __future__ import annotations
 
 import argparse
-import socket
 import subprocess
 import sys
 import threading
@@ -31,17 +30,11 @@ import time
 
 import numpy as np
 
-from bench.machine import header_lines
+from bench.machine import free_port, header_lines
 
 BENCH = "rtt"
 ACTUATORS = 0x200  # BoilerActuators, the runtime's answer
 SAMPLE_BYTES = 42  # the boiler plant's cycle sample: 8-, 8- and 1-byte frames (protocol.zenoh_sample)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _percentiles(samples_s: list[float]) -> dict:
@@ -141,7 +134,7 @@ def measure(rounds: int) -> dict:
     from runtime.zenoh_link import peer_config
     from simplant.node import PlantNode
 
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     session = zenoh.open(peer_config(listen=[endpoint]))
     child = subprocess.Popen([sys.executable, "-m", "bench.zenoh_roundtrip", "--responder", endpoint,

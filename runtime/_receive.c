@@ -17,12 +17,13 @@
  * over the sorted frame IDs (a few hundred input messages at most on a bus).
  *
  * Values: raw * scale + offset with the same IEEE operations in the same order as the generated
- * Python decode (no "+ offset" where it is 0 and the scale positive: -0.0 stays -0.0); an
+ * Python decode (which leaves out "+ offset" where it is 0 and the scale positive); an
  * integer-scaled signal exactly in integers, then rounded once to a double, as Python's
  * int -> float conversion does (in 128 bits where the compiler has them: EXACT_BITS).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <structmember.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 #include <math.h>
@@ -38,13 +39,13 @@
 
 /* Integer-scaled values are computed exactly, as Python's ints are: in 128 bits where the
  * compiler has them (GCC, Clang), else in 64; construction refuses a signal whose
- * |scale| 2^bits + |offset| could reach 2^EXACT_BITS. */
+ * |scale| 2^bits + |offset| could reach 2^EXACT_BITS (two bits below the type's range). */
 #ifdef __SIZEOF_INT128__
 typedef __int128 exact_t;
-#define EXACT_BITS 126
+#define EXACT_BITS 125
 #else
 typedef int64_t exact_t;
-#define EXACT_BITS 62
+#define EXACT_BITS 61
 #endif
 #define COUNTER_MASK 0x0F
 
@@ -103,6 +104,8 @@ table_clear(ReceiveTable *self)
     }
     self->valid = self->integrity_now = self->timeout_now = NULL;
     self->n_messages = self->n_fields = self->rows = self->p = self->n_fb = 0;
+    self->cycle = self->timeouts = self->integrity = self->aged = 0;
+    self->oldest = -INFINITY;
 }
 
 static void
@@ -130,13 +133,43 @@ hold_flags(ReceiveTable *self, int k, PyObject *obj, Py_ssize_t rows, const char
     return (npy_bool *)PyArray_DATA(a);
 }
 
+/* An integer-scaled signal's scale or offset, exactly: an int (as the DBC reader gives it), or a
+ * float holding an integer. */
+static int
+exact_integer(PyObject *obj, exact_t *out, double *approx)
+{
+    if (PyLong_Check(obj)) {
+        int overflow = 0;
+        const long long v = PyLong_AsLongLongAndOverflow(obj, &overflow);
+        if (overflow || (v == -1 && PyErr_Occurred())) {
+            PyErr_Clear();
+            return -1;
+        }
+        *out = (exact_t)v;
+        *approx = (double)v;
+        return 0;
+    }
+    const double v = PyFloat_AsDouble(obj);
+    if (v == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return -1;
+    }
+    if (!isfinite(v) || v != floor(v) || fabs(v) >= ldexp(1.0, 62)) {
+        return -1;
+    }
+    *out = (exact_t)v;
+    *approx = v;
+    return 0;
+}
+
 /* One (row, shift, bits, signed, little_endian, integral, scale, offset) of message `m`. */
 static int
 parse_field(Field *f, PyObject *spec, Py_ssize_t rows, int length, Py_ssize_t m, Py_ssize_t k)
 {
     int is_signed, little, integral;
-    if (!PyTuple_Check(spec) || !PyArg_ParseTuple(spec, "niipppdd", &f->row, &f->shift, &f->bits, &is_signed,
-                                                  &little, &integral, &f->scale, &f->offset)) {
+    PyObject *scale, *offset;
+    if (!PyTuple_Check(spec) || !PyArg_ParseTuple(spec, "niipppOO", &f->row, &f->shift, &f->bits, &is_signed,
+                                                  &little, &integral, &scale, &offset)) {
         if (!PyErr_Occurred()) {
             PyErr_Format(PyExc_TypeError, "messages[%zd].fields[%zd]: expected a tuple", m, k);
         }
@@ -145,11 +178,16 @@ parse_field(Field *f, PyObject *spec, Py_ssize_t rows, int length, Py_ssize_t m,
     f->is_signed = is_signed;
     f->little = little;
     f->integral = integral;
+    f->scale = PyFloat_AsDouble(scale);
+    f->offset = PyFloat_AsDouble(offset);
+    if (PyErr_Occurred()) {
+        return -1;
+    }
     if (f->row < 0 || f->row >= rows) {
         PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: row %zd outside 0..%zd", m, k, f->row, rows - 1);
         return -1;
     }
-    if (f->bits < 1 || f->bits > 64 || f->shift < 0 || f->shift + f->bits > 8 * length) {
+    if (f->bits < 1 || f->bits > 64 || f->shift < 0 || f->shift > 8 * length - f->bits) {
         PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: %d bits at shift %d do not fit %d bytes",
                      m, k, f->bits, f->shift, length);
         return -1;
@@ -160,19 +198,19 @@ parse_field(Field *f, PyObject *spec, Py_ssize_t rows, int length, Py_ssize_t m,
         return -1;
     }
     if (integral) {
-        if (f->scale != floor(f->scale) || f->offset != floor(f->offset)) {
+        double scale_approx, offset_approx;
+        if (exact_integer(scale, &f->iscale, &scale_approx) < 0 || exact_integer(offset, &f->ioffset, &offset_approx) < 0) {
             PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: integer-scaled, but scale or offset is "
-                         "not an integer", m, k);
+                         "not an integer within 2^62", m, k);
             return -1;
         }
-        /* |raw| <= 2^bits: the product and the sum must stay exact. */
-        if (ldexp(fabs(f->scale), f->bits) + fabs(f->offset) >= ldexp(1.0, EXACT_BITS)) {
+        /* |raw| <= 2^bits: the product and the sum must stay exact (the bound's doubles err by
+         * 2^-53 relative, far inside the two bits of margin). */
+        if (ldexp(fabs(scale_approx), f->bits) + fabs(offset_approx) >= ldexp(1.0, EXACT_BITS)) {
             PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: an integer-scaled signal of %d bits "
                          "whose values can reach 2^%d", m, k, f->bits, EXACT_BITS);
             return -1;
         }
-        f->iscale = (exact_t)f->scale;
-        f->ioffset = (exact_t)f->offset;
     }
     return 0;
 }
@@ -243,6 +281,38 @@ parse_message(ReceiveTable *self, Message *msg, PyObject *spec, Py_ssize_t m, Py
     return 0;
 }
 
+/* The table's own memory for `n` messages and its rows and feedback entries (zeroed). */
+static int
+allocate(ReceiveTable *self, Py_ssize_t n)
+{
+    const Py_ssize_t rows = self->rows ? self->rows : 1;
+    self->messages = PyMem_Calloc(n ? n : 1, sizeof(Message));
+    self->fields = PyMem_Calloc(rows, sizeof(Field));
+    self->values = PyMem_Calloc(rows, sizeof(double));
+    self->held = PyMem_Calloc(rows, sizeof(double));
+    self->latest = PyMem_Calloc(rows, sizeof(double));
+    self->fb_rows = PyMem_Calloc(self->n_fb ? self->n_fb : 1, sizeof(Py_ssize_t));
+    return self->messages && self->fields && self->values && self->held && self->latest && self->fb_rows ? 0 : -1;
+}
+
+/* Per feedback entry its row, or -1 (no feedback). */
+static int
+parse_fb_rows(ReceiveTable *self, PyObject *fb_rows)
+{
+    for (Py_ssize_t j = 0; j < self->n_fb; j++) {
+        const Py_ssize_t r = PyLong_AsSsize_t(PyTuple_GET_ITEM(fb_rows, j));
+        if (r == -1 && PyErr_Occurred()) {
+            return -1;
+        }
+        if (r < -1 || r >= self->rows) {
+            PyErr_Format(PyExc_ValueError, "fb_rows[%zd]: row %zd outside -1..%zd", j, r, self->rows - 1);
+            return -1;
+        }
+        self->fb_rows[j] = r;
+    }
+    return 0;
+}
+
 static int
 table_init(ReceiveTable *self, PyObject *args, PyObject *kwds)
 {
@@ -271,15 +341,8 @@ table_init(ReceiveTable *self, PyObject *args, PyObject *kwds)
     self->rows = self->n_fields = rows; /* every row is filled by one field, so fields <= rows */
     self->p = p;
     self->n_fb = n_fb;
-    self->messages = PyMem_Calloc(n ? n : 1, sizeof(Message));
-    self->fields = PyMem_Calloc(rows ? rows : 1, sizeof(Field));
-    self->values = PyMem_Calloc(rows ? rows : 1, sizeof(double));
-    self->held = PyMem_Calloc(rows ? rows : 1, sizeof(double));
-    self->latest = PyMem_Calloc(rows ? rows : 1, sizeof(double));
-    self->fb_rows = PyMem_Calloc(n_fb ? n_fb : 1, sizeof(Py_ssize_t));
     row_used = PyMem_Calloc(rows ? rows : 1, 1);
-    if (!self->messages || !self->fields || !self->values || !self->held || !self->latest || !self->fb_rows
-        || !row_used) {
+    if (allocate(self, n) < 0 || row_used == NULL) {
         PyErr_NoMemory();
         goto done;
     }
@@ -303,18 +366,9 @@ table_init(ReceiveTable *self, PyObject *args, PyObject *kwds)
             goto done;
         }
     }
-    for (Py_ssize_t j = 0; j < n_fb; j++) {
-        Py_ssize_t r = PyLong_AsSsize_t(PyTuple_GET_ITEM(fb_rows, j));
-        if (r == -1 && PyErr_Occurred()) {
-            goto done;
-        }
-        if (r < -1 || r >= rows) {
-            PyErr_Format(PyExc_ValueError, "fb_rows[%zd]: row %zd outside -1..%zd", j, r, rows - 1);
-            goto done;
-        }
-        self->fb_rows[j] = r;
+    if (parse_fb_rows(self, fb_rows) < 0) {
+        goto done;
     }
-    self->oldest = -INFINITY;
     ok = 1;
 done:
     PyBuffer_Release(&crc);
@@ -539,6 +593,25 @@ take_frame(ReceiveTable *self, Message *msg, const unsigned char *data, Py_ssize
     }
 }
 
+/* The input message `id` names, or NULL: a frame ID that is no integer, negative or beyond 29
+ * bits is no input (for the caller's other frames), never an error. */
+static Message *
+message_of(ReceiveTable *self, PyObject *id)
+{
+    PyObject *index = PyNumber_Index(id); /* an int, or numpy's and any other integer type */
+    if (index == NULL) {
+        PyErr_Clear();
+        return NULL;
+    }
+    const unsigned long frame_id = PyLong_AsUnsignedLong(index);
+    Py_DECREF(index);
+    if (frame_id == (unsigned long)-1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return NULL;
+    }
+    return frame_id > 0x1FFFFFFFUL ? NULL : find(self, (uint32_t)frame_id);
+}
+
 /* take(frame_id, data, timestamp) -> False where the frame is no input message. */
 static PyObject *
 table_take(ReceiveTable *self, PyObject *const *args, Py_ssize_t nargs)
@@ -546,21 +619,13 @@ table_take(ReceiveTable *self, PyObject *const *args, Py_ssize_t nargs)
     if (!callable_with(self, nargs, 3, "take(frame_id, data, timestamp)")) {
         return NULL;
     }
-    const unsigned long frame_id = PyLong_AsUnsignedLong(args[0]);
-    if (frame_id == (unsigned long)-1 && PyErr_Occurred()) {
-        if (!PyErr_ExceptionMatches(PyExc_OverflowError)) {
-            return NULL;
-        }
-        PyErr_Clear(); /* a negative or oversized ID: no input message has it */
+    Message *msg = message_of(self, args[0]);
+    if (msg == NULL) {
         Py_RETURN_FALSE;
     }
     const double timestamp = PyFloat_AsDouble(args[2]);
     if (timestamp == -1.0 && PyErr_Occurred()) {
-        return NULL;
-    }
-    Message *msg = frame_id > 0x1FFFFFFFUL ? NULL : find(self, (uint32_t)frame_id);
-    if (msg == NULL) {
-        Py_RETURN_FALSE;
+        return NULL; /* the receiving bus's own stamp, not the sender's: a bus bug, not a bad frame */
     }
     if (PyBytes_CheckExact(args[1])) { /* the in-process and the Zenoh bus */
         take_frame(self, msg, (const unsigned char *)PyBytes_AS_STRING(args[1]), PyBytes_GET_SIZE(args[1]),
@@ -568,16 +633,19 @@ table_take(ReceiveTable *self, PyObject *const *args, Py_ssize_t nargs)
     } else if (PyByteArray_Check(args[1])) { /* python-can's buses */
         take_frame(self, msg, (const unsigned char *)PyByteArray_AS_STRING(args[1]), PyByteArray_GET_SIZE(args[1]),
                    timestamp);
-    } else { /* any other bytes-like payload */
+    } else {
         Py_buffer view;
-        if (PyObject_GetBuffer(args[1], &view, PyBUF_SIMPLE) < 0) {
-            return NULL;
+        if (PyObject_GetBuffer(args[1], &view, PyBUF_SIMPLE) < 0) { /* no bytes at all: a frame of no length */
+            PyErr_Clear();
+            take_frame(self, msg, NULL, -1, timestamp);
+        } else { /* any other contiguous bytes-like payload */
+            take_frame(self, msg, (const unsigned char *)view.buf, view.len, timestamp);
+            PyBuffer_Release(&view);
         }
-        take_frame(self, msg, (const unsigned char *)view.buf, view.len, timestamp);
-        PyBuffer_Release(&view);
     }
     Py_RETURN_TRUE;
 }
+
 /* close(y, fb): end the read on every message, then the values the cycle sees. */
 static PyObject *
 table_close(ReceiveTable *self, PyObject *const *args, Py_ssize_t nargs)
@@ -654,6 +722,13 @@ table_counts(ReceiveTable *self, PyObject *const *args, Py_ssize_t nargs)
     return Py_BuildValue("(LLL)", (long long)self->timeouts, (long long)self->integrity, (long long)self->aged);
 }
 
+static PyMemberDef table_members[] = {
+    {"timeouts", T_LONGLONG, offsetof(ReceiveTable, timeouts), READONLY, "receiver cycles that ended in TIMEOUT"},
+    {"integrity", T_LONGLONG, offsetof(ReceiveTable, integrity), READONLY, "input frames that were not OK"},
+    {"aged", T_LONGLONG, offsetof(ReceiveTable, aged), READONLY, "OK input frames too old to use"},
+    {NULL, 0, 0, 0, NULL},
+};
+
 static PyMethodDef table_methods[] = {
     {"begin", (PyCFunction)(void (*)(void))table_begin, METH_FASTCALL,
      "begin(oldest): a read starts; a frame stamped before oldest (s) is checked but not used"},
@@ -680,6 +755,7 @@ static PyTypeObject ReceiveTableType = {
     .tp_init = (initproc)table_init,
     .tp_dealloc = (destructor)table_dealloc,
     .tp_methods = table_methods,
+    .tp_members = table_members,
 };
 
 static struct PyModuleDef module = {

@@ -87,14 +87,14 @@ parse_field(TransmitTable *self, Field *f, PyObject *spec, int length, Py_ssize_
                      self->n_values - 1);
         return -1;
     }
-    if (f->bits < 1 || f->bits > MAX_BITS || f->shift < 0 || f->shift + f->bits > 8 * length) {
+    if (f->bits < 1 || f->bits > MAX_BITS || f->shift < 0 || f->shift > 8 * length - f->bits) {
         PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: %d bits at shift %d: at most %d bits, "
                      "within %d bytes", m, k, f->bits, f->shift, MAX_BITS, length);
         return -1;
     }
-    if (!isfinite(f->scale) || f->scale == 0 || !isfinite(f->offset) || isnan(f->low) || isnan(f->high)) {
-        PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: scale finite and nonzero, offset finite, "
-                     "range not NaN expected", m, k);
+    if (!isfinite(f->scale) || f->scale == 0 || !isfinite(f->offset) || !isfinite(f->low) || !isfinite(f->high)) {
+        PyErr_Format(PyExc_ValueError, "messages[%zd].fields[%zd]: scale finite and nonzero, offset and range "
+                     "finite expected", m, k);
         return -1;
     }
     return 0;
@@ -203,6 +203,9 @@ raw_value(const Field *f, double v)
         return -1;
     }
     const double raw = nearbyint(f->offset == 0 ? v / f->scale : (v - f->offset) / f->scale);
+    if (!(fabs(raw) <= 0x1p53)) { /* only a range wider than the signal's bits gets here: no cast past int64 */
+        return -1;
+    }
     const uint64_t mask = ((uint64_t)1 << f->bits) - 1;
     return (int64_t)((uint64_t)(int64_t)raw & mask);
 }

@@ -62,6 +62,7 @@ HEARTBEAT_MESSAGE = "Heartbeat_Runtime"
 NODE_OPERATIONAL = 5
 _MAX_STATUS_LOOPS = 3
 MAX_PACKED_BITS = 52  # an output signal's raw value must be exact in a float64
+MAX_TIMEOUT_CYCLES = 2**31 - 1  # the receive table counts silent cycles in a C int
 _MODE_KEYS = tuple(f"Loop{i + 1}Mode" for i in range(_MAX_STATUS_LOOPS))
 _FAULT_KEYS = tuple(f"Loop{i + 1}Faults" for i in range(_MAX_STATUS_LOOPS))
 
@@ -104,8 +105,8 @@ class CanIO:
         # protocol.e2e.E2EChecker's limits, which the receive table applies as it does
         if not 1 <= max_delta_counter <= COUNTER_MODULO - 2:
             raise ConfigurationError("max_delta_counter", f"must be 1..{COUNTER_MODULO - 2}, got {max_delta_counter}")
-        if timeout_cycles < 1:
-            raise ConfigurationError("timeout_cycles", f"must be >= 1, got {timeout_cycles}")
+        if not 1 <= timeout_cycles <= MAX_TIMEOUT_CYCLES:
+            raise ConfigurationError("timeout_cycles", f"must be 1..{MAX_TIMEOUT_CYCLES}, got {timeout_cycles}")
         self._max_frames = max_frames_per_cycle
         self._bus = bus
         self.io = io
@@ -130,8 +131,9 @@ class CanIO:
         # the compiled codecs, whose EncodeError names the signal.
         self._outputs = _output_messages(db, io.outputs)
         self._output_ids = tuple(codec.frame_id for codec, _, _ in self._outputs)
-        self._tx = TransmitTable(tuple(_transmit_message(codec, sources, "outputs") for codec, sources, _ in self._outputs),
-                                 len(io.outputs), H2F_TABLE)
+        self._tx = TransmitTable(
+            tuple(_transmit_message(codec, sources, "outputs") for codec, sources, _ in self._outputs),
+            len(io.outputs), H2F_TABLE)
         # No can.Message per frame where the bus takes a frame as (ID, bytes): the in-process
         # and the Zenoh bus, and a capture tap over either.
         self._transmit: Callable[[int, bytes], None] = getattr(bus, "send_bytes", None) or self._send_message
@@ -206,8 +208,9 @@ class CanIO:
     # --- read ----------------------------------------------------------------------------
 
     def read(self, y: np.ndarray, fb: np.ndarray, wait_s: float = 0.0, max_frames: int | None = None) -> None:
-        """Drain the bus: latest good value per input into ``y``, per feedback into ``fb``,
-        update the flags, and collect this cycle's operator commands in :attr:`commands`.
+        """Drain the bus: latest good value per input into ``y``, per feedback into ``fb`` (both
+        writable float64 vectors), update the flags, and collect this cycle's operator commands
+        in :attr:`commands`.
 
         ``wait_s`` > 0 (SYNC mode): after draining, wait up to that long (wall) for every
         input message to have arrived fresh this cycle (the plant's answer to the SYNC).
@@ -352,7 +355,9 @@ class CanIO:
     # --- write ---------------------------------------------------------------------------
 
     def write(self, u: np.ndarray, modes, faults, cycle: int) -> None:
-        """Send actuator frames for ``u``, the status frame and the heartbeat."""
+        """Send actuator frames for ``u`` (a float64 vector), the status frame and the heartbeat.
+        An output the actuator frames cannot carry is an EncodeError naming it, and no frame
+        of the cycle is sent."""
         counter = self._tx_counter
         transmit = self._transmit
         frames = self._tx.encode(u, counter)
@@ -373,6 +378,7 @@ class CanIO:
         frames = self._status_tx.encode(status, counter)
         if frames is None:
             self._status.encode(status.tolist(), counter)  # raises the EncodeError naming the value
+            raise EncodeError(STATUS_MESSAGE, None, "a status value the frame packer refused")  # unreachable
         transmit(self._status.frame_id, frames[0])
         transmit(self._heartbeat_id, self._heartbeat_frame)
         self._frames_tx += len(self._outputs) + 2
@@ -384,7 +390,7 @@ class CanIO:
         """Raise the compiled codec's EncodeError for the output value the packer refused."""
         for codec, _, pick in self._outputs:
             codec.encode(pick(outputs), counter)
-        raise EncodeError(self._status.name, None, "an output value the frame packer refused")  # unreachable
+        raise EncodeError("outputs", None, "an output value the frame packer refused")  # unreachable
 
     def acknowledge(self, seq: int, result: Result) -> None:
         """Answer one CAN command with a CommandAck frame."""
@@ -417,11 +423,11 @@ class CanIO:
     @property
     def integrity_count(self) -> int:
         """Cumulative non-OK frames (for per-cycle telemetry)."""
-        return self._table.counts()[1] + self._integrity
+        return self._table.integrity + self._integrity
 
     @property
     def timeout_count(self) -> int:
-        return self._table.counts()[0]
+        return self._table.timeouts
 
 
 def _command_verifier(db, command: MessageCodec,
@@ -471,8 +477,9 @@ def _input_messages(db, watched: Sequence[str], max_delta_counter: int, timeout_
             raise ConfigurationError(field, f"{signal}: {bits} bits at integer scale {layout.scale}, offset "
                                      f"{layout.offset} can reach 2^{EXACT_BITS}, beyond the integers the runtime "
                                      "decodes in exactly")
+        # An integer scale and offset go as ints: exact, as the compiled codec computes with them.
         fields.append((row, layout.shift, bits, bool(layout.sign_bit), layout.little_endian, layout.integral,
-                       float(layout.scale), float(layout.offset)))
+                       layout.scale, layout.offset))
     return tuple((codec.frame_id, codec.length, data_id_crc(codec.data_id) ^ XOR_OUT, max_delta_counter,
                   timeout_cycles, tuple(fields)) for codec, fields in messages.values())
 

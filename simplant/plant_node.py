@@ -96,6 +96,8 @@ class PlantBusNode(ABC):
         self.command = self.u.copy()  # what each drive is told: last good command, or a fault's or the watchdog's
         self.faults = faults or FaultSchedule()
         self._plan = message_plan(db, wiring)
+        hb = self._plan.heartbeat  # the same frame every exchange: encoded once
+        self._heartbeat = None if hb is None else (hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
         self._actuator_names = tuple(w.name for w in wiring.actuators)
         self._watchdog_s = watchdog_s
         self._safe_u = dict(safe_u or {})
@@ -278,9 +280,8 @@ class PlantBusNode(ABC):
             for fb in self._plan.feedback:
                 values = [min(max(u[j], lo), hi) for j, (lo, hi) in zip(fb.order, fb.ranges)]
                 self._send(fb.codec.frame_id, fb.codec.compiled.encode(values, self._counter))
-        if self._plan.heartbeat is not None:
-            hb = self._plan.heartbeat
-            self._send(hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
+        if self._heartbeat is not None:
+            self._send(*self._heartbeat)
         self._counter = (self._counter + 1) & 0xF
         if self._end_of_cycle is not None:
             self._end_of_cycle()

@@ -12,6 +12,7 @@ import pytest
 
 from fieldloop.nodes import wait_for_port
 from fieldloop.process_bench import port_is_free
+from tests.conftest import free_port
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 
@@ -27,14 +28,6 @@ PARENT = textwrap.dedent("""
 """)
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -45,7 +38,7 @@ def _alive(pid: int) -> bool:
 
 
 def test_a_guarded_can_server_ends_when_its_parent_is_killed(tmp_path):
-    port = _free_port()
+    port = free_port()
     parent = subprocess.Popen([sys.executable, "-c", PARENT, str(port)], stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())
     try:

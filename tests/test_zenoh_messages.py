@@ -17,20 +17,14 @@ from fieldloop.remote import RemoteError, RuntimeClient
 from fieldloop_cli.main import cli
 from runtime.runtime import LinkOpenError, LinkOptions, Runtime
 from runtime.zenoh_link import EndpointError, peer_config, zenoh_failure
-from tests.conftest import BASELINE
+from tests.conftest import BASELINE, free_port
 
 RUST_NOISE = ("/.cargo/", "src/", "Json5Err", "ZError", ".rs:", "Message {", "os error")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def endpoint() -> str:
-    return f"tcp/127.0.0.1:{_free_port()}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 @pytest.fixture
@@ -106,14 +100,14 @@ def test_a_connect_endpoint_nobody_listens_on_is_not_an_error(endpoint):
 
 
 def test_an_unknown_protocol_is_named_with_the_expected_form():
-    bad = f"xyz/127.0.0.1:{_free_port()}"
+    bad = f"xyz/127.0.0.1:{free_port()}"
     message = _open_failure(connect=[bad])
     _assert_one_clean_line(message, bad)
     assert message.startswith("unsupported Zenoh protocol 'xyz'") and "expected tcp/HOST:PORT" in message
 
 
 def test_a_tls_listener_without_certificates_says_how_to_give_them():
-    bad = f"tls/127.0.0.1:{_free_port()}"
+    bad = f"tls/127.0.0.1:{free_port()}"
     message = _open_failure(listen=[bad])
     _assert_one_clean_line(message, bad)
     assert "TLS needs certificates" in message and "--certs DIR" in message and "--zenoh-config" in message

@@ -5,7 +5,6 @@ Supervisor cycled on a thread behind a real ZenohLink (as tests/runtime/test_dep
 
 import contextlib
 import json
-import socket
 import stat
 import threading
 import time
@@ -28,16 +27,10 @@ from runtime.io_map import runtime_io
 from runtime.modes import LoopMode
 from runtime.supervisor import Supervisor
 from runtime.zenoh_link import SENDS, ZenohLink, ZenohSettings, peer_config, secure_config
-from tests.conftest import BASELINE
+from tests.conftest import BASELINE, free_port
 
 BENCH = "secure"
 MANUAL_FIRING = SetMode("FiringRate", LoopMode.MANUAL)  # what the review did from an arbitrary process
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +42,7 @@ def cert_dir(tmp_path_factory):
 
 @pytest.fixture
 def endpoint() -> str:
-    return f"tls/127.0.0.1:{_free_port()}"
+    return f"tls/127.0.0.1:{free_port()}"
 
 
 @contextlib.contextmanager
@@ -138,7 +131,7 @@ def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db
 
 
 def test_without_certificates_the_allow_list_goes_by_the_claimed_operator(db):
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     with _runtime(db, endpoint, ZenohSettings(operators=("alice",))) as (sup, link):
         with RuntimeClient(BENCH, [endpoint], timeout_s=5.0, operator="mallory") as mallory:
             refused = mallory.command(MANUAL_FIRING)

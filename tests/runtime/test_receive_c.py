@@ -113,7 +113,7 @@ class Setup:
 def field(layout: SignalLayout, row: int) -> tuple:
     """A field of the table's message tuple, from the compiled codec's layout of the signal."""
     return (row, layout.shift, layout.mask.bit_length(), layout.sign_bit != 0, layout.little_endian,
-            layout.integral, float(layout.scale), float(layout.offset))
+            layout.integral, layout.scale, layout.offset)  # ints where integer-scaled, as CanIO gives them
 
 
 def table_messages(setup: Setup) -> tuple:
@@ -581,6 +581,46 @@ def test_a_frame_of_no_input_message_is_refused_and_changes_nothing():
         assert probed.table.counts() == plain.table.counts()
 
 
+def test_frame_ids_of_any_integer_type_find_their_message_and_other_ids_are_no_input():
+    bench = Bench()
+    bench.table.begin(-math.inf)
+    assert bench.table.take(np.uint32(SENSORS.frame_id), bench.frame(SENSORS, LEVEL_AT), 1.0) is True
+    for frame_id in (float(SENSORS.frame_id), -1, 2**40, None, "0x100"):
+        assert bench.table.take(frame_id, bench.frame(SENSORS, LEVEL_AT), 1.0) is False
+    bench.table.close(bench.y, bench.fb)
+    assert bench.table.counts() == (0, 0, 0) and bench.valid[:4].all()
+
+
+def test_a_payload_that_is_no_bytes_is_a_bad_frame_of_its_message():
+    bench = Bench()
+    bench.read([(SENSORS, list(bench.frame(SENSORS, LEVEL_AT)), 1.0)])
+    assert bench.integrity_now[:4].all() and not bench.valid[:4].any()
+    assert bench.table.counts() == (0, 1, 0) and bench.table.integrity == 1
+
+
+def test_an_integer_scale_beyond_the_doubles_decodes_exactly():
+    scale = 2**53 + 1  # no float holds it
+    messages = ((0x123, 8, data_id_crc(0x77) ^ XOR_OUT, 1, 3, ((0, 12, 4, False, True, True, scale, 0),)),)
+    table = ReceiveTable(messages, 1, 1, (), H2F_TABLE, *flag_arrays(1))
+    y = np.zeros(1)
+    table.begin(-math.inf)
+    frame = protect_with_prefix(bytes([0, 3 << 4]) + bytes(6), data_id_crc(0x77), 1)  # raw 3 at bit 12
+    assert table.take(0x123, frame, 1.0) is True
+    table.close(y, np.zeros(0))
+    assert y[0] == float(3 * scale) != 3 * float(scale)
+
+
+def test_initialising_a_table_again_starts_it_afresh():
+    bench = Bench()
+    bench.read([(SENSORS, b"\x00" * 3, 1.0)])
+    assert bench.table.counts() == (0, 1, 0)
+    bench.table.__init__(table_messages(bench.setup), bench.setup.rows, bench.setup.p, bench.setup.fb_rows,
+                         H2F_TABLE, bench.valid, bench.integrity_now, bench.timeout_now)
+    assert bench.table.counts() == (0, 0, 0)
+    bench.read([(SENSORS, bench.frame(SENSORS, LEVEL_AT), 2.0)])
+    assert bench.valid[:4].all() and bench.table.counts() == (0, 0, 0)
+
+
 def test_a_frame_stamped_before_oldest_is_checked_but_not_used():
     bench = Bench()
     bench.read([(SENSORS, bench.frame(SENSORS, LEVEL_AT), 1.0)])
@@ -700,6 +740,7 @@ REFUSED = {
     "a row twice": (lambda a: _with_field(a, 1, 0, row=0), "row"),
     "signal beyond the frame": (lambda a: _with_field(a, 0, 3, shift=64 - 12 + 1), "shift|bits"),
     "signal past a 64-byte frame": (lambda a: _with_field(_with_length(a, 0, 64), 0, 3, shift=512 - 11), "shift|bits"),
+    "a shift that would overflow the fit check": (lambda a: _with_field(a, 0, 3, shift=2**31 - 1), "shift|bits"),
     "frame longer than 64 bytes": (lambda a: _with_length(a, 0, 65), "length"),
     "valid of the wrong length": (lambda a: dict(a, valid=np.zeros(a["rows"] + 1, dtype=bool)), "valid"),
     "integrity_now of the wrong length": (lambda a: dict(a, integrity_now=np.zeros(a["rows"] - 1, dtype=bool)),

@@ -323,9 +323,11 @@ def test_the_table_these_tests_spoil_is_well_formed():
     _with(shift=0, bits=53), _with(bits=0),  # raw values exact in a double; at least one bit
     _with(shift=51), _with(shift=-1), _with(shift=20, bits=45),  # beyond the frame
     _with(scale=0.0), _with(scale=math.inf), _with(scale=math.nan), _with(offset=math.inf),
-    _with(low=math.nan), _with(high=math.nan),
+    _with(low=math.nan), _with(high=math.nan), _with(low=-math.inf), _with(high=math.inf),
+    _with(shift=2**31 - 1),  # a shift + bits that would overflow the fit check
 ], ids=["source n", "source -1", "53 bits", "0 bits", "past the end", "negative shift", "45 bits at 20",
-        "scale 0", "scale inf", "scale nan", "offset inf", "low nan", "high nan"])
+        "scale 0", "scale inf", "scale nan", "offset inf", "low nan", "high nan", "low -inf", "high inf",
+        "shift at INT_MAX"])
 def test_a_field_that_does_not_fit_is_a_value_error(field):
     with pytest.raises(ValueError):
         _table(((8, 0x5A, (field,)),))

@@ -1,0 +1,198 @@
+"""Where a Zenoh plant I/O round trip's time goes: stamps along the path, in both processes.
+
+The same two processes as :mod:`bench.zenoh_roundtrip` (the plant here, the runtime cycle in a
+child), every round with the controller step. Each process stamps its steps on
+``time.perf_counter`` (CLOCK_MONOTONIC on Linux: one clock for every process of the host, so a
+stamp in one process can be subtracted from one in the other): the plant's exchange and its
+put, the runtime's receiving callback, its read, update and write and its put, the plant's
+receiving callback and its wake-up. Printed: the median of each segment over the rounds (the
+first tenth left out), and their sum against the median round trip.
+
+The stamps come from a ZenohBus that times its put and its receiving callback
+(:class:`_StampedBus`) and from the loops below; each costs a ``perf_counter`` call and an
+append (~0.2 us), so the round trip here is a little longer than :mod:`bench.zenoh_roundtrip`'s.
+Linux only (the shared monotonic clock).
+
+    python -m bench.zenoh_path [--rounds 1500] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from bench.machine import free_port, header_lines
+from bench.zenoh_roundtrip import ACTUATORS, BENCH
+from runtime.zenoh_bus import ZenohBus
+
+# (segment, from stamp, to stamp, the process each stamp is taken in: p plant, r runtime)
+SEGMENTS = (
+    ("plant: the exchange before its put", "p:start", "p:put_in"),
+    ("plant: the put", "p:put_in", "p:put_out"),
+    ("wire to the runtime, to its callback's first line", "p:put_out", "r:cb_in"),
+    ("runtime: the receiving callback", "r:cb_in", "r:cb_out"),
+    ("runtime: wake-up and the rest of CanIO.read", "r:cb_out", "r:read_out"),
+    ("runtime: Supervisor.update", "r:read_out", "r:update_out"),
+    ("runtime: CanIO.write up to its put", "r:update_out", "r:put_in"),
+    ("runtime: the put", "r:put_in", "r:put_out"),
+    ("wire to the plant, to its callback's first line", "r:put_out", "p:cb_in"),
+    ("plant: the receiving callback", "p:cb_in", "p:cb_out"),
+    ("plant: wake-up of the waiting thread", "p:cb_out", "p:got"),
+)
+
+
+class _StampedBus(ZenohBus):
+    """A ZenohBus that stamps its puts and its receiving callbacks into ``stamps``."""
+
+    def __init__(self, stamps: dict[str, list[float]], *args, **kwargs):
+        self._stamps = stamps
+        super().__init__(*args, **kwargs)
+
+    def end_of_cycle(self) -> None:
+        t0 = time.perf_counter()
+        super().end_of_cycle()
+        self._stamps["put_in"].append(t0)
+        self._stamps["put_out"].append(time.perf_counter())
+
+    def _receiver(self, entry):  # the callback ZenohBus declares, wrapped in two stamps
+        on_sample = super()._receiver(entry)
+
+        def stamped(sample) -> None:
+            t0 = time.perf_counter()
+            on_sample(sample)
+            self._stamps["cb_in"].append(t0)
+            self._stamps["cb_out"].append(time.perf_counter())
+
+        return stamped
+
+
+def _stamps(*names: str) -> dict[str, list[float]]:
+    return {name: [] for name in names}
+
+
+def responder(endpoint: str, rounds: int, out: str) -> None:
+    """The runtime side: the runtime's cycle on every arrival, stamped; the stamps to ``out``."""
+    import zenoh
+
+    from protocol.coefficients import load_coefficients
+    from protocol.database import load_database
+    from runtime.runtime import Runtime
+    from runtime.zenoh_link import peer_config
+
+    stamps = _stamps("cb_in", "cb_out", "read_out", "update_out", "put_in", "put_out")
+    session = zenoh.open(peer_config(connect=[endpoint]))
+    db = load_database()
+    runtime = Runtime(_StampedBus(stamps, session, db, BENCH, "Runtime", batch_cycles=True), db,
+                      {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
+    rio, sup, io = runtime.io_map, runtime.supervisor, runtime.io
+    y, fb = np.zeros(len(rio.inputs)), np.zeros(len(rio.outputs))
+    fb_ok = np.zeros(len(rio.outputs), dtype=bool)
+    print("ready", flush=True)
+    k, deadline = 0, time.monotonic() + 600.0
+    while k < rounds and time.monotonic() < deadline:
+        io.read(y, fb, wait_s=5.0)
+        stamps["read_out"].append(time.perf_counter())
+        if not io.input_valid.any():
+            stamps["read_out"].pop()
+            continue
+        u = sup.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb, io.feedback_valid(fb_ok))
+        stamps["update_out"].append(time.perf_counter())
+        io.write(u, sup.modes, sup.faults, k)
+        k += 1
+    session.close()
+    with open(out, "w", encoding="utf-8") as fh:
+        json.dump(stamps, fh)
+
+
+def measure(rounds: int, scratch: str) -> dict[str, list[float]]:
+    """The plant side; returns every stamp of both processes, ``p:``/``r:`` prefixed."""
+    import zenoh
+
+    from protocol.database import load_database
+    from runtime.zenoh_link import peer_config
+    from simplant.node import PlantNode
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    stamps = _stamps("start", "put_in", "put_out", "cb_in", "cb_out", "got")
+    session = zenoh.open(peer_config(listen=[endpoint]))
+    child = subprocess.Popen([sys.executable, "-m", "bench.zenoh_path", "--responder", endpoint, "--out", scratch,
+                              "--rounds", str(rounds)], stdout=subprocess.PIPE, text=True)
+    try:
+        if child.stdout.readline().strip() != "ready":
+            raise RuntimeError("the runtime side did not start")
+        db = load_database()
+        bus = _StampedBus(stamps, session, db, BENCH, "Plant", batch_cycles=True)
+        plant = PlantNode(bus, db)
+        deadline = time.monotonic() + 10.0
+        while not bus.matched() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        t = 0.0
+        for _ in range(rounds):
+            t += 6.0
+            plant.advance_to(t, send=False)  # the plant's integration is not part of the trip
+            stamps["start"].append(time.perf_counter())
+            plant.advance_to(t)
+            if not bus.wait_frame(ACTUATORS, 5.0):
+                raise RuntimeError("no actuator frame within 5 s")
+            stamps["got"].append(time.perf_counter())
+        child.wait(30.0)
+        bus.shutdown()
+    finally:
+        if child.poll() is None:
+            child.kill()
+        session.close()
+    with open(scratch, encoding="utf-8") as fh:
+        runtime = json.load(fh)
+    return {**{f"p:{k}": v for k, v in stamps.items()}, **{f"r:{k}": v for k, v in runtime.items()}}
+
+
+def segments(stamps: dict[str, list[float]]) -> list[tuple[str, float]]:
+    """(segment, median us) per segment, and the round trip last (the first tenth left out)."""
+    n = min(len(v) for v in stamps.values())
+    if n < 2:
+        raise RuntimeError("too few rounds stamped")
+    keep = slice(n // 10, n)
+    column = {name: np.array(v[:n])[keep] for name, v in stamps.items()}
+    rows = [(label, float(np.median(column[b] - column[a])) * 1e6) for label, a, b in SEGMENTS]
+    rows.append(("round trip (start to got)", float(np.median(column["p:got"] - column["p:start"])) * 1e6))
+    return rows
+
+
+def report(rows: list[tuple[str, float]], rounds: int, command: str, out=sys.stdout) -> None:
+    for line in header_lines("Zenoh plant I/O round trip, segment by segment (two processes, loopback)", command):
+        print(line, file=out)
+    print("", file=out)
+    print(f"| segment ({rounds} rounds) | median us |", file=out)
+    print("|---|---|", file=out)
+    for label, us in rows:
+        print(f"| {label} | {us:.1f} |", file=out)
+    total = sum(us for _, us in rows[:-1])
+    print("", file=out)
+    print(f"sum of the segments' medians {total:.0f} us against the median round trip {rows[-1][1]:.0f} us", file=out)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=1500)
+    parser.add_argument("--quick", action="store_true", help="50 rounds (CI: the script cannot rot)")
+    parser.add_argument("--responder", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--out", default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    rounds = 50 if args.quick else args.rounds
+    if args.responder:
+        responder(args.responder, rounds, args.out)
+        return
+    with tempfile.TemporaryDirectory() as scratch:
+        stamps = measure(rounds, f"{scratch}/runtime.json")
+    command = "python -m bench.zenoh_path" + (" --quick" if args.quick else f" --rounds {rounds}")
+    report(segments(stamps), rounds, command)
+
+
+if __name__ == "__main__":
+    main()
