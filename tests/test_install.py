@@ -1,11 +1,13 @@
-"""A regular install: the wheel built from this checkout, installed (not editable) into a fresh
-virtual environment, runs the main job from a directory that is not the checkout.
+"""A regular install: the wheel built from this checkout (a copy of what a clone holds), installed
+(not editable) into a fresh virtual environment, runs the main job from a directory that is not
+the checkout.
 
 The environment sees the interpreter's site-packages for the pinned dependencies that the
 README's test line installed (building them again would test PyPI, not fieldloop); what is
 tested is the wheel's own content: code, the compiled step, the DBCs and the shipped files.
 """
 
+import shutil
 import subprocess
 import sys
 
@@ -16,11 +18,19 @@ from tests.conftest import REPO
 pytestmark = pytest.mark.slow
 
 
+# What a clean clone does not have: a build left half done in the checkout (setuptools builds
+# in ./build) must not decide whether the wheel builds.
+_NOT_IN_A_CLONE = shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__", ".pytest_cache",
+                                         ".hypothesis", "hil-out", "mu-out", "drill-out", "*.so")
+
+
 @pytest.fixture(scope="module")
 def venv(tmp_path_factory):
     root = tmp_path_factory.mktemp("install")
+    source = root / "source"
+    shutil.copytree(REPO, source, ignore=_NOT_IN_A_CLONE)
     wheels = root / "wheels"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(REPO)],
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(source)],
                    check=True, timeout=900)
     env = root / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(env)], check=True, timeout=300)
