@@ -447,7 +447,8 @@ class Supervisor:
             if mode is LoopMode.AUTO and self.faults[j] & _BLOCKING:
                 self._request(j, Request.FAULT, k, origin="detection")
             elif (mode is LoopMode.FALLBACK and self._policies[j].recovery is Recovery.AUTO
-                  and all(self._maps - self._unclean_at[i] >= self._policies[i].clean_cycles for i in self._group(j))):
+                  and all(self._maps - self._unclean_at[i] >= self._policies[i].clean_cycles
+                          for i in self._group(j))):
                 # A group comes back only when every member has been clean for its interval.
                 self._request(j, Request.RECOVERED, k, origin="detection")
 
