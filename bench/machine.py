@@ -5,7 +5,6 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import platform
-import socket
 import sys
 import time
 
@@ -61,13 +60,6 @@ def header_lines(title: str, command: str, extra_software: str = "") -> list[str
         f"software: {software}",
         f"OPENBLAS_CORETYPE: {coretype if coretype is not None else '(unset)'}",
     ]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on now (a bench's Zenoh endpoint)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def warm_up(seconds: float) -> None:

@@ -27,8 +27,9 @@ import time
 
 import numpy as np
 
-from bench.machine import free_port, header_lines
-from bench.zenoh_roundtrip import ACTUATORS, BENCH
+from bench.machine import header_lines
+from fieldloop.process_bench import free_port
+from bench.zenoh_roundtrip import ACTUATORS, BENCH, answer_arrivals
 from runtime.zenoh_bus import ZenohBus
 
 # (segment, from stamp, to stamp, the process each stamp is taken in: p plant, r runtime)
@@ -80,31 +81,14 @@ def responder(endpoint: str, rounds: int, out: str) -> None:
     """The runtime side: the runtime's cycle on every arrival, stamped; the stamps to ``out``."""
     import zenoh
 
-    from protocol.coefficients import load_coefficients
     from protocol.database import load_database
-    from runtime.runtime import Runtime
     from runtime.zenoh_link import peer_config
 
     stamps = _stamps("cb_in", "cb_out", "read_out", "update_out", "put_in", "put_out")
     session = zenoh.open(peer_config(connect=[endpoint]))
     db = load_database()
-    runtime = Runtime(_StampedBus(stamps, session, db, BENCH, "Runtime", batch_cycles=True), db,
-                      {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
-    rio, sup, io = runtime.io_map, runtime.supervisor, runtime.io
-    y, fb = np.zeros(len(rio.inputs)), np.zeros(len(rio.outputs))
-    fb_ok = np.zeros(len(rio.outputs), dtype=bool)
-    print("ready", flush=True)
-    k, deadline = 0, time.monotonic() + 600.0
-    while k < rounds and time.monotonic() < deadline:
-        io.read(y, fb, wait_s=5.0)
-        stamps["read_out"].append(time.perf_counter())
-        if not io.input_valid.any():
-            stamps["read_out"].pop()
-            continue
-        u = sup.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb, io.feedback_valid(fb_ok))
-        stamps["update_out"].append(time.perf_counter())
-        io.write(u, sup.modes, sup.faults, k)
-        k += 1
+    answer_arrivals(_StampedBus(stamps, session, db, BENCH, "Runtime", batch_cycles=True), db, rounds,
+                    lambda k: True, lambda step: stamps[step].append(time.perf_counter()))
     session.close()
     with open(out, "w", encoding="utf-8") as fh:
         json.dump(stamps, fh)

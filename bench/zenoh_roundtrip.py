@@ -27,14 +27,15 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
-from bench.machine import free_port, header_lines
+from bench.machine import header_lines
+from fieldloop.process_bench import free_port
 
 BENCH = "rtt"
 ACTUATORS = 0x200  # BoilerActuators, the runtime's answer
-SAMPLE_BYTES = 42  # the boiler plant's cycle sample: 8-, 8- and 1-byte frames (protocol.zenoh_sample)
 
 
 def _percentiles(samples_s: list[float]) -> dict:
@@ -48,9 +49,7 @@ def _percentiles(samples_s: list[float]) -> dict:
 def responder(endpoint: str, rounds: int) -> None:
     import zenoh
 
-    from protocol.coefficients import load_coefficients
     from protocol.database import load_database
-    from runtime.runtime import Runtime
     from runtime.zenoh_bus import ZenohBus
     from runtime.zenoh_link import peer_config
 
@@ -62,10 +61,25 @@ def responder(endpoint: str, rounds: int) -> None:
     # thread waits for its inputs (the one thread hop every cycle-thread design has).
     hop = _HopEcho(session)
     db = load_database()
-    runtime = Runtime(ZenohBus(session, db, BENCH, "Runtime", batch_cycles=True), db,
-                      {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
-    # The executor paces cycles by deadlines; this side answers each arrival, so it runs the
-    # executor's cycle (read, update, write) itself, on the runtime's own adapter and supervisor.
+    answer_arrivals(ZenohBus(session, db, BENCH, "Runtime", batch_cycles=True), db, rounds, _with_controller)
+    sub.undeclare()
+    hop.close()
+    session.close()
+
+
+def answer_arrivals(bus, db, rounds: int, with_controller: Callable[[int], bool],
+                    stamp: Callable[[str], None] = lambda step: None) -> None:
+    """The boiler PI runtime on ``bus`` (the boiler DBC ``db``), a cycle per arrival of the plant's frames, ``rounds``
+    of them (``with_controller(k)``: cycle ``k`` runs the supervisor's update, else it sends the
+    last command again); ``stamp`` is told when a cycle's read (``read_out``) and update
+    (``update_out``) are done. Prints ``ready`` first, for the parent.
+
+    The executor paces cycles by deadlines; this side answers each arrival, so it runs the
+    executor's cycle (read, update, write) itself, on the runtime's own adapter and supervisor."""
+    from protocol.coefficients import load_coefficients
+    from runtime.runtime import Runtime
+
+    runtime = Runtime(bus, db, {"pi": load_coefficients("examples/boiler_pi.json", db=db)}, rounds)
     rio, sup, io = runtime.io_map, runtime.supervisor, runtime.io
     y, fb = np.zeros(len(rio.inputs)), np.zeros(len(rio.outputs))
     fb_ok = np.zeros(len(rio.outputs), dtype=bool)
@@ -77,14 +91,13 @@ def responder(endpoint: str, rounds: int) -> None:
         io.read(y, fb, wait_s=5.0)
         if not io.input_valid.any():
             continue
-        if _with_controller(k):
+        stamp("read_out")
+        if with_controller(k):
             u = sup.update(k, y, io.input_valid, io.input_integrity_error, io.input_timeout, fb,
                            io.feedback_valid(fb_ok))
+            stamp("update_out")
         io.write(u, sup.modes, sup.faults, k)  # without the controller: the last command again
         k += 1
-    sub.undeclare()
-    hop.close()
-    session.close()
 
 
 class _HopEcho:
@@ -145,7 +158,8 @@ def measure(rounds: int) -> dict:
         db = load_database()
         bus = ZenohBus(session, db, BENCH, "Plant", batch_cycles=True)
         plant = PlantNode(bus, db)
-        bare, hop = _Bare(session, "bare"), _Bare(session, "bare-hop")
+        size = plant_sample_bytes(db)
+        bare, hop = _Bare(session, "bare", size), _Bare(session, "bare-hop", size)
         deadline = time.monotonic() + 10.0
         while not (bus.matched() and bare.matched() and hop.matched()) and time.monotonic() < deadline:
             time.sleep(0.005)  # declarations reach both peers
@@ -174,11 +188,20 @@ def measure(rounds: int) -> dict:
         if child.poll() is None:
             child.kill()
         session.close()
-    return {name: _percentiles(samples) for name, samples in paths.items()}
+    return {"sample_bytes": size, **{name: _percentiles(samples) for name, samples in paths.items()}}
 
 
 _BLOCK = 10
 TARGET_RATIO = 2.0
+
+
+def plant_sample_bytes(db) -> int:
+    """The size of the boiler plant's cycle sample: every frame the plant sends in one exchange
+    (sensors, feedback, heartbeat) in one sample (protocol.zenoh_sample)."""
+    from protocol.zenoh_sample import encode_cycle
+
+    frames = [(m.frame_id, bytes(m.length)) for m in db.messages if "Plant" in m.senders]
+    return len(encode_cycle(f"fieldloop/{BENCH}/plant/cycle", 0, frames))
 
 
 def _with_controller(k: int) -> bool:
@@ -192,15 +215,16 @@ class _Bare:
     the same publisher priority as plant I/O; ``name`` ``bare``: echoed from Zenoh's callback,
     ``bare-hop``: from a thread waiting for it (:class:`_HopEcho`)."""
 
-    def __init__(self, session, name: str):
+    def __init__(self, session, name: str, size: int):
         import zenoh
 
+        self._payload = bytes(size)
         self._got = threading.Event()
         self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/{name}/pong", lambda s: self._got.set())
         self._ping = session.declare_publisher(f"fieldloop/{BENCH}/{name}/ping", priority=zenoh.Priority.REAL_TIME)
 
     def rounds(self, n: int) -> list[float]:
-        payload = bytes(SAMPLE_BYTES)
+        payload = self._payload
         out = []
         for _ in range(n):
             self._got.clear()
@@ -226,7 +250,7 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     print("| path | rounds | p50 us | p99 us | max us | p50 / bare | p99 / bare |", file=out)
     print("|---|---|---|---|---|---|---|", file=out)
     bare = result["bare"]
-    for name, label in (("bare", f"bare Zenoh ping-pong, {SAMPLE_BYTES} B (baseline)"),
+    for name, label in (("bare", f"bare Zenoh ping-pong, {result['sample_bytes']} B (baseline)"),
                         ("bare_hop", "the same, echoed from a thread that waits for the ping (reference)"),
                         ("frames", "sensor frames -> CanIO read, write -> actuator frame (no controller step)"),
                         ("fieldloop", "sensor frames -> runtime cycle -> actuator frame (ZenohBus)")):

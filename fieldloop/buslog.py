@@ -58,6 +58,7 @@ class TappedBus:
 
     def __init__(self, bus, paths: Sequence[str | Path]):
         self._bus = bus
+        self._send_bytes = getattr(bus, "send_bytes", None)  # a bus that takes (ID, bytes) gets them so
         self._writers = [can.Logger(str(p)) for p in paths]
         self._pending: collections.deque = collections.deque()
         self._stop = threading.Event()
@@ -79,21 +80,14 @@ class TappedBus:
     def send_bytes(self, arbitration_id: int, data: bytes) -> None:
         """A classic 11-bit data frame as (ID, bytes): sent as the wrapped bus takes it, captured
         as a message."""
-        send_bytes = getattr(self._bus, "send_bytes", None)
         msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=time.time())
-        if send_bytes is not None:
-            send_bytes(arbitration_id, data)
+        if self._send_bytes is not None:
+            self._send_bytes(arbitration_id, data)
         else:
             self._bus.send(msg)
         self._pending.append(msg)
 
-    def end_of_cycle(self) -> None:
-        """Forwarded to a batching bus (runtime.bus.CycleBatchingBus); nothing on another."""
-        end = getattr(self._bus, "end_of_cycle", None)
-        if end is not None:
-            end()
-
-    def __getattr__(self, name):  # errors, reconnects, up... of the wrapped bus
+    def __getattr__(self, name):  # errors, reconnects, up, a batching bus's end_of_cycle... of the wrapped bus
         return getattr(self._bus, name)
 
     def _run(self) -> None:

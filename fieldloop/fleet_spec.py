@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
-from protocol.strict_json import parse_strict_json, read_bounded
+from protocol.strict_json import read_strict_json
 
 MAX_SPEC_BYTES = 256 * 1024  # a 1000-boiler plant process's spec is about 20 KiB
 MAX_BOILERS = 1000
@@ -68,8 +68,8 @@ class NodeSpec:
 def read_spec(path: str | Path) -> NodeSpec:
     """The spec at ``path``, or ConfigurationError naming the field."""
     try:
-        doc = parse_strict_json(read_bounded(path, MAX_SPEC_BYTES))  # depth-bounded, no duplicate keys
-    except (OSError, ValueError) as exc:  # StrictJsonError, UnicodeDecodeError
+        doc = read_strict_json(path, MAX_SPEC_BYTES)  # size- and depth-bounded, no duplicate keys
+    except (OSError, ValueError) as exc:  # StrictJsonError
         raise ConfigurationError(str(path), f"not a fleet node spec: {exc}") from exc
     if not isinstance(doc, dict):
         raise ConfigurationError("$", "a fleet node spec is a JSON object")

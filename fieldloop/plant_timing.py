@@ -29,7 +29,9 @@ import numpy as np
 from runtime.clock import WallClock
 from simplant.node import PlantNode, Scenario
 
-WORST_KEPT = 32  # exchanges listed in the summary, the latest-ending first
+WORST_KEPT = 32  # exchanges listed in the summary: the latest-ending
+PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
+SHORT_KEYS = ("p50", "p99", "max")
 WARM_LEAD_S = 0.02  # wall s of the twin's exchanges before the first real exchange
 WARM_STOP_S = 0.002  # ... ending this long before it, so that one starts on time
 
@@ -52,7 +54,8 @@ class ExchangeTimes:
         """Figures for the report, us: ``lateness_us`` and ``duration_us`` (p50, p99, max),
         ``after_deadline`` (exchanges whose frames went out after the runtime deadline they
         were for, ``wall_offset_s`` after their scheduled start) and ``worst``: up to
-        :data:`WORST_KEPT` of them as ``[cycle, lateness_us, duration_us]``, latest-ending first."""
+        :data:`WORST_KEPT` of them, the latest-ending, as ``[cycle, lateness_us, duration_us]`` in
+        cycle order."""
         n = self.n
         late, busy = self.late_ns[:n] / 1e3, self.busy_ns[:n] / 1e3
         end = late + busy
@@ -61,23 +64,29 @@ class ExchangeTimes:
         cycles = np.rint((self.t[:n] + offset_s) / period_s).astype(np.int64)
         return {
             "exchanges": int(n),
-            "lateness_us": _percentiles(late),
-            "duration_us": _percentiles(busy),
+            "lateness_us": distribution_us(late / 1e6, SHORT_KEYS),
+            "duration_us": distribution_us(busy / 1e6, SHORT_KEYS),
             "after_deadline": int(after.size),
             "worst": [[int(cycles[i]), round(float(late[i]), 1), round(float(busy[i]), 1)] for i in sorted(worst)],
         }
 
 
-def _percentiles(v: np.ndarray) -> dict:
+def distribution_us(values_s: np.ndarray, keys=PERCENTILE_KEYS) -> dict:
+    """Percentiles of a column of seconds, in us (numpy's linear interpolation); None each when
+    the column is empty."""
+    v = np.asarray(values_s, dtype=float) * 1e6
     if v.size == 0:
-        return {"p50": None, "p99": None, "max": None}
-    return {"p50": round(float(np.percentile(v, 50)), 1), "p99": round(float(np.percentile(v, 99)), 1),
-            "max": round(float(v.max()), 1)}
+        return {k: None for k in keys}
+    table = {"p50": lambda: np.percentile(v, 50), "p99": lambda: np.percentile(v, 99),
+             "p99_9": lambda: np.percentile(v, 99.9), "max": v.max, "mean": v.mean, "min": v.min}
+    return {k: round(float(table[k]()), 3) for k in keys}
 
 
 class TimedPlantNode(PlantNode):
     """The boiler plant node, each exchange's wall timing recorded against ``clock``
     (:meth:`start_timing`; before it, exchanges are not timed)."""
+
+    _clock: WallClock | None = None  # set by start_timing: exchanges before it are not timed
 
     def start_timing(self, clock: WallClock, capacity: int) -> ExchangeTimes:
         self._clock = clock
@@ -85,7 +94,7 @@ class TimedPlantNode(PlantNode):
         return self.times
 
     def advance_to(self, t: float, send: bool = True) -> None:
-        clock = getattr(self, "_clock", None)
+        clock = self._clock
         if clock is None:
             super().advance_to(t, send)
             return

@@ -97,7 +97,7 @@ import can
 import numpy as np
 
 from fieldloop.cycle_probe import ThreadProbe
-from fieldloop.plant_timing import TimedPlantNode, serve, twin_of
+from fieldloop.plant_timing import SHORT_KEYS, TimedPlantNode, distribution_us, serve, twin_of
 from fieldloop.timing_cycles import Window, overrun_rows, policy_actions
 from fieldloop.timing_plant import OFFSET, PlantProcess, PlantSetup
 from fieldloop.unix_bus import UnixDatagramBus
@@ -115,7 +115,6 @@ REPORT_KEYS = (
     "io_us", "cycle_us", "overrun_policy", "overruns", "warm_up", "realtime", "load", "plant", "runtime",
     "machine", "files",
 )
-PERCENTILE_KEYS = ("p50", "p99", "p99_9", "max", "mean", "min")
 QUICK_CYCLES = 300
 DEFAULT_COEFFS = "examples/boiler_pi.json"
 LOAD_GRACE_S = 2.0
@@ -230,16 +229,6 @@ def process_cpu_s(pid: int) -> float:
 def _self_cpu_s() -> float:
     ru = resource.getrusage(resource.RUSAGE_SELF)
     return ru.ru_utime + ru.ru_stime
-
-
-def distribution_us(values_s: np.ndarray, keys=PERCENTILE_KEYS) -> dict:
-    """Percentiles of a column of seconds, in us (numpy's linear interpolation)."""
-    v = np.asarray(values_s, dtype=float) * 1e6
-    if v.size == 0:
-        return {k: None for k in keys}
-    table = {"p50": lambda: np.percentile(v, 50), "p99": lambda: np.percentile(v, 99),
-             "p99_9": lambda: np.percentile(v, 99.9), "max": v.max, "mean": v.mean, "min": v.min}
-    return {k: round(float(table[k]()), 3) for k in keys}
 
 
 # --- CPU load on the other core --------------------------------------------------------------
@@ -505,9 +494,9 @@ def run_drill(coeffs, db, config: DrillConfig) -> DrillResult:
         "plant_time_s": float(log.view("t")[-1]) if log.rows else 0.0,
         "coeffs_sha256": coeffs.sha256,
         "lateness_us": distribution_us(window.column("lateness")),
-        "compute_us": distribution_us(window.column("compute"), ("p50", "p99", "max")),
-        "io_us": distribution_us(window.column("io"), ("p50", "p99", "max")),
-        "cycle_us": distribution_us(window.column("compute") + window.column("io"), ("p50", "p99", "max")),
+        "compute_us": distribution_us(window.column("compute"), SHORT_KEYS),
+        "io_us": distribution_us(window.column("io"), SHORT_KEYS),
+        "cycle_us": distribution_us(window.column("compute") + window.column("io"), SHORT_KEYS),
         "overrun_policy": policy_actions(window, policy.value, n),
         "overruns": overrun_rows(window, runtime.supervisor.events, period_s, probe),
         "warm_up": _warm_up_section(window),

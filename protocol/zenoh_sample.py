@@ -91,17 +91,24 @@ def encode_cycle(key: str, seq: int, frames: Sequence[tuple[int, bytes]], prefix
     :data:`MAX_FRAMES` frames, an ID beyond 29 bits or data beyond :data:`MAX_DATA_LENGTH`."""
     if len(frames) > MAX_FRAMES:
         raise SampleError(key, "count", f"{len(frames)} frames, at most {MAX_FRAMES}")
-    parts = [_HEADER.pack(FORMAT, seq & 0xFFFFFFFF, len(frames))]
     for frame_id, data in frames:
         if not 0 <= frame_id <= MAX_FRAME_ID:
             raise SampleError(key, "frame_id", f"0x{frame_id:X} is no CAN identifier (0..0x{MAX_FRAME_ID:X})")
         if len(data) > MAX_DATA_LENGTH:
             raise SampleError(key, "length", f"frame of {len(data)} bytes, at most {MAX_DATA_LENGTH}")
+    return pack_cycle(seq, frames, key_crc(key) if prefix is None else prefix)
+
+
+def pack_cycle(seq: int, frames: Sequence[tuple[int, bytes]], prefix: int) -> bytes:
+    """:func:`encode_cycle` for frames the caller has checked already (at most
+    :data:`MAX_FRAMES`, IDs of 29 bits, data of at most :data:`MAX_DATA_LENGTH` bytes: a bus
+    that checks each frame as it is sent), under the key whose :func:`key_crc` is ``prefix``."""
+    parts = [_HEADER.pack(FORMAT, seq & 0xFFFFFFFF, len(frames))]
+    for frame_id, data in frames:
         parts.append(_ENTRY.pack(frame_id, len(data)))
         parts.append(data)
     body = b"".join(parts)
-    crc = zlib.crc32(body, key_crc(key) if prefix is None else prefix)
-    return body + _CRC.pack(crc)
+    return body + _CRC.pack(zlib.crc32(body, prefix))
 
 
 def decode_cycle(key: str, payload: bytes, sends: Collection[int] | None = None,

@@ -324,5 +324,9 @@ PyMODINIT_FUNC
 PyInit__mpc_step(void)
 {
     import_array();
-    return module_with_type(&module, &MpcStepType, "MpcStep");
+    PyObject *mod = module_with_type(&module, &MpcStepType, "MpcStep");
+    if (mod != NULL && PyModule_AddIntConstant(mod, "MAX_DIM", MAX_DIM) < 0) {
+        Py_CLEAR(mod);
+    }
+    return mod;
 }

@@ -144,8 +144,9 @@ class CanIO:
         self._end_of_cycle: Callable[[], None] | None = getattr(bus, "end_of_cycle", None)
         self._status = CompiledCodec(db, STATUS_MESSAGE)
         self._status_values = np.zeros(len(self._status.signal_names))  # modes OFF: no such loop
-        self._status_tx = TransmitTable((_transmit_message(self._status, range(len(self._status_values)),
-                                                           STATUS_MESSAGE),), len(self._status_values), H2F_TABLE)
+        in_order = {name: k for k, name in enumerate(self._status.signal_names)}
+        self._status_tx = TransmitTable((_transmit_message(self._status, in_order, STATUS_MESSAGE),),
+                                        len(self._status_values), H2F_TABLE)
         self._status_cycle = _position(self._status, "CycleCounter", STATUS_MESSAGE)
         self._status_modes = [_position(self._status, k, STATUS_MESSAGE) for k in _MODE_KEYS]
         self._status_faults = [_position(self._status, k, STATUS_MESSAGE) for k in _FAULT_KEYS]
@@ -493,18 +494,17 @@ def _output_sources(outputs: tuple[str, ...]) -> dict[str, dict[str, int]]:
     return grouped
 
 
-def _transmit_message(codec: CompiledCodec, sources, field: str) -> tuple:
+def _transmit_message(codec: CompiledCodec, sources: dict[str, int], field: str) -> tuple:
     """The frame packer's message (runtime._transmit.TransmitTable): its length, E2E register
-    (-1 unprotected) and per signal its value's position in ``sources`` (a mapping by signal
-    name, or positions in codec order), bits and range."""
+    (-1 unprotected) and per signal its value's position in the vector (``sources``, by signal
+    name), bits and range."""
     fields = []
-    for k, layout in enumerate(codec.layouts):
+    for layout in codec.layouts:
         bits = layout.mask.bit_length()
         if bits > MAX_PACKED_BITS:
             raise ConfigurationError(field, f"{codec.name}.{layout.name}: {bits} bits; an output signal carries at "
                                      f"most {MAX_PACKED_BITS} (the integers a float64 holds exactly)")
-        source = sources[layout.name] if isinstance(sources, dict) else sources[k]
-        fields.append((source, layout.shift, bits, layout.little_endian, layout.integral, float(layout.scale),
+        fields.append((sources[layout.name], layout.shift, bits, layout.little_endian, layout.integral, float(layout.scale),
                        float(layout.offset), float(layout.low), float(layout.high)))
     register = -1 if codec.data_id is None else data_id_crc(codec.data_id) ^ XOR_OUT
     return codec.length, register, tuple(fields)

@@ -52,7 +52,7 @@ class SharedFrame(can.Message):
 class _DataFrame(SharedFrame):
     """A received classic data frame with an 11-bit ID, as :meth:`InProcBus.send_bytes` builds
     it: the flags every such frame has are class constants (they shadow can.Message's slots),
-    so building one fills four slots, not twelve."""
+    so building one fills five slots, not twelve."""
 
     __slots__ = ()
     is_extended_id = False
@@ -66,7 +66,7 @@ class _DataFrame(SharedFrame):
 
 def data_frame(arbitration_id: int, data: bytes, timestamp: float, channel: str | None = None) -> SharedFrame:
     """A received, read-only classic data frame with an 11-bit ID (``data``: bytes, at most 8;
-    ``timestamp``: s), built with four slot writes instead of can.Message's checks and twelve."""
+    ``timestamp``: s), built with five slot writes instead of can.Message's checks and twelve."""
     frame = object.__new__(_DataFrame)
     _set(frame, "arbitration_id", arbitration_id)
     _set(frame, "channel", channel)
@@ -196,8 +196,9 @@ class InProcBus(can.BusABC):
             self.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
             return
         channel = self._channel
-        with channel.lock:
-            frame = data_frame(arbitration_id, bytes(data), self._clock(), channel.name)
+        frame = data_frame(arbitration_id, bytes(data), 0.0, channel.name)
+        with channel.lock:  # stamped in delivery order; built outside, so senders wait the least
+            _set(frame, "timestamp", self._clock())
             for bus in channel.buses:
                 if bus is not self:
                     bus._deliver(frame)

@@ -75,9 +75,10 @@ from runtime.kernel import ControllerKernel
 from runtime.qp import QpConfig, QpSolver, QpStatus, make_solver
 
 try:
+    from runtime._mpc_step import MAX_DIM as C_STEP_MAX_DIM  # the largest size the C step accepts
     from runtime._mpc_step import MpcStep as COMPILED_STEP
 except ImportError:  # a tree built without the MPC step (setup.py does not declare it): numpy
-    COMPILED_STEP = None
+    COMPILED_STEP, C_STEP_MAX_DIM = None, 0
 
 _OPTIMAL = int(QpStatus.OPTIMAL)
 FEASIBILITY_RTOL = 1e-3  # of du_max: how far a first move may exceed a limit and still be applied (clamped)
@@ -164,7 +165,6 @@ class NumpyStep:
 
 #: The arithmetic kernels use unless told otherwise: the compiled one when it is built.
 DEFAULT_STEP = COMPILED_STEP or NumpyStep
-C_STEP_MAX_DIM = 4096  # runtime/_mpc_step.c's MAX_DIM: the largest size the C step accepts
 
 
 class MpcKernel(ControllerKernel):

@@ -45,7 +45,7 @@ import zenoh
 from protocol import keys
 from protocol.database import e2e_data_id
 from protocol.zenoh_sample import (
-    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, SampleError, decode_cycle, encode_cycle, key_crc,
+    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, SampleError, decode_cycle, key_crc, pack_cycle,
 )
 from runtime.inproc_bus import data_frame
 
@@ -151,7 +151,7 @@ class ZenohBus:
             return
         batch, out.batch = out.batch, []  # a frame sent meanwhile goes into the next sample
         out.seq = (out.seq + 1) & 0xFFFFFFFF
-        payload = encode_cycle(out.key, out.seq, batch, out.prefix)  # cannot fail: send checked each frame
+        payload = pack_cycle(out.seq, batch, out.prefix)  # send_bytes checked each frame, the batch is bounded
         out.publisher.put(payload)
         self.samples_sent += 1
 

@@ -579,7 +579,7 @@ class _EventOutbox:
 
     def __init__(self, publish: Callable[[Event], None]):
         self._publish = publish
-        self._queue: collections.deque[Event] = collections.deque()
+        self._queue: collections.deque[Event] = collections.deque(maxlen=MAX_QUEUED_EVENTS)
         self._ready = threading.Condition()
         self._closing = False
         self.dropped = 0  # overflowed, or added after close
@@ -592,9 +592,8 @@ class _EventOutbox:
             if self._closing:
                 self.dropped += 1  # nothing publishes any more
                 return
-            if len(self._queue) >= MAX_QUEUED_EVENTS:
-                self._queue.popleft()
-                self.dropped += 1
+            if len(self._queue) == self._queue.maxlen:
+                self.dropped += 1  # the append pushes the oldest out
             self._queue.append(event)
             self._ready.notify()
 

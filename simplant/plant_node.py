@@ -33,6 +33,7 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -89,7 +90,7 @@ class PlantBusNode(ABC):
         # exchange's frames end; simplant knows only the bus, so it asks the bus by name.
         self._end_of_cycle = getattr(bus, "end_of_cycle", None)
         # A bus that takes a frame as (ID, bytes) is given it so: no can.Message per frame.
-        self._send_bytes = getattr(bus, "send_bytes", None)
+        self._send_frame: Callable[[int, bytes], None] = getattr(bus, "send_bytes", None) or self._send_message
         self.wiring = wiring
         self.t = 0.0
         self.u = np.array(u0, dtype=float)  # applied inputs
@@ -323,11 +324,11 @@ class PlantBusNode(ABC):
         return reading
 
     def _send(self, frame_id: int, data: bytes) -> None:
-        if self._send_bytes is not None:
-            self._send_bytes(frame_id, data)
-        else:
-            self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        self._send_frame(frame_id, data)
         self._tx += 1
+
+    def _send_message(self, frame_id: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
 
 
 class FixedStepNode(PlantBusNode):

@@ -1,23 +1,16 @@
 """Shared fixtures: the packaged DBC and the shipped baseline coefficient file; the hypothesis
 profile (no per-example deadline: on a loaded 2-core machine one example can take seconds)."""
 
-import socket
 from pathlib import Path
 
 import pytest
 from hypothesis import settings
 
+from fieldloop.process_bench import free_port  # noqa: F401  (the tests' free TCP port on 127.0.0.1)
 from protocol.coefficients import load_coefficients
 from protocol.database import load_database
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on now (for a test's Zenoh endpoint)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 BASELINE = REPO / "examples" / "boiler_pi.json"
 
 settings.register_profile("fieldloop", deadline=None)

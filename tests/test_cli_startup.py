@@ -21,9 +21,11 @@ NOT_IN_HIL = ("design", "scipy", "cvxpy", "matplotlib", "rich", "zenoh", "crypto
 
 
 def _imported_after(args: list[str], modules: tuple[str, ...]) -> str:
-    """The line a child process prints after running ``fieldloop ARGS``: which of ``modules`` it imported."""
-    code = ("import sys\nfrom fieldloop_cli.main import cli\ntry:\n    cli(%r)\nexcept SystemExit:\n    pass\n"
-            "print('imported:', ','.join(m for m in %r if m in sys.modules))" % (args, modules))
+    """The line a child process prints after running ``fieldloop ARGS`` (which must succeed):
+    which of ``modules`` it imported."""
+    code = ("import sys\nfrom fieldloop_cli.main import cli\nstatus = 0\ntry:\n    cli(%r)\n"
+            "except SystemExit as exit:\n    status = exit.code or 0\n"
+            "print('imported:', ','.join(m for m in %r if m in sys.modules))\nsys.exit(status)" % (args, modules))
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     return result.stdout.splitlines()[-1]
@@ -54,3 +56,4 @@ def test_the_main_job_with_its_zenoh_peer_imports_no_certificate_library(tmp_pat
     port = free_port()
     args = ["hil", "--no-plot", "--minutes", "0.1", "--zenoh", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path)]
     assert _imported_after(args, ("cryptography", "design", "scipy", "matplotlib")) == "imported: "
+    assert (tmp_path / "cycles.csv").exists()  # it ran

@@ -21,9 +21,10 @@ from hypothesis import strategies as st
 
 from fieldloop.plant_timing import ExchangeTimes, TimedPlantNode, serve, twin_of
 from fieldloop.cycle_probe import ThreadProbe
+from fieldloop.plant_timing import PERCENTILE_KEYS
 from fieldloop.timing_cycles import MAX_LISTED, Window, overrun_rows, policy_actions
 from fieldloop.timing_drill import (
-    PERCENTILE_KEYS, QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS, WARM_UP_CYCLES, DrillConfig, plant_settings,
+    QUICK_CYCLES, REPORT_FORMAT, REPORT_KEYS, WARM_UP_CYCLES, DrillConfig, plant_settings,
 )
 from fieldloop.timing_plant import PlantProcess, PlantSetup
 from fieldloop_cli.drill import drill
@@ -88,12 +89,14 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def _watch_cycle_thread_io(monkeypatch) -> list:
-    """Record every file opened and directory read by the cycle thread while it runs a cycle."""
-    cycle_thread, touched = [], []
+def _watch_cycle_thread_io(monkeypatch) -> tuple[list, list]:
+    """Record every file opened and directory read by the cycle thread while it runs a cycle,
+    and each cycle watched (so a run that never went through the watch shows as such)."""
+    cycle_thread, touched, watched_cycles = [], [], []
     real_cycle = Executor._cycle
 
     def cycle(self, *args):
+        watched_cycles.append(1)
         cycle_thread[:] = [threading.get_ident()]
         try:
             real_cycle(self, *args)
@@ -113,13 +116,14 @@ def _watch_cycle_thread_io(monkeypatch) -> list:
     for module, name in ((builtins, "open"), (io, "open"), (os, "open"), (os, "scandir"), (os, "listdir"),
                          (os, "stat"), (os, "lstat")):
         watched(module, name)
-    return touched
+    return touched, watched_cycles
 
 
 @pytest.fixture(scope="module")
 def default_drill(tmp_path_factory):
     """One quick drill with no options (the plant in its own process), read by several tests;
-    the third item: the files and directories its cycle thread touched in its cycles."""
+    the third item: the files and directories its cycle thread touched in its cycles, and the
+    cycles watched."""
     out = tmp_path_factory.mktemp("drill")
     with pytest.MonkeyPatch.context() as monkeypatch:
         touched = _watch_cycle_thread_io(monkeypatch)
@@ -228,8 +232,9 @@ def test_the_plant_process_follows_the_runtimes_real_time_settings_one_notch_dow
 
 
 def test_the_cycle_thread_opens_no_file_and_reads_no_directory(default_drill):
-    report, _, touched = default_drill
+    report, _, (touched, watched_cycles) = default_drill
     assert report["cycles"] > 0
+    assert len(watched_cycles) >= report["cycles"]  # every cycle ran under the watch
     assert touched == []
 
 
@@ -289,7 +294,7 @@ def test_the_plants_first_exchange_is_half_a_period_before_the_first_deadline_li
     bus = can.Bus(interface="virtual", channel=f"first-exchange-{os.getpid()}")
     try:
         node, twin = TimedPlantNode(bus, db), twin_of(db, Scenario(), 0.5)
-        clock = WallClock(time_scale=600.0, epoch_ns=time.monotonic_ns() + 50_000_000)  # Ts = 6 s: 10 ms
+        clock = WallClock(time_scale=600.0, epoch_ns=time.monotonic_ns() + 500_000_000)  # Ts = 6 s: 10 ms
         times = serve(node, clock, 6.0, 3.0, 12.0, threading.Event(), twin)
     finally:
         bus.shutdown()

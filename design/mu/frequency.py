@@ -148,15 +148,16 @@ def minimal(sys: StateSpace, rtol: float = 1e-9, axis_tol: float = 1e-9) -> Stat
     if sys.n == 0:
         return sys
     stable, unstable = split_unstable(sys, axis_tol)
-    parts = [_truncate(stable, stable.A, rtol, at_gap=True)]
+    parts = [_truncate(stable, stable.A, rtol, GAP_WINDOW)]
     if unstable.n:
         if sys.Ts is None:
             stand_in = -unstable.A - (1.0 + float(np.max(np.abs(unstable.A)))) * np.eye(unstable.n)
         else:
             stand_in = unstable.A / (2.0 * float(np.max(np.abs(np.linalg.eigvals(unstable.A)))))
-        # The plain cut: the stand-in's values bound no error of the unstable part, and every
-        # unstable mode that is there at all must stay (the unstable-pole count depends on it).
-        parts.append(_truncate(unstable, stand_in, rtol, at_gap=False))
+        # The plain cut (a window of 1): the stand-in's values bound no error of the unstable
+        # part, and every unstable mode that is there at all must stay (the unstable-pole count
+        # depends on it).
+        parts.append(_truncate(unstable, stand_in, rtol, window=1.0))
     A = scipy.linalg.block_diag(*[q.A for q in parts])
     B = np.vstack([q.B for q in parts])
     C = np.hstack([q.C for q in parts])
@@ -167,9 +168,9 @@ def _empty(sys: StateSpace) -> StateSpace:
     return StateSpace(np.zeros((0, 0)), np.zeros((0, sys.B.shape[1])), np.zeros((sys.C.shape[0], 0)), sys.D, sys.Ts)
 
 
-def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float, at_gap: bool) -> StateSpace:
-    """Square-root balanced truncation of ``sys`` using the gramians of ``(stable_A, B, C)``;
-    ``at_gap``: the order by :func:`truncation_order`, else every value above ``rtol * hsv[0]``."""
+def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float, window: float) -> StateSpace:
+    """Square-root balanced truncation of ``sys`` using the gramians of ``(stable_A, B, C)``, to
+    the order :func:`truncation_order` gives with ``window`` (1: every value above ``rtol * hsv[0]``)."""
     if sys.n == 0:
         return _empty(sys)
     if sys.Ts is None:
@@ -180,10 +181,7 @@ def _truncate(sys: StateSpace, stable_A: np.ndarray, rtol: float, at_gap: bool) 
         Wo = scipy.linalg.solve_discrete_lyapunov(stable_A.T, sys.C.T @ sys.C)
     Lc, Lo = _psd_factor(Wc), _psd_factor(Wo)
     U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
-    if at_gap:
-        r = truncation_order(hsv, rtol)
-    else:
-        r = int(np.sum(hsv > rtol * hsv[0])) if hsv.size and hsv[0] > 0 else 0
+    r = truncation_order(hsv, rtol, window)
     if r == 0:
         return _empty(sys)
     root = 1.0 / np.sqrt(hsv[:r])
@@ -204,7 +202,8 @@ def truncation_order(hsv: np.ndarray, rtol: float, window: float = GAP_WINDOW) -
     moves across an end of the window does not move the cut either. Values below the window
     are always dropped, values above it always kept; what a cut within it drops changes the
     transfer function by at most twice the sum of the dropped values (the balanced-truncation
-    bound), about ``rtol * window`` of it at most."""
+    bound), so at most ``2 (n - r) rtol window hsv[0]`` for ``n`` values and ``r`` kept. A window
+    of 1 is the plain cut."""
     if not hsv.size or not hsv[0] > 0:
         return 0
     top, floor = rtol * window * hsv[0], rtol / window * hsv[0]

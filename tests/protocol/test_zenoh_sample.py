@@ -70,9 +70,26 @@ def test_arbitrary_bytes_decode_or_raise_a_sample_error_only(payload):
     # any other exception fails the test
 
 
-@given(st.integers(0, 255), st.binary(max_size=MAX_SAMPLE_LENGTH - MIN_SAMPLE_LENGTH + 16))
-def test_any_well_sealed_body_decodes_within_bounds_or_raises_a_sample_error_only(count, rest):
+# Frame entries as a sender would write them, with IDs the key's node sends or any 32-bit one and
+# data up to past the bound, so that well-formed frames are decoded too, not only refused.
+_ENTRIES = st.lists(st.tuples(st.one_of(st.sampled_from(sorted(PLANT_SENDS)), st.integers(0, 2**32 - 1)),
+                              st.binary(max_size=MAX_DATA_LENGTH + 8)), max_size=MAX_FRAMES + 2)
+
+
+@st.composite
+def _bodies(draw) -> tuple[int, bytes]:
+    """(count, what follows it): frame entries with a count near theirs and a tail, or any bytes."""
+    if draw(st.booleans()):
+        return draw(st.integers(0, 255)), draw(st.binary(max_size=MAX_SAMPLE_LENGTH - MIN_SAMPLE_LENGTH + 16))
+    entries = draw(_ENTRIES)
+    rest = b"".join(struct.pack("<IB", frame_id, len(data)) + data for frame_id, data in entries)
+    return max(0, min(255, len(entries) + draw(st.integers(-1, 1)))), rest + draw(st.binary(max_size=4))
+
+
+@given(_bodies())
+def test_any_well_sealed_body_decodes_within_bounds_or_raises_a_sample_error_only(body):
     # Past the CRC and the version: what a sender that seals whatever it likes gets from the parser.
+    count, rest = body
     try:
         sample = decode_cycle(KEY, _sealed(KEY, struct.pack("<BIB", FORMAT, 7, count) + rest), PLANT_SENDS)
     except SampleError as exc:

@@ -135,8 +135,9 @@ def test_the_compiled_detector_follows_the_rules_exactly_on_hostile_streams(io, 
         assert det.input_bits.tolist() == bits
         assert det.input_bad.tolist() == [bool(b & ~int(Fault.STALE)) for b in bits]
         assert (det.any_bits, det.any_bad) == (any(bits), any(b & ~int(Fault.STALE) for b in bits))
-        assert det.mismatch.tolist() == ref.actuators(fb.tolist(), fb_valid.tolist())
-        assert det.any_mismatch == bool(det.mismatch.any())
+        mismatch = ref.actuators(fb.tolist(), fb_valid.tolist())
+        assert det.mismatch.tolist() == mismatch
+        assert det.any_mismatch == any(mismatch)
         u = np.clip(u + rng.normal(0, 0.05, m) * (io.output_range[:, 1] - io.output_range[:, 0]),
                     io.output_range[:, 0], io.output_range[:, 1])
         det.record_applied(u)

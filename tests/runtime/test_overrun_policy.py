@@ -115,6 +115,7 @@ def test_an_overloaded_runtime_still_runs_cycles_after_each_stall(db, baseline_c
     Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), OverloadedClock(baseline_coeffs.Ts, {}), log,
              OverrunPolicy.SKIP).run(40)
     assert log.rows > 0  # a stall skips to the next deadline, which then runs however late it is
+    assert log.view("k").tolist() == list(range(0, 40, 4))  # every run is a stall, and a cycle after it
 
 
 def _events(db, coeffs, policy, durations, n=10, io_type=None):

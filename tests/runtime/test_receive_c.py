@@ -774,7 +774,8 @@ NOT_WRITABLE = {"read-only": lambda rows: _frozen(np.zeros(rows, dtype=bool)),
 @pytest.mark.parametrize("kind", NOT_WRITABLE.keys())
 def test_the_table_refuses_flag_vectors_it_cannot_write_in_place(flag, kind):
     arguments = _arguments()
-    with pytest.raises((ValueError, TypeError, BufferError)):
+    ReceiveTable(**arguments)  # the unchanged arguments are fine
+    with pytest.raises((ValueError, TypeError, BufferError), match=flag):
         ReceiveTable(*dict(arguments, **{flag: NOT_WRITABLE[kind](arguments["rows"])}).values())
 
 
@@ -796,5 +797,5 @@ def test_close_refuses_output_vectors_of_the_wrong_kind(vectors):
     bench = Bench()
     bench.table.begin(-math.inf)
     bench.table.take(SENSORS.frame_id, bench.frame(SENSORS, LEVEL_AT), 1.0)
-    with pytest.raises((ValueError, TypeError)):
+    with pytest.raises((ValueError, TypeError), match=r"\b(y|fb)\b"):
         bench.table.close(*vectors(bench.setup.p, len(bench.setup.fb_rows)))

@@ -135,7 +135,8 @@ def every_message(label: str, db, names) -> Packer:
     for c in codecs:
         picks.append(tuple(n - 1 - (first + k) for k in range(len(c.layouts))))
         first += len(c.layouts)
-    table = TransmitTable(tuple(_transmit_message(c, pick, label) for c, pick in zip(codecs, picks)), n, H2F_TABLE)
+    table = TransmitTable(tuple(_transmit_message(c, dict(zip(c.signal_names, pick)), label)
+                                for c, pick in zip(codecs, picks)), n, H2F_TABLE)
     return Packer(label, table, codecs, tuple(picks), n)
 
 
