@@ -3,8 +3,7 @@
 A thread of its own takes the rows the cycle thread has completed (:class:`runtime.record.
 CycleLog` counts a row only once it is written), formats them and appends them to the file,
 then flushes it to the operating system: a process killed with SIGKILL loses at most the
-rows of the last ``flush_s`` and the newest one (held back a drain, as the executor marks a
-row's overrun after counting it); nothing in the cycle thread waits for the disk. The formatting
+rows of the last ``flush_s``; nothing in the cycle thread waits for the disk. The formatting
 is cut into chunks of a few rows (about 70 us of interpreter lock each here) with a pause after
 each (:func:`runtime.lock_pacing.pause_until_next`): a cycle thread that wakes waits at most
 one chunk for the lock, never a whole drain. Should the writer fall a whole ring behind (the disk stalls for longer
@@ -54,10 +53,9 @@ class CycleStream:
             self._drain()
 
     def _drain(self, final: bool = False) -> None:
-        """Write every completed row not written yet, then flush. The newest row waits for the
-        next drain unless ``final``: the executor marks an overrun on a row after counting it."""
+        """Write every completed row not written yet, then flush."""
         log = self.log
-        stop = log.rows if final else log.rows - 1
+        stop = log.rows
         # Rows this close to being overwritten may change while a chunk is formatted: skip them.
         margin = log.capacity // 8
         while self.written < stop:

@@ -156,9 +156,11 @@ class Executor:
                     self.probe.end()
                 next_k = k + 1
                 behind = self.clock.now() - next_k * self.Ts  # loop s past the next deadline
-                if not self.clock.virtual and behind > 0.0:
+                overran = not self.clock.virtual and behind > 0.0
+                self.log.overrun[self.log.slot()] = overran
+                self.log.rows += 1  # the row is complete: a CycleStream may take it now
+                if overran:
                     overruns += 1
-                    self.log.overrun[self.log.index(self.log.rows - 1)] = True
                     if self.policy is OverrunPolicy.LATE and not late_once:
                         late_once = True
                     else:
@@ -253,7 +255,7 @@ class Executor:
             log.solver_status[r] = core.solver_status
             log.solver_iterations[r] = core.solver_iterations
             log.solve_time[r] = core.solve_time_s
-        log.rows += 1  # the row is complete: a CycleStream may take it now
+        # The run loop counts the row once it has marked whether the cycle overran.
         if k % self.heartbeat_cycles == 0 and k >= self.heartbeat_cycles:
             # Not before: a node is lost once silent that long, and at the start nobody has been.
             self._presence()

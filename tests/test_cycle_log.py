@@ -144,7 +144,7 @@ def _streamed(path) -> list[str]:
                                                if not line.startswith("#"))]
 
 
-def test_the_stream_has_every_cycle_but_the_newest_on_disk_within_a_second_while_the_run_goes_on(tmp_path):
+def test_the_stream_has_every_cycle_on_disk_within_a_second_while_the_run_goes_on(tmp_path):
     import time
 
     from runtime.cycle_stream import CycleStream
@@ -154,10 +154,9 @@ def test_the_stream_has_every_cycle_but_the_newest_on_disk_within_a_second_while
         for k in range(50):
             _record(log, k)
         deadline = time.monotonic() + 1.0 + 2.0  # the promise, plus slack for a loaded machine
-        while len(_streamed(stream.path)) < 49 and time.monotonic() < deadline:
+        while len(_streamed(stream.path)) < 50 and time.monotonic() < deadline:
             time.sleep(0.05)
-        # On disk before close; the newest row waits (its overrun flag may still be set).
-        assert _streamed(stream.path) == [str(k) for k in range(49)]
+        assert _streamed(stream.path) == [str(k) for k in range(50)]  # on disk before close
     assert _streamed(stream.path) == [str(k) for k in range(50)] and stream.lost == 0
 
 

@@ -33,6 +33,7 @@ from runtime import realtime as rt
 from runtime.clock import WallClock
 from runtime.executor import Executor
 from runtime.record import CycleLog
+from runtime.supervisor import Supervisor
 from simplant.node import Scenario
 
 # One xdist worker runs this whole module (README line 2: --dist loadgroup): two real-time
@@ -178,15 +179,32 @@ def test_the_measured_cycles_start_after_a_reported_warm_up(default_drill):
     assert report["cycles"] + report["overrun_policy"]["skipped_deadlines"] == report["cycles_planned"]
 
 
-def test_every_measured_overrun_is_listed_with_a_cause(default_drill):
-    report = default_drill[0]
+def test_every_measured_overrun_is_listed_with_a_cause(tmp_path, monkeypatch):
+    # Every 25th cycle's update busy-waits 3 ms, longer than the 2 ms period at 500 Hz: those
+    # cycles overrun on any machine, so the listing has rows to check even on a quiet one.
+    real_update, forced = Supervisor.update, []
+
+    def long_update(self, k, *args):
+        if k % 25 == 24:
+            forced.append(int(k))
+            end = time.perf_counter() + 3e-3
+            while time.perf_counter() < end:
+                pass
+        return real_update(self, k, *args)
+
+    monkeypatch.setattr(Supervisor, "update", long_update)
+    report = _drill(tmp_path)
     listed, counted = report["overruns"], report["overrun_policy"]["overruns"]
+    measured_forced = [k for k in forced if k >= WARM_UP_CYCLES]
+    assert len(measured_forced) >= 5 and counted >= len(measured_forced)
     assert len(listed) == min(counted, MAX_LISTED)
+    assert set(measured_forced) <= {row["k"] for row in listed}
     for row in listed:
         assert row["k"] >= WARM_UP_CYCLES
         assert row["cause"] in CAUSES
         assert row["finished_us"] == pytest.approx(row["lateness_us"] + row["compute_us"] + row["io_us"], abs=0.2)
         assert row["cpu_us"] >= 0 and row["faults"] >= 0 and row["switches"] >= 0  # the drill's probe
+    assert all(row["compute_us"] >= 3000 for row in listed if row["k"] in measured_forced)  # the update's wait
 
 
 def test_an_overrun_is_told_apart_by_where_its_time_went():

@@ -82,6 +82,15 @@ def test_skip_policy_drops_the_deadlines_already_missed(db, baseline_coeffs):
     assert log.view("overrun").tolist() == [False] * 3 + [True] + [False] * 4
 
 
+def test_a_row_the_ring_reuses_carries_only_its_own_cycles_overrun(db, baseline_coeffs):
+    rio = runtime_io(db)
+    log = CycleLog(4, list(rio.inputs), list(rio.outputs))  # a ring of 4 rows: cycle 5 reuses cycle 1's
+    clock = ScriptedClock(baseline_coeffs.Ts, {1: 1.5 * baseline_coeffs.Ts})
+    Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), clock, log, OverrunPolicy.SKIP).run(9)
+    assert log.view("k").tolist() == [5, 6, 7, 8]
+    assert not log.view("overrun").any()
+
+
 def test_late_policy_runs_the_next_cycle_late_once(db, baseline_coeffs):
     Ts = baseline_coeffs.Ts
     stats, log = _run(db, baseline_coeffs, OverrunPolicy.LATE, {3: 1.5 * Ts})
