@@ -15,7 +15,10 @@ says what fieldloop's framing and the runtime cycle add on top of Zenoh itself. 
 round trip within 2x the bare one. A reference row, taken in the same blocks: the same echo
 sent from a Python thread that waits for the ping (as a runtime's cycle thread waits for its
 inputs) instead of from Zenoh's callback: what the one thread hop every cycle-thread design has
-costs, so the rest of the gap is fieldloop's own.
+costs, so the rest of the gap is fieldloop's own. A second reference row: the bare ping-pong
+with the plant's integration step before each round, as every framed round has it: the runtime
+process idle meanwhile and the plant's caches filled with the integration, what a round that
+starts so costs Zenoh itself.
 
     python -m bench.zenoh_roundtrip [--rounds 2000] [--quick]
 """
@@ -163,18 +166,24 @@ def measure(rounds: int) -> dict:
         deadline = time.monotonic() + 10.0
         while not (bus.matched() and bare.matched() and hop.matched()) and time.monotonic() < deadline:
             time.sleep(0.005)  # declarations reach both peers
-        paths: dict[str, list[float]] = {"bare": [], "bare_hop": [], "frames": [], "fieldloop": []}
+        paths: dict[str, list[float]] = {"bare": [], "bare_hop": [], "bare_gap": [], "frames": [], "fieldloop": []}
         t = 0.0
+
+        def integrate() -> None:  # the plant's integration step, which no round counts
+            nonlocal t
+            t += 6.0
+            plant.advance_to(t, send=False)
+
         # Blocks of every path in turn: a shared machine's load then weighs on all alike.
         for k0 in range(0, 2 * rounds, _BLOCK):
             n = min(_BLOCK, 2 * rounds - k0)
-            if k0 % (2 * _BLOCK) == 0:  # one bare block and one hop block per two framed ones
+            if k0 % (2 * _BLOCK) == 0:  # a block of each bare path per two framed ones
                 paths["bare"] += bare.rounds(min(_BLOCK, rounds - len(paths["bare"])))
                 paths["bare_hop"] += hop.rounds(min(_BLOCK, rounds - len(paths["bare_hop"])))
+                paths["bare_gap"] += bare.rounds(min(_BLOCK, rounds - len(paths["bare_gap"])), integrate)
             framed = paths["fieldloop" if _with_controller(k0) else "frames"]
             for _ in range(n):
-                t += 6.0
-                plant.advance_to(t, send=False)  # the plant's integration is not part of the trip
+                integrate()
                 start = time.perf_counter()
                 plant.advance_to(t)  # no time to integrate: only the sensor, feedback, heartbeat frames
                 if not bus.wait_frame(ACTUATORS, 5.0):  # left queued: the plant takes it at its next exchange
@@ -223,10 +232,12 @@ class _Bare:
         self._sub = session.declare_subscriber(f"fieldloop/{BENCH}/{name}/pong", lambda s: self._got.set())
         self._ping = session.declare_publisher(f"fieldloop/{BENCH}/{name}/ping", priority=zenoh.Priority.REAL_TIME)
 
-    def rounds(self, n: int) -> list[float]:
+    def rounds(self, n: int, before: Callable[[], None] = lambda: None) -> list[float]:
+        """``n`` round trips, each after ``before()`` (not timed), in s."""
         payload = self._payload
         out = []
         for _ in range(n):
+            before()
             self._got.clear()
             start = time.perf_counter()
             self._ping.put(payload)
@@ -252,6 +263,7 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     bare = result["bare"]
     for name, label in (("bare", f"bare Zenoh ping-pong, {result['sample_bytes']} B (baseline)"),
                         ("bare_hop", "the same, echoed from a thread that waits for the ping (reference)"),
+                        ("bare_gap", "the bare ping-pong, each after the plant's integration step (reference)"),
                         ("frames", "sensor frames -> CanIO read, write -> actuator frame (no controller step)"),
                         ("fieldloop", "sensor frames -> runtime cycle -> actuator frame (ZenohBus)")):
         r = result[name]
@@ -265,6 +277,10 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     hop = result["bare_hop"]["p50_us"]
     print(f"reference: the whole runtime cycle against the echo with a thread hop: "
           f"{result['fieldloop']['p50_us'] / hop:.2f}x (the hop alone: {hop / bare['p50_us']:.2f}x the bare echo)",
+          file=out)
+    gap = result["bare_gap"]["p50_us"]
+    print(f"reference: the whole runtime cycle against the bare ping-pong after the integration step: "
+          f"{result['fieldloop']['p50_us'] / gap:.2f}x (that ping-pong alone: {gap / bare['p50_us']:.2f}x the bare one)",
           file=out)
 
 

@@ -36,6 +36,7 @@ under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.
 from __future__ import annotations
 
 import collections
+import struct
 import threading
 import time
 
@@ -44,9 +45,8 @@ import zenoh
 
 from protocol import keys
 from protocol.database import e2e_data_id
-from protocol.zenoh_sample import (
-    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, SampleError, decode_cycle, key_crc, pack_cycle,
-)
+from protocol.zenoh_sample import MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, Frame, SampleError, decode_cycle, key_crc
+from runtime import _cycle_sample
 from runtime.inproc_bus import data_frame
 
 QUEUE_FRAMES = 1024  # about 340 cycles of the boiler plant's three frames: far more than a reader ever lags
@@ -68,11 +68,12 @@ class _Incoming:
     """Another node's cycle key: what its samples may hold (``sends``), which of it this node
     takes (``takes``: frame ID -> extended), and the E2E-protected ones among those."""
 
-    __slots__ = ("key", "prefix", "sends", "takes", "protected", "last_seq")
+    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "protected", "last_seq")
 
     def __init__(self, key: str, sends: list, takes: list):
         self.key, self.prefix = key, key_crc(key)
         self.sends = frozenset(m.frame_id for m in sends)
+        self.sends_ids = struct.pack(f"={len(self.sends)}I", *sorted(self.sends))  # for the compiled reader
         self.takes = {m.frame_id: m.is_extended_frame for m in takes}
         self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
         self.last_seq: int | None = None
@@ -151,8 +152,8 @@ class ZenohBus:
             return
         batch, out.batch = out.batch, []  # a frame sent meanwhile goes into the next sample
         out.seq = (out.seq + 1) & 0xFFFFFFFF
-        payload = pack_cycle(out.seq, batch, out.prefix)  # send_bytes checked each frame, the batch is bounded
-        out.publisher.put(payload)
+        # protocol.zenoh_sample.pack_cycle in C: send_bytes checked each frame, the batch is bounded.
+        out.publisher.put(_cycle_sample.pack(out.seq, batch, out.prefix))
         self.samples_sent += 1
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -199,7 +200,7 @@ class ZenohBus:
                 if len(payload) > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
                     raise SampleError(entry.key, "size", f"sample of {len(payload)} bytes, at most "
                                                          f"{MAX_SAMPLE_LENGTH}")
-                cycle = decode_cycle(entry.key, payload.to_bytes(), entry.sends, entry.prefix)
+                seq, frames = _decode(entry, payload.to_bytes())
             except SampleError:
                 with self._ready:
                     self.bad_samples += 1
@@ -212,13 +213,13 @@ class ZenohBus:
             takes = entry.takes
             with self._ready:
                 if entry.last_seq is not None:
-                    gap = (cycle.seq - entry.last_seq) & 0xFFFFFFFF
+                    gap = (seq - entry.last_seq) & 0xFFFFFFFF
                     if 1 < gap < 0x80000000:
                         self.lost_samples += gap - 1
-                entry.last_seq = cycle.seq
+                entry.last_seq = seq
                 stamp = time.time()
                 wake = wake_on is None
-                for frame_id, data in cycle.frames:
+                for frame_id, data in frames:
                     extended = takes.get(frame_id)
                     if extended is not None:  # None: a message this node sends too, not one it takes
                         self._put(frame_id, extended, data, stamp)
@@ -237,3 +238,13 @@ class ZenohBus:
         # cost: this runs on Zenoh's callback thread, for every frame of every sample).
         self._queue.append(data_frame(frame_id, data, stamp) if not extended else
                            can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))
+
+
+def _decode(entry: _Incoming, payload: bytes) -> tuple[int, tuple[Frame, ...]]:
+    """The sample's counter and frames (protocol.zenoh_sample.decode_cycle, read in C), or the
+    reference's SampleError naming the field for a sample the compiled reader refuses."""
+    decoded = _cycle_sample.decode(payload, entry.sends_ids, entry.prefix)
+    if decoded is None:
+        decode_cycle(entry.key, payload, entry.sends, entry.prefix)  # raises the SampleError that says why
+        raise SampleError(entry.key, "sample", "refused by the compiled reader though the reference accepts it")
+    return decoded

@@ -10,13 +10,14 @@ from bench import zenoh_path, zenoh_roundtrip
 
 def test_quick_round_trip_measures_both_paths_and_prints_ratios():
     result = zenoh_roundtrip.measure(20)
-    assert all(result[path]["n"] == 20 for path in ("bare", "bare_hop", "frames", "fieldloop"))
+    assert all(result[path]["n"] == 20 for path in ("bare", "bare_hop", "bare_gap", "frames", "fieldloop"))
     out = io.StringIO()
     zenoh_roundtrip.report(result, "test", out)
     text = out.getvalue()
     assert "bare Zenoh ping-pong" in text and "| p50 / bare |" in text
     assert text.count("target: round trip p50 within 2x") == 2
     assert "reference: the whole runtime cycle against the echo with a thread hop" in text
+    assert "reference: the whole runtime cycle against the bare ping-pong after the integration step" in text
 
 
 def test_quick_path_breakdown_stamps_every_segment_in_both_processes():

@@ -44,7 +44,7 @@ def venv(tmp_path_factory):
 def test_the_installed_package_is_the_wheels_not_the_checkout(venv):
     env, elsewhere = venv
     compiled = ("runtime._lti_step, runtime._mpc_step, runtime._detect, runtime._limits, runtime._receive, "
-                "runtime._transmit")
+                "runtime._transmit, runtime._cycle_sample")
     where = subprocess.run([str(env / "bin" / "python"), "-c", f"import fieldloop_cli, {compiled}; "
                             "print(fieldloop_cli.__file__)"], cwd=elsewhere, capture_output=True, text=True,
                            timeout=120)

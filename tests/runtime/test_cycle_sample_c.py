@@ -1,0 +1,182 @@
+"""The C cycle-sample codec (runtime._cycle_sample) packs and reads what protocol.zenoh_sample does, bit for bit.
+
+The Zenoh bus packs every cycle's sample and reads every sample it receives with the compiled
+functions; protocol.zenoh_sample stays the reference, and a sample the compiled reader refuses
+is handed to the reference so that the SampleError naming the field is the reference's. So the
+two must agree on every sample: the same bytes packed, the same counter and frames read, and
+the same samples refused. Hostile samples are drawn as bodies of any layout (a wrong version,
+a count above the bound or unlike what follows, lengths past the end, IDs beyond 29 bits or
+not the sender's) sealed with the key's CRC, so the reader's checks past the CRC are reached,
+and as raw bytes, truncated and bit-flipped samples, which the CRC or the size refuses.
+"""
+
+import struct
+import zlib
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from protocol import zenoh_sample as reference
+from protocol.zenoh_sample import SampleError, decode_cycle, key_crc, pack_cycle
+from runtime import _cycle_sample
+from runtime.zenoh_bus import _decode, _Incoming
+
+EXAMPLES = settings(derandomize=True, database=None, deadline=None, max_examples=400,
+                    suppress_health_check=[HealthCheck.too_slow])
+KEY = "fieldloop/zc/plant/cycle"
+PREFIX = key_crc(KEY)
+SENDS = frozenset((0x100, 0x101, 0x102, 0x700, 0x1ABCDEF))
+
+frame_ids = st.sampled_from(sorted(SENDS)) | st.integers(0, reference.MAX_FRAME_ID)
+frames = st.lists(st.tuples(frame_ids, st.binary(max_size=reference.MAX_DATA_LENGTH)),
+                  max_size=reference.MAX_FRAMES)
+seqs = st.integers(0, 2**32 - 1)
+
+
+def _ids(sends) -> bytes:
+    return struct.pack(f"={len(sends)}I", *sorted(sends))
+
+
+def _reference(payload: bytes, sends):
+    """The reference's reading as the compiled reader returns it: (seq, frames), or None if refused."""
+    try:
+        sample = decode_cycle(KEY, payload, sends, PREFIX)
+    except SampleError:
+        return None
+    return sample.seq, sample.frames
+
+
+def _agree(payload: bytes) -> None:
+    for sends in (None, SENDS):
+        assert _cycle_sample.decode(payload, None if sends is None else _ids(sends), PREFIX) == _reference(payload,
+                                                                                                           sends)
+
+
+def _sealed(body: bytes) -> bytes:
+    return body + struct.pack("<I", zlib.crc32(body, PREFIX))
+
+
+def test_the_compiled_constants_are_the_protocols():
+    assert _cycle_sample.FORMAT == reference.FORMAT
+    assert _cycle_sample.MAX_FRAMES == reference.MAX_FRAMES
+    assert _cycle_sample.MAX_DATA_LENGTH == reference.MAX_DATA_LENGTH
+    assert _cycle_sample.MAX_SAMPLE_LENGTH == reference.MAX_SAMPLE_LENGTH
+
+
+@EXAMPLES
+@given(seq=seqs, frames=frames, prefix=st.integers(0, 2**32 - 1))
+def test_a_sample_packs_to_the_references_bytes(seq, frames, prefix):
+    assert _cycle_sample.pack(seq, frames, prefix) == pack_cycle(seq, frames, prefix)
+
+
+@EXAMPLES
+@given(seq=st.integers(0, 2**40), frames=frames)
+def test_the_counter_is_packed_modulo_2_to_the_32_as_by_the_reference(seq, frames):
+    assert _cycle_sample.pack(seq, frames, PREFIX) == pack_cycle(seq, frames, PREFIX)
+
+
+def test_frames_given_as_any_bytes_like_pack_as_bytes():
+    frames = [(0x100, bytearray(b"\x01\x02")), (0x101, memoryview(b"\x03"))]
+    assert _cycle_sample.pack(1, frames, PREFIX) == pack_cycle(1, [(i, bytes(d)) for i, d in frames], PREFIX)
+
+
+@EXAMPLES
+@given(seq=seqs, frames=frames)
+def test_a_packed_sample_reads_back_as_the_reference_reads_it(seq, frames):
+    _agree(pack_cycle(seq, frames, PREFIX))
+
+
+@EXAMPLES
+@given(version=st.sampled_from([reference.FORMAT, reference.FORMAT, 0, 3, 255]), seq=seqs,
+       count=st.none() | st.integers(0, 255), entries=st.lists(
+           st.tuples(frame_ids | st.integers(reference.MAX_FRAME_ID + 1, 2**32 - 1),
+                     st.none() | st.integers(0, 255), st.binary(max_size=80)), max_size=70),
+       tail=st.sampled_from([b""] * 3) | st.binary(max_size=6))
+def test_a_sealed_body_of_any_layout_is_read_or_refused_as_by_the_reference(version, seq, count, entries, tail):
+    # None: the count, or a frame's length, that the body really holds (so some bodies are well formed)
+    body = struct.pack("<BIB", version, seq, len(entries) if count is None else count)
+    for frame_id, length, data in entries:
+        body += struct.pack("<IB", frame_id, len(data) if length is None else length) + data
+    _agree(_sealed(body + tail))
+
+
+@EXAMPLES
+@given(payload=st.binary(max_size=reference.MAX_SAMPLE_LENGTH + 16))
+def test_raw_bytes_are_refused_as_by_the_reference(payload):
+    _agree(payload)
+
+
+@EXAMPLES
+@given(seq=seqs, frames=frames, data=st.data())
+def test_a_damaged_or_cut_sample_is_refused_as_by_the_reference(seq, frames, data):
+    payload = bytearray(pack_cycle(seq, frames, PREFIX))
+    if data.draw(st.booleans(), label="cut"):
+        payload = payload[:data.draw(st.integers(0, len(payload) - 1), label="length")]
+    else:
+        bit = data.draw(st.integers(0, 8 * len(payload) - 1), label="bit")
+        payload[bit // 8] ^= 1 << (bit % 8)
+    _agree(bytes(payload))
+
+
+def test_a_sample_under_another_keys_crc_is_refused():
+    payload = pack_cycle(1, [(0x100, b"\x01")], key_crc("fieldloop/zc/runtime/cycle"))
+    assert _cycle_sample.decode(payload, None, PREFIX) is None
+
+
+@pytest.mark.parametrize("args, error, says", [
+    ((1, [(0x100, b"")] * (reference.MAX_FRAMES + 1), PREFIX), ValueError, "at most"),
+    ((1, [(reference.MAX_FRAME_ID + 1, b"")], PREFIX), ValueError, "frames[0]"),
+    ((1, [(-1, b"")], PREFIX), ValueError, "frames[0]"),
+    ((1, [(0x100, bytes(reference.MAX_DATA_LENGTH + 1))], PREFIX), ValueError, "frames[0]"),
+    ((1, [(0x100, b""), [0x101, b""]], PREFIX), TypeError, "frames[1]"),
+    ((1, [(0x100, "text")], PREFIX), TypeError, ""),
+    ((1, 7, PREFIX), TypeError, "frames"),
+    ((1, [], 2**32), ValueError, "prefix"),
+    ((1, [], -1), ValueError, "prefix"),
+])
+def test_pack_refuses_what_no_sample_can_carry_naming_it(args, error, says):
+    with pytest.raises(error) as err:
+        _cycle_sample.pack(*args)
+    assert says in str(err.value)
+
+
+@pytest.mark.parametrize("args, error, says", [
+    ((bytearray(10), None, PREFIX), TypeError, "payload"),
+    ((bytes(10), b"\x00\x01\x00", PREFIX), TypeError, "sends"),
+    ((bytes(10), [0x100], PREFIX), TypeError, "sends"),
+    ((bytes(10), None, 2**32), ValueError, "prefix"),
+    ((bytes(10), None), TypeError, "decode"),
+])
+def test_decode_refuses_arguments_of_the_wrong_kind_naming_them(args, error, says):
+    with pytest.raises(error) as err:
+        _cycle_sample.decode(*args)
+    assert says in str(err.value)
+
+
+class _Message:
+    """What the bus reads of a DBC message to know a sender's frame IDs."""
+
+    def __init__(self, frame_id: int):
+        self.frame_id = frame_id
+
+
+@pytest.mark.parametrize("payload, field", [
+    (b"\x02", "size"),
+    (_sealed(struct.pack("<BIB", 3, 1, 0)), "version"),
+    (_sealed(struct.pack("<BIB", 2, 1, 1)), "count"),
+    (_sealed(struct.pack("<BIB", 2, 1, 1) + struct.pack("<IB", 0x100, 9) + b"\x00"), "length"),
+    (_sealed(struct.pack("<BIB", 2, 1, 1) + struct.pack("<IB", 0x555, 0)), "frame_id"),
+    (pack_cycle(1, [(0x100, b"")], 0), "crc"),
+])
+def test_the_bus_refuses_a_sample_with_the_references_error_naming_the_field(payload, field):
+    entry = _Incoming(KEY, [_Message(i) for i in sorted(SENDS)], [])
+    with pytest.raises(SampleError) as err:
+        _decode(entry, payload)
+    assert err.value.field == field and err.value.key == KEY
+
+
+def test_the_bus_reads_a_good_sample_as_the_reference_does():
+    entry = _Incoming(KEY, [_Message(i) for i in sorted(SENDS)], [])
+    payload = pack_cycle(9, [(0x101, b"\x01\x02"), (0x700, b"\x05")], PREFIX)
+    assert _decode(entry, payload) == _reference(payload, SENDS)
