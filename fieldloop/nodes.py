@@ -352,6 +352,8 @@ def run_runtime(coeffs_path: Path, bus: BusConfig, db, config: RuntimeProcessCon
         "bus_errors": getattr(runtime.bus, "errors", 0), "bus_reconnects": getattr(runtime.bus, "reconnects", 0),
         "events": [e.as_dict() for e in sup.events], "events_dropped": sup.events_dropped,
         "requests_refused": served.refused if served is not None else 0,  # not an allowed operator
+        # Events the link never published: its outbox full, a put failed, or added after it closed.
+        "events_unpublished": served.events_dropped if served is not None else 0,
         "t": log.view("t").tolist(), "u": log.view("u").tolist(), "mode": log.view("mode").tolist(),
         "y": log.view("y").tolist(), "setpoints": [float(v) if np.isfinite(v) else None for v in sup.setpoints],
         "inputs": list(runtime.io_map.inputs),

@@ -19,20 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import crcmod
+
 BytesLike = bytes | bytearray | memoryview
 
 XOR_OUT = 0xFF  # both CRCs: init 0xFF, final XOR 0xFF, so a CRC value is the register ^ 0xFF
-
-
-def _table(poly: int) -> bytes:
-    """The 256 register values after shifting one byte through a non-reflected CRC-8."""
-    rows = []
-    for byte in range(256):
-        register = byte
-        for _ in range(8):
-            register = ((register << 1) ^ poly if register & 0x80 else register << 1) & 0xFF
-        rows.append(register)
-    return bytes(rows)
 
 
 def _python_loop(data: BytesLike, register: int, table: bytes) -> int:
@@ -51,8 +42,10 @@ try:
 except ImportError:  # pragma: no cover - the pinned wheel has the extension
     crc8_loop = _python_loop
 
-H2F_TABLE = _table(0x2F)
-J1850_TABLE = _table(0x1D)
+# The 256 register values after shifting one byte through each CRC (non-reflected), from crcmod;
+# crcmod spells a polynomial with its x^8 term.
+H2F_TABLE = bytes(crcmod.Crc(0x100 | 0x2F, initCrc=0xFF, rev=False, xorOut=XOR_OUT).table)
+J1850_TABLE = bytes(crcmod.Crc(0x100 | 0x1D, initCrc=0xFF, rev=False, xorOut=XOR_OUT).table)
 
 
 def crc8_j1850(data: BytesLike) -> int:

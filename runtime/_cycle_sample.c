@@ -71,21 +71,32 @@ put_u32(unsigned char *p, uint32_t v)
     p[3] = (unsigned char)(v >> 24);
 }
 
-/* A CRC prefix or counter given as a Python int: 0..2^32-1, else ValueError naming it. */
+/* An int-like `obj` (operator.index) in 0..`max` into `out`: TypeError for no integer,
+ * ValueError naming `name` (and the item, for `index` >= 0) for one out of range. */
 static int
-as_u32(PyObject *obj, const char *name, uint32_t *out)
+as_bounded(PyObject *obj, unsigned long long max, const char *name, Py_ssize_t index, unsigned long long *out)
 {
-    const unsigned long long v = PyLong_AsUnsignedLongLong(obj);
+    PyObject *number = PyNumber_Index(obj);
+    if (number == NULL) {
+        return -1;
+    }
+    const unsigned long long v = PyLong_AsUnsignedLongLong(number);
+    Py_DECREF(number);
     if (v == (unsigned long long)-1 && PyErr_Occurred()) {
-        PyErr_Format(PyExc_ValueError, "%s: an int in 0..2**32-1", name);
-        return -1;
+        if (!PyErr_ExceptionMatches(PyExc_OverflowError)) {
+            return -1; /* MemoryError and the like pass through */
+        }
+        PyErr_Clear();
+    } else if (v <= max) {
+        *out = v;
+        return 0;
     }
-    if (v > 0xFFFFFFFFull) {
-        PyErr_Format(PyExc_ValueError, "%s: an int in 0..2**32-1", name);
-        return -1;
+    if (index >= 0) {
+        PyErr_Format(PyExc_ValueError, "%s[%zd]: not in 0..%llu", name, index, max);
+    } else {
+        PyErr_Format(PyExc_ValueError, "%s: not in 0..%llu", name, max);
     }
-    *out = (uint32_t)v;
-    return 0;
+    return -1;
 }
 
 /* True if `id` is among the `n` sorted native uint32 IDs at `ids` (a node's few dozen
@@ -164,13 +175,13 @@ decode(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         ids = PyBytes_AS_STRING(args[1]);
         n_ids = PyBytes_GET_SIZE(args[1]) / (Py_ssize_t)sizeof(uint32_t);
     }
-    uint32_t prefix;
-    if (as_u32(args[2], "prefix", &prefix) < 0) {
+    unsigned long long prefix;
+    if (as_bounded(args[2], 0xFFFFFFFFull, "prefix", -1, &prefix) < 0) {
         return NULL;
     }
     const unsigned char *p = (const unsigned char *)PyBytes_AS_STRING(args[0]);
     const Py_ssize_t size = PyBytes_GET_SIZE(args[0]);
-    if (!well_formed(p, size, ids, n_ids, check_ids, prefix)) {
+    if (!well_formed(p, size, ids, n_ids, check_ids, (uint32_t)prefix)) {
         Py_RETURN_NONE;
     }
     const int count = p[5];
@@ -207,19 +218,20 @@ pack(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_TypeError, "pack(seq, frames, prefix)");
         return NULL;
     }
-    uint32_t prefix;
+    unsigned long long prefix;
     const unsigned long long seq = PyLong_AsUnsignedLongLongMask(args[0]); /* & 0xFFFFFFFF, as the reference */
     if (seq == (unsigned long long)-1 && PyErr_Occurred()) {
         return NULL;
     }
-    if (as_u32(args[2], "prefix", &prefix) < 0) {
+    if (as_bounded(args[2], 0xFFFFFFFFull, "prefix", -1, &prefix) < 0) {
         return NULL;
     }
-    PyObject *seqobj = PySequence_Fast(args[1], "frames: a sequence of (frame ID, bytes)");
+    /* A tuple of its own: its items stay alive and in place whatever a buffer export runs. */
+    PyObject *seqobj = PySequence_Tuple(args[1]);
     if (seqobj == NULL) {
         return NULL;
     }
-    const Py_ssize_t count = PySequence_Fast_GET_SIZE(seqobj);
+    const Py_ssize_t count = PyTuple_GET_SIZE(seqobj);
     if (count > MAX_FRAMES) {
         Py_DECREF(seqobj);
         PyErr_Format(PyExc_ValueError, "frames: %zd, at most %d", count, MAX_FRAMES);
@@ -231,17 +243,15 @@ pack(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
     out[5] = (unsigned char)count;
     Py_ssize_t at = HEADER;
     for (Py_ssize_t i = 0; i < count; i++) {
-        PyObject *frame = PySequence_Fast_GET_ITEM(seqobj, i);
+        PyObject *frame = PyTuple_GET_ITEM(seqobj, i);
         if (!PyTuple_Check(frame) || PyTuple_GET_SIZE(frame) != 2) {
             Py_DECREF(seqobj);
             PyErr_Format(PyExc_TypeError, "frames[%zd]: a (frame ID, bytes) tuple", i);
             return NULL;
         }
-        const unsigned long id = PyLong_AsUnsignedLong(PyTuple_GET_ITEM(frame, 0));
-        if (id == (unsigned long)-1 && PyErr_Occurred()) {
-            PyErr_Clear();
+        unsigned long long id;
+        if (as_bounded(PyTuple_GET_ITEM(frame, 0), MAX_FRAME_ID, "frames", i, &id) < 0) {
             Py_DECREF(seqobj);
-            PyErr_Format(PyExc_ValueError, "frames[%zd]: frame ID not in 0..0x%X", i, MAX_FRAME_ID);
             return NULL;
         }
         Py_buffer data;
@@ -249,9 +259,8 @@ pack(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
             Py_DECREF(seqobj);
             return NULL;
         }
-        if (id > MAX_FRAME_ID || data.len > MAX_DATA_LENGTH) {
-            PyErr_Format(PyExc_ValueError, "frames[%zd]: frame ID 0x%lX of %zd bytes: IDs 0..0x%X, at most %d bytes",
-                         i, id, data.len, MAX_FRAME_ID, MAX_DATA_LENGTH);
+        if (data.len > MAX_DATA_LENGTH) {
+            PyErr_Format(PyExc_ValueError, "frames[%zd]: %zd data bytes, at most %d", i, data.len, MAX_DATA_LENGTH);
             PyBuffer_Release(&data);
             Py_DECREF(seqobj);
             return NULL;
@@ -263,7 +272,7 @@ pack(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         PyBuffer_Release(&data);
     }
     Py_DECREF(seqobj);
-    put_u32(out + at, crc32_update(prefix, out, at));
+    put_u32(out + at, crc32_update((uint32_t)prefix, out, at));
     return PyBytes_FromStringAndSize((const char *)out, at + CRC);
 }
 

@@ -208,3 +208,4 @@ def test_a_process_bench_on_certificates_runs_its_plant_io_and_serves_only_its_o
     # The access control lets each node's plant I/O through: sensors in, actuators out, no watchdog trip.
     assert runtime["counters"]["frames_rx"] > 100 and plant["counters"]["frames_rx"] > 100
     assert plant["watchdog_trips"] == 0 and runtime["requests_refused"] == 0
+    assert runtime["events_unpublished"] == 0 and runtime["events"]  # every event the run logged went out

@@ -4,15 +4,17 @@ The Zenoh bus packs every cycle's sample and reads every sample it receives with
 functions; protocol.zenoh_sample stays the reference, and a sample the compiled reader refuses
 is handed to the reference so that the SampleError naming the field is the reference's. So the
 two must agree on every sample: the same bytes packed, the same counter and frames read, and
-the same samples refused. Hostile samples are drawn as bodies of any layout (a wrong version,
-a count above the bound or unlike what follows, lengths past the end, IDs beyond 29 bits or
-not the sender's) sealed with the key's CRC, so the reader's checks past the CRC are reached,
-and as raw bytes, truncated and bit-flipped samples, which the CRC or the size refuses.
+the same samples refused. Hostile samples are well-formed ones with one field changed (each of
+the reader's refusals on its own: version, a count above the bound or unlike what follows, a
+length above the bound or past the end, an ID beyond 29 bits or not the sender's), bodies of any
+layout, all sealed with the key's CRC so the checks past the CRC are reached, and raw bytes,
+truncated and bit-flipped samples, which the CRC or the size refuses.
 """
 
 import struct
 import zlib
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -26,7 +28,7 @@ EXAMPLES = settings(derandomize=True, database=None, deadline=None, max_examples
                     suppress_health_check=[HealthCheck.too_slow])
 KEY = "fieldloop/zc/plant/cycle"
 PREFIX = key_crc(KEY)
-SENDS = frozenset((0x100, 0x101, 0x102, 0x700, 0x1ABCDEF))
+SENDS = frozenset((0x100, 0x101, 0x102, 0x700, 0x1ABCDEF, reference.MAX_FRAME_ID))
 
 frame_ids = st.sampled_from(sorted(SENDS)) | st.integers(0, reference.MAX_FRAME_ID)
 frames = st.lists(st.tuples(frame_ids, st.binary(max_size=reference.MAX_DATA_LENGTH)),
@@ -101,6 +103,62 @@ def test_a_sealed_body_of_any_layout_is_read_or_refused_as_by_the_reference(vers
     _agree(_sealed(body + tail))
 
 
+def _body(frames, count=None, version=reference.FORMAT, lengths=None) -> bytes:
+    """A sample body holding ``frames``, with its count, version or a frame's length byte as given."""
+    body = struct.pack("<BIB", version, 1, len(frames) if count is None else count)
+    for k, (frame_id, data) in enumerate(frames):
+        length = len(data) if lengths is None or lengths[k] is None else lengths[k]
+        body += struct.pack("<IB", frame_id, length) + data
+    return body
+
+
+# Each one well formed but for one field, so that field's check alone refuses it.
+@pytest.mark.parametrize("body, field", [
+    (_body([(0x100, b"")] * (reference.MAX_FRAMES + 1)), "count"),  # 65 frames that are all there
+    (_body([(0x100, b"")] * reference.MAX_FRAMES, count=reference.MAX_FRAMES + 1), "count"),
+    (_body([(0x100, bytes(reference.MAX_DATA_LENGTH + 1))]), "length"),  # 65 data bytes that are all there
+    (_body([(0x100, bytes(8))], lengths=[9]), "length"),
+    (_body([(0x100, bytes(8))], lengths=[7]), "count"),  # a byte left after the frames
+    (_body([(0x100, b"")], count=2), "count"),
+    (_body([(0x100, b"")], version=1), "version"),
+    (_body([(reference.MAX_FRAME_ID + 1, b"")]), "frame_id"),
+    (_body([(0x555, b"")]), "frame_id"),  # not a frame the key's node sends
+])
+def test_a_sample_wrong_in_one_field_is_refused_by_both(body, field):
+    payload = _sealed(body)
+    assert _cycle_sample.decode(payload, _ids(SENDS), PREFIX) is None
+    with pytest.raises(SampleError) as err:
+        decode_cycle(KEY, payload, SENDS, PREFIX)
+    assert err.value.field == field
+
+
+@pytest.mark.parametrize("frames", [
+    [(0x100, b"")] * reference.MAX_FRAMES,  # the most frames
+    [(0x100, bytes(reference.MAX_DATA_LENGTH))] * reference.MAX_FRAMES,  # the largest sample
+    [(reference.MAX_FRAME_ID, b"\xff")],  # the highest 29-bit ID
+    [],
+])
+def test_a_sample_at_the_bounds_is_read_by_both(frames):
+    payload = _sealed(_body(frames))
+    assert len(payload) <= reference.MAX_SAMPLE_LENGTH
+    _agree(payload)
+    assert _cycle_sample.decode(payload, _ids(SENDS), PREFIX) == (1, tuple(frames))
+
+
+@EXAMPLES
+@given(seq=seqs, frames=frames.filter(bool), data=st.data())
+def test_a_sample_with_one_field_changed_and_sealed_again_is_read_or_refused_as_by_the_reference(seq, frames, data):
+    body = bytearray(pack_cycle(seq, frames, PREFIX)[:-4])
+    # A byte of the header or of an entry (count, an ID, a length), not of a frame's data.
+    fields, at = [0, 5], 6
+    for _, payload in frames:
+        fields += [at, at + 3, at + 4]
+        at += 5 + len(payload)
+    where = data.draw(st.sampled_from(fields), label="field")
+    body[where] = data.draw(st.integers(0, 255).filter(lambda b: b != body[where]), label="value")
+    _agree(_sealed(bytes(body)))
+
+
 @EXAMPLES
 @given(payload=st.binary(max_size=reference.MAX_SAMPLE_LENGTH + 16))
 def test_raw_bytes_are_refused_as_by_the_reference(payload):
@@ -124,21 +182,29 @@ def test_a_sample_under_another_keys_crc_is_refused():
     assert _cycle_sample.decode(payload, None, PREFIX) is None
 
 
-@pytest.mark.parametrize("args, error, says", [
-    ((1, [(0x100, b"")] * (reference.MAX_FRAMES + 1), PREFIX), ValueError, "at most"),
-    ((1, [(reference.MAX_FRAME_ID + 1, b"")], PREFIX), ValueError, "frames[0]"),
-    ((1, [(-1, b"")], PREFIX), ValueError, "frames[0]"),
-    ((1, [(0x100, bytes(reference.MAX_DATA_LENGTH + 1))], PREFIX), ValueError, "frames[0]"),
-    ((1, [(0x100, b""), [0x101, b""]], PREFIX), TypeError, "frames[1]"),
-    ((1, [(0x100, "text")], PREFIX), TypeError, ""),
-    ((1, 7, PREFIX), TypeError, "frames"),
-    ((1, [], 2**32), ValueError, "prefix"),
-    ((1, [], -1), ValueError, "prefix"),
+@pytest.mark.parametrize("args, error, message", [
+    ((1, [(0x100, b"")] * (reference.MAX_FRAMES + 1), PREFIX), ValueError, "frames: 65, at most 64"),
+    ((1, [(0x100, b""), (reference.MAX_FRAME_ID + 1, b"")], PREFIX), ValueError,
+     "frames[1]: not in 0..536870911"),
+    ((1, [(-1, b"")], PREFIX), ValueError, "frames[0]: not in 0..536870911"),
+    ((1, [(0x100, bytes(reference.MAX_DATA_LENGTH + 1))], PREFIX), ValueError, "frames[0]: 65 data bytes, at most 64"),
+    ((1, [(0x100, b""), [0x101, b""]], PREFIX), TypeError, "frames[1]: a (frame ID, bytes) tuple"),
+    ((1, [(0x100, "text")], PREFIX), TypeError, "a bytes-like object is required, not 'str'"),
+    ((1, [(1.5, b"")], PREFIX), TypeError, "'float' object cannot be interpreted as an integer"),
+    ((1, 7, PREFIX), TypeError, "'int' object is not iterable"),
+    ((1, [], 2**32), ValueError, "prefix: not in 0..4294967295"),
+    ((1, [], -1), ValueError, "prefix: not in 0..4294967295"),
+    ((1, [], None), TypeError, "'NoneType' object cannot be interpreted as an integer"),
 ])
-def test_pack_refuses_what_no_sample_can_carry_naming_it(args, error, says):
+def test_pack_refuses_what_no_sample_can_carry_naming_it(args, error, message):
     with pytest.raises(error) as err:
         _cycle_sample.pack(*args)
-    assert says in str(err.value)
+    assert str(err.value) == message
+
+
+def test_frame_ids_and_prefixes_of_any_integer_type_pack_as_ints():
+    assert _cycle_sample.pack(3, [(np.uint32(0x100), b"\x01")], np.int64(PREFIX)) == pack_cycle(3, [(0x100, b"\x01")],
+                                                                                                PREFIX)
 
 
 @pytest.mark.parametrize("args, error, says", [
