@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
+from protocol.key_files import exposure
 
 ROLES = ("operator", "runtime", "plant")
 CN_PREFIX = "fieldloop-"
@@ -47,12 +48,16 @@ def role_files(directory: str | Path, role: str) -> RoleFiles:
 
 
 def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
-    """:func:`role_files`, each of them an existing file (else one line naming the missing one)."""
+    """:func:`role_files`, each of them an existing file (else one line naming the missing one),
+    the key its owner's alone (protocol.key_files: else one line naming it)."""
     files = role_files(directory, role)
     for path in (files.ca, files.certificate, files.key):
         if not path.is_file():
             raise CertificateError(str(path), f"missing: no {role} identity in {directory} "
                                               f"(fieldloop certs new --out {directory} --roles {role})")
+    exposed = exposure(files.key.stat())
+    if exposed is not None:
+        raise CertificateError(str(files.key), exposed)
     return files
 
 

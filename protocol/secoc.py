@@ -43,6 +43,7 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
 from protocol.errors import ConfigurationError
+from protocol.key_files import exposure
 
 KEY_BYTES = 16  # AES-128
 MAC_BYTES = 4  # truncated MAC on the wire: 32 bits
@@ -87,10 +88,14 @@ class SecOcKey:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SecOcKey:
-        """The key in the file at ``path``: 32 hex digits, at most MAX_KEY_FILE_BYTES read."""
+        """The key in the file at ``path``: 32 hex digits, at most MAX_KEY_FILE_BYTES read; a file
+        the group or others may access is refused (protocol.key_files)."""
         source = os.fspath(path)
         try:
             with open(path, "rb") as f:
+                exposed = exposure(os.fstat(f.fileno()))  # of the file read, not of whatever the path names later
+                if exposed is not None:
+                    raise SecOcKeyError(source, exposed)
                 data = f.read(MAX_KEY_FILE_BYTES + 1)  # bounded: a pipe or device has no size
         except OSError as exc:
             raise SecOcKeyError(source, f"cannot read: {exc.strerror or exc}") from None

@@ -30,6 +30,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from protocol.coefficients import CoefficientError, canonical_bytes, check_seal, document_signature
 from protocol.errors import ConfigurationError
+from protocol.key_files import exposure
 from protocol.strict_json import StrictJsonError, read_bounded
 
 ALGORITHM = "Ed25519"
@@ -115,7 +116,7 @@ def sign_document(document: Mapping[str, Any], key_path: str | Path) -> dict[str
 
 
 def _private_key(path: str | Path) -> Ed25519PrivateKey:
-    data = _read_key_file(path)
+    data = _read_private_key_file(path)
     try:
         key = serialization.load_pem_private_key(data, password=None)
     except (TypeError, ValueError, UnsupportedAlgorithm):  # TypeError: it is encrypted
@@ -130,6 +131,17 @@ def _read_key_file(path: str | Path) -> bytes:
         return read_bounded(path, MAX_KEY_FILE_BYTES)
     except StrictJsonError as exc:
         raise KeyFileError(str(path), str(exc)) from None
+
+
+def _read_private_key_file(path: str | Path) -> bytes:
+    """The private key file's bytes; refused if the group or others may access it (protocol.key_files)."""
+    try:
+        exposed = exposure(os.stat(path))
+    except OSError as exc:
+        raise KeyFileError(str(path), f"cannot read: {exc.strerror or exc}") from None
+    if exposed is not None:
+        raise KeyFileError(str(path), exposed)
+    return _read_key_file(path)
 
 
 @dataclass(frozen=True)

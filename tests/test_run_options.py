@@ -15,6 +15,7 @@ FAST = ["--zenoh", "off", "--minutes", "1", "--rate", "50"]
 def test_run_with_a_command_key_does_not_warn_that_commands_are_unauthenticated(tmp_path, caplog):
     key = tmp_path / "command.key"
     key.write_text("00112233445566778899aabbccddeeff\n")
+    key.chmod(0o600)
     with caplog.at_level(logging.WARNING):
         result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-ok", "--can-key", str(key), *FAST])
     assert result.exit_code == 0, result.output
@@ -31,6 +32,7 @@ def test_run_without_a_command_key_warns_once(caplog):
 def test_a_malformed_command_key_is_refused_naming_the_file(tmp_path):
     key = tmp_path / "bad.key"
     key.write_text("not a key")
+    key.chmod(0o600)
     result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-bad", "--can-key", str(key), *FAST])
     assert result.exit_code != 0 and str(key) in result.output and "hex digits" in result.output
     assert "Traceback" not in result.output
@@ -42,3 +44,12 @@ def test_a_state_directory_it_cannot_write_is_refused_in_one_line(tmp_path):
     result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "state-unwritable", "--state-dir",
                                       str(state), *FAST])
     assert result.exit_code != 0 and str(state) in result.output and "Traceback" not in result.output
+
+
+def test_a_command_key_others_may_read_is_refused_naming_the_file_and_its_mode(tmp_path):
+    key = tmp_path / "open.key"
+    key.write_text("00112233445566778899aabbccddeeff\n")
+    key.chmod(0o644)
+    result = CliRunner().invoke(cli, ["run", str(BASELINE), "--channel", "can-key-open", "--can-key", str(key), *FAST])
+    assert result.exit_code != 0 and str(key) in result.output and "mode 0644" in result.output
+    assert "00112233" not in result.output and "Traceback" not in result.output

@@ -43,6 +43,7 @@ NOW = 1_760_000_000_000  # ms since the epoch
 def key_file(tmp_path):
     path = tmp_path / "command.key"
     path.write_text(KEY_HEX + "\n")
+    path.chmod(0o600)
     return path
 
 
@@ -63,9 +64,19 @@ def test_a_key_file_holds_32_hex_digits(key_file):
 def test_a_key_file_with_anything_else_is_refused_naming_the_file(tmp_path, content):
     path = tmp_path / "bad.key"
     path.write_text(content)
+    path.chmod(0o600)
     with pytest.raises(SecOcKeyError) as raised:
         SecOcKey.load(path)
-    assert raised.value.field == str(path)
+    assert raised.value.field == str(path) and "mode" not in raised.value.reason  # its content, not its mode
+
+
+@pytest.mark.parametrize("mode", [0o640, 0o604, 0o620, 0o602, 0o644, 0o666])
+def test_a_key_file_the_group_or_others_may_read_or_write_is_refused_naming_its_mode(key_file, mode):
+    key_file.chmod(mode)
+    with pytest.raises(SecOcKeyError) as raised:
+        SecOcKey.load(key_file)
+    assert raised.value.field == str(key_file) and f"mode {mode:04o}" in raised.value.reason
+    assert KEY_HEX not in str(raised.value)
 
 
 def test_a_key_is_never_shown_by_its_text():

@@ -82,6 +82,15 @@ def test_keys_new_never_overwrites_a_key(tmp_path):
     assert (tmp_path / "ops.key").read_bytes() == before
 
 
+@pytest.mark.parametrize("mode", [0o640, 0o604, 0o660])
+def test_a_signing_key_the_group_or_others_may_access_is_refused_naming_its_mode(tmp_path, mode):
+    key, _ = generate_keypair(tmp_path, "ops")
+    key.chmod(mode)
+    with pytest.raises(KeyFileError) as err:
+        sign_document(json.loads(BASELINE.read_text()), key)
+    assert err.value.field == str(key) and f"mode {mode:04o}" in err.value.reason
+
+
 # --- sign and verify ------------------------------------------------------------------------
 
 

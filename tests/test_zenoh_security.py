@@ -110,6 +110,15 @@ def test_a_client_without_a_certificate_cannot_connect(db, cert_dir, endpoint):
         assert _mode(sup, "FiringRate") == "AUTO"
 
 
+def test_a_tls_key_the_group_or_others_may_read_is_refused_before_zenoh_opens(tmp_path):
+    new_bench_certs(tmp_path)
+    key = role_files(tmp_path, "runtime").key
+    key.chmod(0o640)
+    with pytest.raises(ValueError) as err:
+        secure_config("runtime", tmp_path, listen=[f"tls/127.0.0.1:{free_port()}"])
+    assert str(key) in str(err.value) and "mode 0640" in str(err.value)
+
+
 def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db, cert_dir, endpoint, tmp_path):
     # A Zenoh configuration of the user's own: mutual TLS, no access control; the runtime's own
     # check is then what stands between a certified peer and the loop.

@@ -1,0 +1,27 @@
+"""Private key files are their owner's alone: a key that another account may read or replace
+is refused, as OpenSSH refuses one.
+
+A key readable by the group or by others is no secret on a shared host: anyone with that access
+holds the role it gives (docs/security.md). One writable by them can be swapped for a key of the
+attacker's. So every private key fieldloop reads (a TLS identity's key, a signing key, a CAN
+command key) must have no permission bits for the group or others, the mode fieldloop's own
+key-making commands write (0600). Where the operating system has no such bits (not POSIX), the
+check does nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+
+
+def exposure(status: os.stat_result) -> str | None:
+    """Why a private key file with ``status`` (``os.stat``/``os.fstat``) must not be used, or
+    None: the group or others have a permission bit on it."""
+    if os.name != "posix":
+        return None
+    mode = stat.S_IMODE(status.st_mode)
+    if mode & 0o077:
+        return (f"mode {mode:04o} lets other accounts read or replace it; a private key must be its owner's "
+                f"alone (chmod 600)")
+    return None
