@@ -280,7 +280,8 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
           file=out)
     gap = result["bare_gap"]["p50_us"]
     print(f"reference: the whole runtime cycle against the bare ping-pong after the integration step: "
-          f"{result['fieldloop']['p50_us'] / gap:.2f}x (that ping-pong alone: {gap / bare['p50_us']:.2f}x the bare one)",
+          f"{result['fieldloop']['p50_us'] / gap:.2f}x (that ping-pong alone: {gap / bare['p50_us']:.2f}x "
+          f"the bare one)",
           file=out)
 
 

@@ -24,8 +24,9 @@ that fills it sends it.
 One publisher (this node's cycle key) and one subscriber per other sending node, declared up
 front: no key is built, looked up or matched per frame. Plant I/O is published at
 ``REAL_TIME`` priority, so the runtime's telemetry on the same session never queues ahead of
-it. The receive queue is bounded (:data:`QUEUE_FRAMES`): a flooding peer costs the oldest
-frames (``overflowed``), never the receiver's memory.
+it. The receive queue is bounded (:data:`QUEUE_FRAMES` frames arrived and as many that
+``holds`` has looked at): a flooding peer costs the oldest frames (``overflowed``), never the
+receiver's memory.
 
 Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
 peer, or mutual TLS with access control), or as a client of a router. The access control admits
@@ -36,6 +37,7 @@ under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.
 from __future__ import annotations
 
 import collections
+import queue
 import struct
 import threading
 import time
@@ -45,7 +47,9 @@ import zenoh
 
 from protocol import keys
 from protocol.database import e2e_data_id
-from protocol.zenoh_sample import MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, Frame, SampleError, decode_cycle, key_crc
+from protocol.zenoh_sample import (
+    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, Frame, SampleError, decode_cycle, key_crc,
+)
 from runtime import _cycle_sample
 from runtime.inproc_bus import data_frame
 
@@ -88,16 +92,25 @@ class ZenohBus:
                  wake_on: frozenset[int] | None = None, batch_cycles: bool = False):
         """``node``: this node's name in the DBC (``Plant``, ``Runtime``); it sends the
         messages the DBC says it sends and receives those every other node sends. ``wakeup``:
-        notified on every sample received (default: one of its own); buses sharing one let a
-        single thread wait for whichever of them has news. ``wake_on``: notify only for samples
-        holding a frame with one of these IDs (None: every sample; what the others are, a
-        waiter does not wait for). ``batch_cycles``: gather frames until :meth:`end_of_cycle`
-        (one sample per cycle); False: one sample per frame, sent at once."""
+        notified when frames arrive (none by default: ``recv`` and ``wait_frame`` wait by
+        themselves); buses sharing one let a single thread wait for whichever of them has news.
+        ``wake_on``: notify ``wakeup`` only for samples holding a frame with one of these IDs
+        (None: every sample; what the others are, a waiter does not wait for).
+        ``batch_cycles``: gather frames until :meth:`end_of_cycle` (one sample per cycle);
+        False: one sample per frame, sent at once.
+
+        One thread reads the bus (``recv``, ``holds``, ``wait_frame``), as one CAN adapter or
+        plant node does; Zenoh's threads only add to it."""
         self.node = node
-        self._ready = wakeup if wakeup is not None else threading.Condition()
+        self._wakeup = wakeup
         self._wake_on = wake_on
         self._batching = batch_cycles
-        self._queue: collections.deque[can.Message] = collections.deque()
+        # Frames arrive on Zenoh's threads into a queue.SimpleQueue (C: its put and its timed get
+        # cost a fraction of a threading.Condition's wait and notify, which are Python, on the
+        # path of every round trip); ``holds`` moves them to ``_held``, which ``recv`` takes first.
+        self._arrived: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._held: collections.deque[can.Message] = collections.deque()
+        self._counting = threading.Lock()  # the counters below, which every callback thread updates
         self._out: _Outgoing | None = None
         self._subscribers: list = []
         self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
@@ -157,22 +170,44 @@ class ZenohBus:
         self.samples_sent += 1
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        with self._ready:
-            if not self._queue and timeout:
-                self._ready.wait_for(lambda: bool(self._queue), timeout)
-            return self._queue.popleft() if self._queue else None
+        """The oldest frame received, waiting up to ``timeout`` (wall, s; None or 0: not at all)."""
+        if self._held:
+            return self._held.popleft()
+        try:
+            return self._arrived.get(timeout=timeout) if timeout else self._arrived.get_nowait()
+        except queue.Empty:
+            return None
 
     def holds(self, *frame_ids: int) -> bool:
         """True if a frame of each of ``frame_ids`` is queued (not taken: ``recv`` still gets it)."""
-        with self._ready:
-            return all(any(m.arbitration_id == frame_id for m in self._queue) for frame_id in frame_ids)
+        arrived, held = self._arrived, self._held
+        # Not emptied between the test and the take: only this thread takes, and _put drops only from a full queue.
+        while not arrived.empty():
+            self._hold(arrived.get_nowait())
+        return all(any(m.arbitration_id == frame_id for m in held) for frame_id in frame_ids)
 
     def wait_frame(self, frame_id: int, timeout: float) -> bool:
         """Wait up to ``timeout`` (wall, s) until a frame with ``frame_id`` is queued, and leave
         it there for ``recv``: True if one is (a lock-stepped peer waits for the answer to its
         last frames so)."""
-        with self._ready:
-            return self._ready.wait_for(lambda: self.holds(frame_id), timeout)
+        deadline = time.monotonic() + timeout
+        while not self.holds(frame_id):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            try:
+                self._hold(self._arrived.get(timeout=remaining))
+            except queue.Empty:
+                return False
+        return True
+
+    def _hold(self, frame: can.Message) -> None:
+        held = self._held
+        if len(held) >= QUEUE_FRAMES:  # the reader's side of the bound: the oldest goes
+            held.popleft()
+            with self._counting:
+                self.overflowed += 1
+        held.append(frame)
 
     def matched(self) -> bool:
         """True once this node's cycle key has a subscriber somewhere (a peer that starts
@@ -192,7 +227,7 @@ class ZenohBus:
     # --- Zenoh side (its threads) -------------------------------------------------------------
 
     def _receiver(self, entry: _Incoming):
-        wake_on = self._wake_on
+        wake_on, wakeup, counting = self._wake_on, self._wakeup, self._counting
 
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload
@@ -202,42 +237,49 @@ class ZenohBus:
                                                          f"{MAX_SAMPLE_LENGTH}")
                 seq, frames = _decode(entry, payload.to_bytes())
             except SampleError:
-                with self._ready:
+                with counting:
                     self.bad_samples += 1
-                    stamp = time.time()
-                    for frame_id, extended in entry.protected:
-                        self._put(frame_id, extended, b"", stamp)
-                    if wake_on is None or any(frame_id in wake_on for frame_id, _ in entry.protected):
-                        self._ready.notify_all()
+                stamp = time.time()
+                for frame_id, extended in entry.protected:
+                    self._put(frame_id, extended, b"", stamp)
+                if wakeup is not None and (wake_on is None or any(i in wake_on for i, _ in entry.protected)):
+                    with wakeup:
+                        wakeup.notify_all()
                 return
-            takes = entry.takes
-            with self._ready:
+            with counting:
                 if entry.last_seq is not None:
                     gap = (seq - entry.last_seq) & 0xFFFFFFFF
                     if 1 < gap < 0x80000000:
                         self.lost_samples += gap - 1
                 entry.last_seq = seq
-                stamp = time.time()
-                wake = wake_on is None
-                for frame_id, data in frames:
-                    extended = takes.get(frame_id)
-                    if extended is not None:  # None: a message this node sends too, not one it takes
-                        self._put(frame_id, extended, data, stamp)
-                        wake = wake or frame_id in wake_on
-                if wake:
-                    self._ready.notify_all()
+            takes = entry.takes
+            stamp = time.time()
+            wake = wake_on is None
+            for frame_id, data in frames:
+                extended = takes.get(frame_id)
+                if extended is not None:  # None: a message this node sends too, not one it takes
+                    self._put(frame_id, extended, data, stamp)
+                    wake = wake or frame_id in wake_on
+            if wake and wakeup is not None:
+                with wakeup:
+                    wakeup.notify_all()
 
         return on_sample
 
     def _put(self, frame_id: int, extended: bool, data: bytes, stamp: float) -> None:
-        """Queue a frame received at ``stamp`` (time.time(), s); the caller holds ``_ready``."""
-        if len(self._queue) >= QUEUE_FRAMES:
-            self._queue.popleft()
-            self.overflowed += 1
+        """Queue a frame received at ``stamp`` (time.time(), s), on a Zenoh thread."""
+        arrived = self._arrived
+        if arrived.qsize() >= QUEUE_FRAMES:  # the oldest goes (unless the reader took it meanwhile)
+            try:
+                arrived.get_nowait()
+                with self._counting:
+                    self.overflowed += 1
+            except queue.Empty:
+                pass
         # An 11-bit frame as the in-process bus builds it (read-only, a quarter of can.Message's
         # cost: this runs on Zenoh's callback thread, for every frame of every sample).
-        self._queue.append(data_frame(frame_id, data, stamp) if not extended else
-                           can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))
+        arrived.put(data_frame(frame_id, data, stamp) if not extended else
+                    can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))
 
 
 def _decode(entry: _Incoming, payload: bytes) -> tuple[int, tuple[Frame, ...]]:
