@@ -111,6 +111,8 @@ class ZenohBus:
         self._arrived: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
         self._held: collections.deque[can.Message] = collections.deque()
         self._counting = threading.Lock()  # the counters below, which every callback thread updates
+        # One sample's frames go in together, and the bound is checked and kept, under this lock.
+        self._putting = threading.Lock()
         self._out: _Outgoing | None = None
         self._subscribers: list = []
         self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
@@ -174,16 +176,21 @@ class ZenohBus:
         if self._held:
             return self._held.popleft()
         try:
-            return self._arrived.get(timeout=timeout) if timeout else self._arrived.get_nowait()
+            if timeout is not None and timeout > 0:
+                return self._arrived.get(timeout=timeout)
+            return self._arrived.get_nowait()
         except queue.Empty:
             return None
 
     def holds(self, *frame_ids: int) -> bool:
         """True if a frame of each of ``frame_ids`` is queued (not taken: ``recv`` still gets it)."""
         arrived, held = self._arrived, self._held
-        # Not emptied between the test and the take: only this thread takes, and _put drops only from a full queue.
-        while not arrived.empty():
-            self._hold(arrived.get_nowait())
+        for _ in range(arrived.qsize()):
+            try:
+                frame = arrived.get_nowait()
+            except queue.Empty:  # a full queue's oldest frames were dropped meanwhile
+                break
+            self._hold(frame)
         return all(any(m.arbitration_id == frame_id for m in held) for frame_id in frame_ids)
 
     def wait_frame(self, frame_id: int, timeout: float) -> bool:
@@ -227,7 +234,7 @@ class ZenohBus:
     # --- Zenoh side (its threads) -------------------------------------------------------------
 
     def _receiver(self, entry: _Incoming):
-        wake_on, wakeup, counting = self._wake_on, self._wakeup, self._counting
+        wake_on, wakeup, counting, putting = self._wake_on, self._wakeup, self._counting, self._putting
 
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload
@@ -239,9 +246,10 @@ class ZenohBus:
             except SampleError:
                 with counting:
                     self.bad_samples += 1
-                stamp = time.time()
-                for frame_id, extended in entry.protected:
-                    self._put(frame_id, extended, b"", stamp)
+                with putting:
+                    stamp = time.time()
+                    for frame_id, extended in entry.protected:
+                        self._put(frame_id, extended, b"", stamp)
                 if wakeup is not None and (wake_on is None or any(i in wake_on for i, _ in entry.protected)):
                     with wakeup:
                         wakeup.notify_all()
@@ -253,13 +261,14 @@ class ZenohBus:
                         self.lost_samples += gap - 1
                 entry.last_seq = seq
             takes = entry.takes
-            stamp = time.time()
             wake = wake_on is None
-            for frame_id, data in frames:
-                extended = takes.get(frame_id)
-                if extended is not None:  # None: a message this node sends too, not one it takes
-                    self._put(frame_id, extended, data, stamp)
-                    wake = wake or frame_id in wake_on
+            with putting:
+                stamp = time.time()
+                for frame_id, data in frames:
+                    extended = takes.get(frame_id)
+                    if extended is not None:  # None: a message this node sends too, not one it takes
+                        self._put(frame_id, extended, data, stamp)
+                        wake = wake or frame_id in wake_on
             if wake and wakeup is not None:
                 with wakeup:
                     wakeup.notify_all()
@@ -267,19 +276,23 @@ class ZenohBus:
         return on_sample
 
     def _put(self, frame_id: int, extended: bool, data: bytes, stamp: float) -> None:
-        """Queue a frame received at ``stamp`` (time.time(), s), on a Zenoh thread."""
+        """Queue a frame received at ``stamp`` (time.time(), s), on a Zenoh thread that holds
+        ``_putting``; a full queue lets its oldest frame go (one the reader has not looked at)."""
         arrived = self._arrived
-        if arrived.qsize() >= QUEUE_FRAMES:  # the oldest goes (unless the reader took it meanwhile)
+        dropped = False
+        if arrived.qsize() >= QUEUE_FRAMES:
             try:
                 arrived.get_nowait()
-                with self._counting:
-                    self.overflowed += 1
-            except queue.Empty:
+                dropped = True
+            except queue.Empty:  # the reader took every frame meanwhile
                 pass
         # An 11-bit frame as the in-process bus builds it (read-only, a quarter of can.Message's
         # cost: this runs on Zenoh's callback thread, for every frame of every sample).
         arrived.put(data_frame(frame_id, data, stamp) if not extended else
                     can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))
+        if dropped:  # counted once its replacement is queued, so the count never runs ahead of the queue
+            with self._counting:
+                self.overflowed += 1
 
 
 def _decode(entry: _Incoming, payload: bytes) -> tuple[int, tuple[Frame, ...]]:

@@ -2,6 +2,7 @@
 cycle exactly as over CAN, corrupted samples reach the supervisor as integrity errors, and the
 E2E checks refuse a frame sealed as another message's as on CAN."""
 
+import queue
 import time
 from pathlib import Path
 
@@ -204,5 +205,36 @@ def test_an_oversized_sample_is_refused_before_it_is_read(db, sessions):
     bus, frames = _runtime_bus_receiving(db, sessions, "zo", puts, 2)
     try:
         assert bus.bad_samples == 1 and [len(m.data) for m in frames] == [0, 0]  # refused: BAD_LENGTH on its loops
+    finally:
+        bus.shutdown()
+
+
+class _DrainedMeanwhile(queue.SimpleQueue):
+    """A receive queue whose first take finds nothing though it held a frame when the reader
+    looked: a full queue's drop, on a Zenoh thread, took it in between."""
+
+    def __init__(self):
+        super().__init__()
+        self.raced = False
+
+    def get_nowait(self):
+        if not self.raced and not self.empty():
+            self.raced = True
+            raise queue.Empty
+        return super().get_nowait()
+
+
+def test_the_reader_keeps_going_when_a_frame_it_saw_was_dropped_meanwhile(db, sessions):
+    key = "fieldloop/zd/plant/cycle"
+    bus = ZenohBus(sessions[1], db, "zd", "Runtime")
+    bus._arrived = _DrainedMeanwhile()  # the race, made certain
+    try:
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8)), (0x101, bytes(8))]))
+        _until(lambda: bus.holds(0x100, 0x101))
+        assert bus.holds(0x100, 0x101) and [bus.recv().arbitration_id, bus.recv().arbitration_id] == [0x100, 0x101]
+        assert bus.recv() is None
+        publisher.undeclare()
     finally:
         bus.shutdown()
