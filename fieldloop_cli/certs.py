@@ -69,4 +69,5 @@ def certs_new(out_dir, roles, hosts, days) -> None:
         raise click.ClickException(str(exc)) from exc
     click.echo(f"wrote {', '.join(p.name for p in written)} in {out_dir} (common names "
                f"{', '.join('fieldloop-' + r for r in dict.fromkeys(wanted))}); copy ca.pem and each role's "
-               f"ROLE.pem and ROLE.key to the host of that role")
+               f"ROLE.pem and ROLE.key to the host of that role, the key kept mode 0600 (fieldloop refuses a key "
+               f"the group or others may read)")

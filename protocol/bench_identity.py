@@ -55,6 +55,7 @@ def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
         if not path.is_file():
             raise CertificateError(str(path), f"missing: no {role} identity in {directory} "
                                               f"(fieldloop certs new --out {directory} --roles {role})")
+    # By path: Zenoh opens the key itself later, so this cannot check the very file it reads.
     exposed = exposure(files.key.stat())
     if exposed is not None:
         raise CertificateError(str(files.key), exposed)

@@ -19,6 +19,7 @@ import binascii
 import hashlib
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
@@ -126,22 +127,21 @@ def _private_key(path: str | Path) -> Ed25519PrivateKey:
     return key
 
 
-def _read_key_file(path: str | Path) -> bytes:
+def _read_key_file(path: str | Path, check: Callable[[os.stat_result], None] | None = None) -> bytes:
     try:
-        return read_bounded(path, MAX_KEY_FILE_BYTES)
+        return read_bounded(path, MAX_KEY_FILE_BYTES, check)
     except StrictJsonError as exc:
         raise KeyFileError(str(path), str(exc)) from None
 
 
 def _read_private_key_file(path: str | Path) -> bytes:
     """The private key file's bytes; refused if the group or others may access it (protocol.key_files)."""
-    try:
-        exposed = exposure(os.stat(path))
-    except OSError as exc:
-        raise KeyFileError(str(path), f"cannot read: {exc.strerror or exc}") from None
-    if exposed is not None:
-        raise KeyFileError(str(path), exposed)
-    return _read_key_file(path)
+    def owner_only(status: os.stat_result) -> None:
+        exposed = exposure(status)
+        if exposed is not None:
+            raise KeyFileError(str(path), exposed)
+
+    return _read_key_file(path, owner_only)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,12 +34,18 @@ class StrictJsonError(ValueError):
     """The file is not a JSON document we accept; the message says why (no field path)."""
 
 
-def read_bounded(path: str | os.PathLike[str], max_bytes: int) -> bytes:
+def read_bounded(path: str | os.PathLike[str], max_bytes: int,
+                 check: Callable[[os.stat_result], None] | None = None) -> bytes:
     """The bytes of the file at ``path``, refused (StrictJsonError) past ``max_bytes``: the size
-    is checked before reading and the read itself is bounded (a pipe or device has no size)."""
+    is checked before reading and the read itself is bounded (a pipe or device has no size).
+    ``check``: given the status of the file opened, before anything is read; it raises to
+    refuse the file (the status of the file read, not of whatever the path names later)."""
     try:
         with open(path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
+            status = os.fstat(f.fileno())
+            if check is not None:
+                check(status)
+            size = status.st_size
             if size > max_bytes:
                 raise StrictJsonError(f"{size} bytes: larger than {max_bytes} bytes")
             data = f.read(max_bytes + 1)

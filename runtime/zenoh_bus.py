@@ -53,7 +53,9 @@ from protocol.zenoh_sample import (
 from runtime import _cycle_sample
 from runtime.inproc_bus import data_frame
 
-QUEUE_FRAMES = 1024  # about 340 cycles of the boiler plant's three frames: far more than a reader ever lags
+# Frames arrived and not yet looked at (as many again once ``holds`` has looked): about 340
+# cycles of the boiler plant's three frames, far more than a reader ever lags.
+QUEUE_FRAMES = 1024
 
 
 class _Outgoing:
@@ -111,7 +113,9 @@ class ZenohBus:
         self._arrived: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
         self._held: collections.deque[can.Message] = collections.deque()
         self._counting = threading.Lock()  # the counters below, which every callback thread updates
-        # One sample's frames go in together, and the bound is checked and kept, under this lock.
+        # Zenoh's threads queue one sample's frames together, and check and keep the bound, under
+        # this lock (the reader does not take it: it may take a sample's first frames before the
+        # rest are in, as it may on CAN).
         self._putting = threading.Lock()
         self._out: _Outgoing | None = None
         self._subscribers: list = []
@@ -172,7 +176,8 @@ class ZenohBus:
         self.samples_sent += 1
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The oldest frame received, waiting up to ``timeout`` (wall, s; None or 0: not at all)."""
+        """The oldest frame received, waiting up to ``timeout`` (wall, s). None or 0 returns at
+        once, as before: unlike python-can's ``recv(None)``, which blocks until a frame comes."""
         if self._held:
             return self._held.popleft()
         try:

@@ -598,11 +598,16 @@ class _EventOutbox:
             self._ready.notify()
 
     def close(self, timeout_s: float = 2.0) -> None:
-        """Publish what is queued (for at most ``timeout_s``), then stop."""
+        """Publish what is queued (for at most ``timeout_s``), then stop; what the time left
+        unpublished is counted in ``dropped`` (an event being put at that moment, in ``failed``
+        if the put fails)."""
         with self._ready:
             self._closing = True
             self._ready.notify()
         self._thread.join(timeout_s)
+        with self._ready:
+            self.dropped += len(self._queue)
+            self._queue.clear()
 
     def _run(self) -> None:
         while True:

@@ -198,6 +198,8 @@ def test_every_measured_overrun_is_listed_with_a_cause(tmp_path, monkeypatch):
     measured_forced = [k for k in forced if k >= WARM_UP_CYCLES]
     assert len(measured_forced) >= 5 and counted >= len(measured_forced)
     assert len(listed) == min(counted, MAX_LISTED)
+    if counted > MAX_LISTED:  # a machine that overran often besides: the listing holds the first ones
+        measured_forced = [k for k in measured_forced if k <= listed[-1]["k"]]
     assert set(measured_forced) <= {row["k"] for row in listed}
     for row in listed:
         assert row["k"] >= WARM_UP_CYCLES

@@ -60,3 +60,21 @@ def test_an_event_that_cannot_be_published_is_counted_and_the_next_ones_still_go
     assert seen == [0, 1, 2, 4, 5] and box.failed == 1
     box.add(_event(6))  # after close: counted, not queued for nobody
     assert box.dropped == 1
+
+
+def test_events_a_slow_publisher_leaves_queued_at_the_close_timeout_are_counted_as_dropped():
+    gate = threading.Event()
+    seen = []
+
+    def publish(event):
+        gate.wait(5.0)
+        seen.append(event.cycle)
+
+    box = _EventOutbox(publish)
+    box.add(_event(-1))  # taken by the thread, which then waits at the gate
+    for i in range(5):
+        box.add(_event(i))
+    box.close(timeout_s=0.05)
+    gate.set()
+    # Events 0..4 never went out (nor -1, had the thread not taken it yet): every one is counted.
+    assert box.dropped in (5, 6)
