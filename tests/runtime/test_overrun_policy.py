@@ -195,3 +195,35 @@ def test_young_garbage_is_collected_only_after_a_cycle_with_half_a_period_to_spa
     log = CycleLog(8, list(rio.inputs), list(rio.outputs))
     Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), clock, log).run(8)
     assert after == [0, 1, 3, 6, 7]  # not 2 (0.4 Ts to spare), 4 (overran) or 5 (skipped)
+
+
+class DrainingClock(ScriptedClock):
+    """A scripted clock that lets a cycle stream write what it may each time the executor asks
+    the time, as a stream's thread could at any moment."""
+
+    def __init__(self, Ts, durations):
+        super().__init__(Ts, durations)
+        self.stream = None
+
+    def now(self):
+        if self.stream is not None:
+            self.stream._drain()
+        return super().now()
+
+
+def test_a_streamed_row_carries_its_cycles_overrun(db, baseline_coeffs, tmp_path):
+    import csv
+
+    from runtime.cycle_stream import CycleStream
+
+    rio = runtime_io(db)
+    log = CycleLog(10, list(rio.inputs), list(rio.outputs))
+    clock = DrainingClock(baseline_coeffs.Ts, {3: 1.5 * baseline_coeffs.Ts})
+    with CycleStream(log, tmp_path / "cycles.csv", flush_s=3600.0) as stream:  # drained by the clock only
+        clock.stream = stream
+        Executor(Supervisor(rio, {"main": baseline_coeffs}), NullIO(rio), clock, log, OverrunPolicy.SKIP).run(10)
+        clock.stream = None
+    with open(tmp_path / "cycles.csv", encoding="utf-8") as fh:
+        streamed = [(int(row["k"]), int(row["overrun"])) for row in csv.DictReader(fh)]
+    assert streamed == list(zip(log.view("k").tolist(), log.view("overrun").astype(int).tolist()))
+    assert (3, 1) in streamed
