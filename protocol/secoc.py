@@ -44,6 +44,7 @@ from cryptography.hazmat.primitives.ciphers import algorithms
 
 from protocol.errors import ConfigurationError
 from protocol.key_files import exposure
+from protocol.strict_json import StrictJsonError, read_bounded
 
 KEY_BYTES = 16  # AES-128
 MAC_BYTES = 4  # truncated MAC on the wire: 32 bits
@@ -91,16 +92,16 @@ class SecOcKey:
         """The key in the file at ``path``: 32 hex digits, at most MAX_KEY_FILE_BYTES read; a file
         the group or others may access is refused (protocol.key_files)."""
         source = os.fspath(path)
+
+        def owner_only(status: os.stat_result) -> None:
+            exposed = exposure(status)
+            if exposed is not None:
+                raise SecOcKeyError(source, exposed)
+
         try:
-            with open(path, "rb") as f:
-                exposed = exposure(os.fstat(f.fileno()))  # of the file read, not of whatever the path names later
-                if exposed is not None:
-                    raise SecOcKeyError(source, exposed)
-                data = f.read(MAX_KEY_FILE_BYTES + 1)  # bounded: a pipe or device has no size
-        except OSError as exc:
-            raise SecOcKeyError(source, f"cannot read: {exc.strerror or exc}") from None
-        if len(data) > MAX_KEY_FILE_BYTES:
-            raise SecOcKeyError(source, f"more than the {MAX_KEY_FILE_BYTES} bytes a key file may have")
+            data = read_bounded(path, MAX_KEY_FILE_BYTES, owner_only)
+        except StrictJsonError as exc:
+            raise SecOcKeyError(source, str(exc)) from None
         try:
             text = data.decode("ascii")
         except UnicodeDecodeError:

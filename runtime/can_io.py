@@ -363,7 +363,8 @@ class CanIO:
         transmit = self._transmit
         frames = self._tx.encode(u, counter)
         if frames is None:
-            self._refuse(u.tolist(), counter)
+            outputs = u.tolist()
+            _refuse([(codec, pick(outputs)) for codec, _, pick in self._outputs], counter)
         for frame_id, data in zip(self._output_ids, frames):
             transmit(frame_id, data)
         # Loops beyond the status frame's three are not reported there (the log has them).
@@ -378,20 +379,13 @@ class CanIO:
                 status[self._status_faults[loop]] = fault
         frames = self._status_tx.encode(status, counter)
         if frames is None:
-            self._status.encode(status.tolist(), counter)  # raises the EncodeError naming the value
-            raise EncodeError(STATUS_MESSAGE, None, "a status value the frame packer refused")  # unreachable
+            _refuse([(self._status, status.tolist())], counter)
         transmit(self._status.frame_id, frames[0])
         transmit(self._heartbeat_id, self._heartbeat_frame)
         self._frames_tx += len(self._outputs) + 2
         self._tx_counter = (counter + 1) & 0xF
         if self._end_of_cycle is not None:
             self._end_of_cycle()
-
-    def _refuse(self, outputs: list[float], counter: int) -> None:
-        """Raise the compiled codec's EncodeError for the output value the packer refused."""
-        for codec, _, pick in self._outputs:
-            codec.encode(pick(outputs), counter)
-        raise EncodeError("outputs", None, "an output value the frame packer refused")  # unreachable
 
     def acknowledge(self, seq: int, result: Result) -> None:
         """Answer one CAN command with a CommandAck frame."""
@@ -483,6 +477,15 @@ def _input_messages(db, watched: Sequence[str], max_delta_counter: int, timeout_
                        layout.scale, layout.offset))
     return tuple((codec.frame_id, codec.length, data_id_crc(codec.data_id) ^ XOR_OUT, max_delta_counter,
                   timeout_cycles, tuple(fields)) for codec, fields in messages.values())
+
+
+def _refuse(messages: list[tuple[CompiledCodec, list[float]]], counter: int) -> None:
+    """Raise the compiled codec's EncodeError, naming the signal, for the value the frame packer
+    refused among ``messages`` (each codec with its values, in codec order)."""
+    for codec, values in messages:
+        codec.refuse(values, counter)
+    names = ", ".join(codec.name for codec, _ in messages)  # unreachable: the two refuse the same values
+    raise EncodeError(names, None, "a value the frame packer refused and the codec accepts")
 
 
 def _output_sources(outputs: tuple[str, ...]) -> dict[str, dict[str, int]]:

@@ -111,13 +111,14 @@ class Executor:
         overruns = skipped = 0
         late_once = False
         settings = contextlib.ExitStack()
-        gc_paused_here = self.disable_gc and not self.clock.virtual
+        wall = not self.clock.virtual  # a virtual clock's cycles take no time: they never overrun
+        gc_paused_here = self.disable_gc and wall
         if gc_paused_here:
             # A collection at an allocation is a latency spike wherever it falls: collect and
             # freeze the start-up's objects before, then collect only in a cycle's spare time.
             # The loop allocates almost nothing (BENCHMARKS.md, timing drill), so that is rare.
             settings.enter_context(gc_paused(freeze=True))
-        if not self.clock.virtual:
+        if wall:
             # 1 ns timer slack for this thread: halves the median wake-up lateness of a normal
             # (SCHED_OTHER) thread here, at no cost (BENCHMARKS.md, timer floor).
             settings.enter_context(timer_slack(1))
@@ -149,15 +150,15 @@ class Executor:
                     continue
                 may_stall = True
                 if self.probe is None:
-                    self._cycle(k, deadline, lateness)
+                    r = self._cycle(k, deadline, lateness)
                 else:
                     self.probe.begin()
-                    self._cycle(k, deadline, lateness)
+                    r = self._cycle(k, deadline, lateness)
                     self.probe.end()
                 next_k = k + 1
                 behind = self.clock.now() - next_k * self.Ts  # loop s past the next deadline
-                overran = not self.clock.virtual and behind > 0.0
-                self.log.overrun[self.log.slot()] = overran
+                overran = wall and behind > 0.0
+                self.log.overrun[r] = overran
                 self.log.rows += 1  # the row is complete: a CycleStream may take it now
                 if overran:
                     overruns += 1
@@ -220,7 +221,9 @@ class Executor:
             self.core.log_event("node_back", f"heartbeat from {node} again", None)
         self.lost_nodes = lost
 
-    def _cycle(self, k: int, t: float, lateness: float) -> None:
+    def _cycle(self, k: int, t: float, lateness: float) -> int:
+        """Cycle ``k`` at loop time ``t``; returns the cycle log's index of its row, written but
+        not yet counted (the run loop marks its overrun first)."""
         t0 = time.perf_counter()
         io = self.io
         if self.sync:
@@ -255,10 +258,10 @@ class Executor:
             log.solver_status[r] = core.solver_status
             log.solver_iterations[r] = core.solver_iterations
             log.solve_time[r] = core.solve_time_s
-        # The run loop counts the row once it has marked whether the cycle overran.
         if k % self.heartbeat_cycles == 0 and k >= self.heartbeat_cycles:
             # Not before: a node is lost once silent that long, and at the start nobody has been.
             self._presence()
         if self.telemetry is not None:
             self.telemetry.record(k, t, lateness, t2 - t1, log.io[r], self._y, io.input_valid, u,
                                   core.modes, core.faults, io.integrity_count, io.timeout_count)
+        return r

@@ -69,10 +69,6 @@ class CycleLog:
         """The index the next row is written at."""
         return self.rows % self.capacity
 
-    def index(self, row: int) -> int:
-        """The index of recorded row ``row`` (0-based over the run; it must still be kept)."""
-        return row % self.capacity
-
     @property
     def kept(self) -> int:
         """Rows held: the newest ``min(rows, capacity)``."""

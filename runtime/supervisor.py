@@ -349,25 +349,28 @@ class Supervisor:
             # Entering np.errstate costs more than a small cycle's arithmetic. Only C steps run
             # here (no alignment: nothing switches) and the limits below see finite values only
             # (non-finite raw outputs are replaced first), so no floating-point warning can arise.
-            self._control(k, y, switching)
+            refreshed = self._control(k, y, switching)
         else:
             with np.errstate(over="ignore", invalid="ignore"):
-                self._control(k, y, switching)
+                refreshed = self._control(k, y, switching)
         self._report_faults(k)
-        if self._source_now.tobytes() != self._source.tobytes():
-            np.copyto(self._source, self._source_now)  # a numerical fault may have switched a loop after all
+        if switching or refreshed:  # else what drives each loop is what drove it last cycle
+            np.copyto(self._source, self._source_now)
         det.record_applied(self.u)
         self._emit_state()  # what detection changed (modes) this cycle
         return self.u
 
-    def _control(self, k: int, y: np.ndarray, switching: bool) -> None:
-        """Step every controller, judge their outputs, compose the applied outputs."""
+    def _control(self, k: int, y: np.ndarray, switching: bool) -> bool:
+        """Step every controller, judge their outputs, compose the applied outputs; True if a
+        numerical fault refreshed what drives the loops (a loop may have switched after all)."""
         self._run_controllers(y, switching)
-        if self._numerical_faults(k):
+        refreshed = self._numerical_faults(k)
+        if refreshed:
             self._refresh_sources()
             with np.errstate(over="ignore", invalid="ignore"):  # a loop switches: alignment runs in numpy
                 self._run_controllers(y, self._source_now.tobytes() != self._source.tobytes(), only_new=True)
         self._compose()
+        return refreshed
 
     def _start_from_feedback(self, fb: np.ndarray, fb_valid: np.ndarray) -> None:
         """Start from where the actuators are (a restarted runtime takes over a running plant

@@ -100,7 +100,7 @@ def _watch_cycle_thread_io(monkeypatch) -> tuple[list, list]:
         watched_cycles.append(1)
         cycle_thread[:] = [threading.get_ident()]
         try:
-            real_cycle(self, *args)
+            return real_cycle(self, *args)
         finally:
             cycle_thread.clear()
 

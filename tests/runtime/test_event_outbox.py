@@ -26,9 +26,11 @@ def test_events_are_published_in_order_on_another_thread_and_flushed_at_close():
     assert threading.get_ident() not in threads
 
 
-def test_a_publisher_that_cannot_keep_up_loses_the_oldest_events_and_counts_them():
+def _held_at_a_gate() -> tuple[_EventOutbox, threading.Event, list[int]]:
+    """An outbox whose publisher waits at a gate (set it to let events out), the event -1 taken
+    by its thread first, and the cycles of the events published so far."""
     gate = threading.Event()
-    seen = []
+    seen: list[int] = []
 
     def publish(event):
         gate.wait(5.0)
@@ -36,6 +38,11 @@ def test_a_publisher_that_cannot_keep_up_loses_the_oldest_events_and_counts_them
 
     box = _EventOutbox(publish)
     box.add(_event(-1))  # taken by the thread, which then waits at the gate
+    return box, gate, seen
+
+
+def test_a_publisher_that_cannot_keep_up_loses_the_oldest_events_and_counts_them():
+    box, gate, seen = _held_at_a_gate()
     n = MAX_QUEUED_EVENTS + 10
     for i in range(n):
         box.add(_event(i))  # never blocks
@@ -63,15 +70,7 @@ def test_an_event_that_cannot_be_published_is_counted_and_the_next_ones_still_go
 
 
 def test_events_a_slow_publisher_leaves_queued_at_the_close_timeout_are_counted_as_dropped():
-    gate = threading.Event()
-    seen = []
-
-    def publish(event):
-        gate.wait(5.0)
-        seen.append(event.cycle)
-
-    box = _EventOutbox(publish)
-    box.add(_event(-1))  # taken by the thread, which then waits at the gate
+    box, gate, _ = _held_at_a_gate()
     for i in range(5):
         box.add(_event(i))
     box.close(timeout_s=0.05)
