@@ -4,11 +4,12 @@ The same two processes as :mod:`bench.zenoh_roundtrip` (the plant here, the runt
 child), every round with the controller step. Each process stamps its steps on
 ``time.perf_counter`` (CLOCK_MONOTONIC on Linux: one clock for every process of the host, so a
 stamp in one process can be subtracted from one in the other): the plant's exchange and its
-put, the runtime's receiving callback, its read, update and write and its put, the plant's
-receiving callback and its wake-up. Printed: the median of each segment over the rounds (the
-first tenth left out), and their sum against the median round trip.
+put, the runtime's reading of the sample (once its wait on the Zenoh channel has returned it),
+the rest of its read, its update and write and its put, the plant's reading of the answer and
+the rest of its wait. Printed: the median of each segment over the rounds (the first tenth left
+out), and their sum against the median round trip.
 
-The stamps come from a ZenohBus that times its put and its receiving callback
+The stamps come from a ZenohBus that times its put and its reading of each sample
 (:class:`_StampedBus`) and from the loops below; each costs a ``perf_counter`` call and an
 append (~0.2 us), so the round trip here is a little longer than :mod:`bench.zenoh_roundtrip`'s.
 Linux only (the shared monotonic clock).
@@ -36,20 +37,20 @@ from runtime.zenoh_bus import ZenohBus
 SEGMENTS = (
     ("plant: the exchange before its put", "p:start", "p:put_in"),
     ("plant: the put", "p:put_in", "p:put_out"),
-    ("wire to the runtime, to its callback's first line", "p:put_out", "r:cb_in"),
-    ("runtime: the receiving callback", "r:cb_in", "r:cb_out"),
-    ("runtime: wake-up and the rest of CanIO.read", "r:cb_out", "r:read_out"),
+    ("wire to the runtime, to its reader holding the sample", "p:put_out", "r:take_in"),
+    ("runtime: the sample's frames", "r:take_in", "r:take_out"),
+    ("runtime: the rest of CanIO.read", "r:take_out", "r:read_out"),
     ("runtime: Supervisor.update", "r:read_out", "r:update_out"),
     ("runtime: CanIO.write up to its put", "r:update_out", "r:put_in"),
     ("runtime: the put", "r:put_in", "r:put_out"),
-    ("wire to the plant, to its callback's first line", "r:put_out", "p:cb_in"),
-    ("plant: the receiving callback", "p:cb_in", "p:cb_out"),
-    ("plant: wake-up of the waiting thread", "p:cb_out", "p:got"),
+    ("wire to the plant, to its reader holding the sample", "r:put_out", "p:take_in"),
+    ("plant: the sample's frames", "p:take_in", "p:take_out"),
+    ("plant: the rest of its wait", "p:take_out", "p:got"),
 )
 
 
 class _StampedBus(ZenohBus):
-    """A ZenohBus that stamps its puts and its receiving callbacks into ``stamps``."""
+    """A ZenohBus that stamps its puts and its reading of each sample into ``stamps``."""
 
     def __init__(self, stamps: dict[str, list[float]], *args, **kwargs):
         self._stamps = stamps
@@ -61,16 +62,12 @@ class _StampedBus(ZenohBus):
         self._stamps["put_in"].append(t0)
         self._stamps["put_out"].append(time.perf_counter())
 
-    def _receiver(self, entry):  # the callback ZenohBus declares, wrapped in two stamps
-        on_sample = super()._receiver(entry)
-
-        def stamped(sample) -> None:
-            t0 = time.perf_counter()
-            on_sample(sample)
-            self._stamps["cb_in"].append(t0)
-            self._stamps["cb_out"].append(time.perf_counter())
-
-        return stamped
+    def _frames(self, entry, sample):
+        t0 = time.perf_counter()
+        frames = super()._frames(entry, sample)
+        self._stamps["take_in"].append(t0)
+        self._stamps["take_out"].append(time.perf_counter())
+        return frames
 
 
 def _stamps(*names: str) -> dict[str, list[float]]:
@@ -84,7 +81,7 @@ def responder(endpoint: str, rounds: int, out: str) -> None:
     from protocol.database import load_database
     from runtime.zenoh_link import peer_config
 
-    stamps = _stamps("cb_in", "cb_out", "read_out", "update_out", "put_in", "put_out")
+    stamps = _stamps("take_in", "take_out", "read_out", "update_out", "put_in", "put_out")
     session = zenoh.open(peer_config(connect=[endpoint]))
     db = load_database()
     answer_arrivals(_StampedBus(stamps, session, db, BENCH, "Runtime", batch_cycles=True), db, rounds,
@@ -103,7 +100,7 @@ def measure(rounds: int, scratch: str) -> dict[str, list[float]]:
     from simplant.node import PlantNode
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stamps = _stamps("start", "put_in", "put_out", "cb_in", "cb_out", "got")
+    stamps = _stamps("start", "put_in", "put_out", "take_in", "take_out", "got")
     session = zenoh.open(peer_config(listen=[endpoint]))
     child = subprocess.Popen([sys.executable, "-m", "bench.zenoh_path", "--responder", endpoint, "--out", scratch,
                               "--rounds", str(rounds)], stdout=subprocess.PIPE, text=True)

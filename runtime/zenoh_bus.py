@@ -24,9 +24,25 @@ that fills it sends it.
 One publisher (this node's cycle key) and one subscriber per other sending node, declared up
 front: no key is built, looked up or matched per frame. Plant I/O is published at
 ``REAL_TIME`` priority, so the runtime's telemetry on the same session never queues ahead of
-it. The receive queue is bounded (:data:`QUEUE_FRAMES` frames arrived and as many that
-``holds`` has looked at): a flooding peer costs the oldest frames (``overflowed``), never the
-receiver's memory.
+it.
+
+**How samples reach the reader.** By default each subscriber is a Zenoh ring channel that the
+reading thread empties itself (``recv``, ``holds``, ``wait_frame``): no Python runs on Zenoh's
+threads when a sample arrives, so nothing there competes with a runtime cycle for the
+interpreter, and a waiting reader is woken by Zenoh directly, not through a callback thread and
+a queue. A wait blocks on one sender's channel (``wait_frame``: the sender of the frame waited
+for; ``recv``: the node this one takes most messages from); other senders' frames are taken at
+the next read. Zenoh's channels have no timed receive in Python, so a waiting reader's deadline
+is kept by :class:`_WakeTimer`, which ends the wait with an empty sample put on the same key
+for this session only; an empty sample therefore carries no frames, whoever sends it. With a
+shared ``wakeup`` condition (one thread waiting for whichever of many buses has news), the
+subscribers are callbacks instead, which queue each sample's frames and notify it.
+
+Bounds: each channel keeps the newest :data:`QUEUE_SAMPLES` samples (what it lets go shows as a
+gap in the sender's counter, ``lost_samples``), the callbacks' queue as many (``overflowed``
+counts the frames of the samples it lets go), and the frames a reader has looked at but not
+taken at most :data:`QUEUE_FRAMES` (``overflowed`` again): a flooding peer costs the oldest
+frames, never the receiver's memory.
 
 Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
 peer, or mutual TLS with access control), or as a client of a router. The access control admits
@@ -37,6 +53,7 @@ under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.
 from __future__ import annotations
 
 import collections
+import math
 import queue
 import struct
 import threading
@@ -53,8 +70,10 @@ from protocol.zenoh_sample import (
 from runtime import _cycle_sample
 from runtime.inproc_bus import data_frame
 
-# Frames arrived and not yet looked at (as many again once ``holds`` has looked): about 340
-# cycles of the boiler plant's three frames, far more than a reader ever lags.
+# Samples arrived and not yet looked at, per channel (or in the callbacks' queue): a reader
+# lagging by 256 cycles has stopped; at most MAX_FRAMES frames a sample bounds the memory.
+QUEUE_SAMPLES = 256
+# Frames looked at (``holds``) and not yet taken: about 340 cycles of the boiler plant's three.
 QUEUE_FRAMES = 1024
 
 
@@ -72,9 +91,10 @@ class _Outgoing:
 
 class _Incoming:
     """Another node's cycle key: what its samples may hold (``sends``), which of it this node
-    takes (``takes``: frame ID -> extended), and the E2E-protected ones among those."""
+    takes (``takes``: frame ID -> extended), the E2E-protected ones among those, and the
+    channel its samples wait in (``handler``; None when a callback takes them)."""
 
-    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "protected", "last_seq")
+    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "protected", "last_seq", "handler")
 
     def __init__(self, key: str, sends: list, takes: list):
         self.key, self.prefix = key, key_crc(key)
@@ -83,6 +103,60 @@ class _Incoming:
         self.takes = {m.frame_id: m.is_extended_frame for m in takes}
         self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
         self.last_seq: int | None = None
+        self.handler = None
+
+
+class _WakeTimer:
+    """Ends a reader's wait on a Zenoh channel at its deadline. Zenoh's Python channels have
+    no timed receive, so at the deadline this thread puts an empty sample on the channel's key,
+    for this session only; the channel hands it to the waiting reader like any other.
+
+    Deadlines move forward wait after wait, so the thread is woken only when a wait asks for an
+    earlier one than it sleeps towards (or it sleeps towards none): a reader that waits every
+    cycle costs it a wake-up per expired deadline, not per wait."""
+
+    def __init__(self, session: zenoh.Session):
+        self._session = session
+        self._changed = threading.Condition()
+        self._key: str | None = None  # the key of the channel waited on; None: no wait
+        self._deadline = math.inf  # time.monotonic() at which that wait ends
+        self._sleeps_until = math.inf  # what the thread waits for now
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="zenoh-bus-wake", daemon=True)
+        self._thread.start()
+
+    def arm(self, key: str, deadline: float) -> None:
+        """A wait on ``key``'s channel begins; it ends at ``deadline`` (time.monotonic(), s)."""
+        with self._changed:
+            self._key, self._deadline = key, deadline
+            if deadline < self._sleeps_until:
+                self._changed.notify()
+
+    def disarm(self) -> None:
+        """The wait ended (a sample came)."""
+        with self._changed:
+            self._key = None
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify()
+        self._thread.join(1.0)
+
+    def _run(self) -> None:
+        with self._changed:
+            while not self._closed:
+                key = self._key
+                left = self._deadline - time.monotonic() if key is not None else math.inf
+                if left > 0:
+                    self._sleeps_until = time.monotonic() + left
+                    self._changed.wait(None if left == math.inf else left)
+                    continue
+                self._key, self._sleeps_until = None, math.inf
+                try:
+                    self._session.put(key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+                except zenoh.ZError:  # the session closed: no reader waits any more
+                    return
 
 
 class ZenohBus:
@@ -95,28 +169,30 @@ class ZenohBus:
         """``node``: this node's name in the DBC (``Plant``, ``Runtime``); it sends the
         messages the DBC says it sends and receives those every other node sends. ``wakeup``:
         notified when frames arrive (none by default: ``recv`` and ``wait_frame`` wait by
-        themselves); buses sharing one let a single thread wait for whichever of them has news.
-        ``wake_on``: notify ``wakeup`` only for samples holding a frame with one of these IDs
-        (None: every sample; what the others are, a waiter does not wait for).
-        ``batch_cycles``: gather frames until :meth:`end_of_cycle` (one sample per cycle);
-        False: one sample per frame, sent at once.
+        themselves, on Zenoh's channels); buses sharing one let a single thread wait for
+        whichever of them has news. ``wake_on``: notify ``wakeup`` only for samples holding a
+        frame with one of these IDs (None: every sample; what the others are, a waiter does not
+        wait for). ``batch_cycles``: gather frames until :meth:`end_of_cycle` (one sample per
+        cycle); False: one sample per frame, sent at once.
 
         One thread reads the bus (``recv``, ``holds``, ``wait_frame``), as one CAN adapter or
-        plant node does; Zenoh's threads only add to it."""
+        plant node does."""
         self.node = node
+        self._session = session
         self._wakeup = wakeup
         self._wake_on = wake_on
         self._batching = batch_cycles
-        # Frames arrive on Zenoh's threads into a queue.SimpleQueue (C: its put and its timed get
-        # cost a fraction of a threading.Condition's wait and notify, which are Python, on the
-        # path of every round trip); ``holds`` moves them to ``_held``, which ``recv`` takes first.
-        self._arrived: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
-        self._held: collections.deque[can.Message] = collections.deque()
+        self._incoming: list[_Incoming] = []
+        self._channels: tuple[_Incoming, ...] = ()  # those whose samples wait in a channel
+        self._sender_of: dict[int, _Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
+        self._timer: _WakeTimer | None = None  # started by the first wait on a channel
+        self._closed = False
+        # With callbacks: each sample's frames, as one tuple, in a queue.SimpleQueue (C: its put
+        # and timed get cost a fraction of a threading.Condition's wait and notify).
+        self._arrived: queue.SimpleQueue[tuple[can.Message, ...]] = queue.SimpleQueue()
+        self._held: collections.deque[can.Message] = collections.deque()  # looked at, not yet taken
         self._counting = threading.Lock()  # the counters below, which every callback thread updates
-        # Zenoh's threads queue one sample's frames together, and check and keep the bound, under
-        # this lock (the reader does not take it: it may take a sample's first frames before the
-        # rest are in, as it may on CAN).
-        self._putting = threading.Lock()
+        self._putting = threading.Lock()  # the callbacks' queue bound, checked and kept by one at a time
         self._out: _Outgoing | None = None
         self._subscribers: list = []
         self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
@@ -136,11 +212,24 @@ class ZenohBus:
                 takes = [m for m in sent if m.frame_id not in self._sends]  # never its own messages
                 if sender == node or not takes:
                     continue
-                entry = _Incoming(keys.cycle_key(bench, sender.lower()), sent, takes)
-                self._subscribers.append(session.declare_subscriber(entry.key, self._receiver(entry)))
+                self._subscribers.append(self._subscribe(_Incoming(keys.cycle_key(bench, sender.lower()), sent, takes)))
         except BaseException:
             self.shutdown()  # what was declared so far
             raise
+        # recv waits on the channel of the node this one takes most messages from (its inputs).
+        self._primary = max(self._incoming, key=lambda e: len(e.takes), default=None)
+
+    def _subscribe(self, entry: _Incoming):
+        if self._wakeup is None:
+            subscriber = self._session.declare_subscriber(entry.key, zenoh.handlers.RingChannel(QUEUE_SAMPLES))
+            entry.handler = subscriber.handler
+            self._channels += (entry,)
+        else:
+            subscriber = self._session.declare_subscriber(entry.key, self._receiver(entry))
+        self._incoming.append(entry)
+        for frame_id in entry.takes:
+            self._sender_of[frame_id] = entry
+        return subscriber
 
     # --- python-can side ----------------------------------------------------------------------
 
@@ -178,48 +267,87 @@ class ZenohBus:
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The oldest frame received, waiting up to ``timeout`` (wall, s). None or 0 returns at
         once, as before: unlike python-can's ``recv(None)``, which blocks until a frame comes."""
-        if self._held:
-            return self._held.popleft()
-        try:
-            if timeout is not None and timeout > 0:
-                return self._arrived.get(timeout=timeout)
-            return self._arrived.get_nowait()
-        except queue.Empty:
-            return None
+        held = self._held
+        if not held:
+            self._collect()
+            if not held and timeout is not None and timeout > 0 and self._primary is not None:
+                deadline = time.monotonic() + timeout
+                while not held and self._await(self._primary, deadline):
+                    pass
+        return held.popleft() if held else None
 
     def holds(self, *frame_ids: int) -> bool:
         """True if a frame of each of ``frame_ids`` is queued (not taken: ``recv`` still gets it)."""
-        arrived, held = self._arrived, self._held
-        for _ in range(arrived.qsize()):
-            try:
-                frame = arrived.get_nowait()
-            except queue.Empty:  # a full queue's oldest frames were dropped meanwhile
-                break
-            self._hold(frame)
+        self._collect()
+        held = self._held
         return all(any(m.arbitration_id == frame_id for m in held) for frame_id in frame_ids)
 
     def wait_frame(self, frame_id: int, timeout: float) -> bool:
         """Wait up to ``timeout`` (wall, s) until a frame with ``frame_id`` is queued, and leave
         it there for ``recv``: True if one is (a lock-stepped peer waits for the answer to its
         last frames so)."""
+        entry = self._sender_of.get(frame_id)
+        if entry is None:
+            return self.holds(frame_id)  # nobody sends it to this node
         deadline = time.monotonic() + timeout
         while not self.holds(frame_id):
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if not self._await(entry, deadline):
                 return False
+        return True
+
+    def _collect(self) -> None:
+        """Move what has arrived (samples in the channels, frames the callbacks queued) to ``_held``."""
+        try:
+            for entry in self._channels:
+                handler = entry.handler
+                while (sample := handler.try_recv()) is not None:
+                    self._hold(self._frames(entry, sample))
+        except zenoh.ZError:  # the bus shut down meanwhile (its channels went with their subscribers)
+            pass
+        arrived = self._arrived
+        for _ in range(arrived.qsize()):
+            try:
+                frames = arrived.get_nowait()
+            except queue.Empty:  # a full queue's oldest sample was dropped meanwhile
+                break
+            self._hold(frames)
+
+    def _await(self, entry: _Incoming, deadline: float) -> bool:
+        """Wait for the next sample from ``entry`` (with callbacks: from anyone) and hold its
+        frames: False if ``deadline`` (time.monotonic(), s) passes first, or the bus closes."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0 or self._closed:
+            return False
+        handler = entry.handler
+        if handler is None:
             try:
                 self._hold(self._arrived.get(timeout=remaining))
             except queue.Empty:
                 return False
+            return True
+        timer = self._timer
+        if timer is None:
+            timer = self._timer = _WakeTimer(self._session)
+        timer.arm(entry.key, deadline)
+        try:
+            sample = handler.recv()  # the interpreter released; a sample, or the timer's empty one
+        except zenoh.ZError:  # the subscriber was undeclared: shut down
+            return False
+        finally:
+            timer.disarm()
+        self._hold(self._frames(entry, sample))
         return True
 
-    def _hold(self, frame: can.Message) -> None:
+    def _hold(self, frames: tuple[can.Message, ...]) -> None:
+        """Keep one sample's frames for ``recv``; beyond :data:`QUEUE_FRAMES` the oldest go."""
         held = self._held
-        if len(held) >= QUEUE_FRAMES:  # the reader's side of the bound: the oldest goes
-            held.popleft()
+        held.extend(frames)
+        excess = len(held) - QUEUE_FRAMES
+        if excess > 0:  # the reader's side of the bound
+            for _ in range(excess):
+                held.popleft()
             with self._counting:
-                self.overflowed += 1
-        held.append(frame)
+                self.overflowed += excess
 
     def matched(self) -> bool:
         """True once this node's cycle key has a subscriber somewhere (a peer that starts
@@ -234,70 +362,78 @@ class ZenohBus:
                 sub.undeclare()
             if self._out is not None:
                 self._out.publisher.undeclare()
-            self._subscribers, self._out = [], None
+            if self._timer is not None:
+                self._timer.close()
+            self._subscribers, self._channels, self._out, self._timer = [], (), None, None
+            self._closed = True
 
-    # --- Zenoh side (its threads) -------------------------------------------------------------
+    # --- a sample's frames ----------------------------------------------------------------------
+
+    def _frames(self, entry: _Incoming, sample: zenoh.Sample) -> tuple[can.Message, ...]:
+        """The frames of ``sample`` (from ``entry``'s key) this node takes, stamped now; for a
+        sample that fails its own check (counted in ``bad_samples``), a frame with no data per
+        E2E-protected message; none for an empty sample (a wake-up, :class:`_WakeTimer`)."""
+        payload = sample.payload
+        size = len(payload)
+        if not size:
+            return ()
+        try:
+            if size > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
+                raise SampleError(entry.key, "size", f"sample of {size} bytes, at most {MAX_SAMPLE_LENGTH}")
+            seq, frames = _decode(entry, payload.to_bytes())
+        except SampleError:
+            with self._counting:
+                self.bad_samples += 1
+            stamp = time.time()
+            return tuple(_frame(frame_id, extended, b"", stamp) for frame_id, extended in entry.protected)
+        with self._counting:
+            if entry.last_seq is not None:
+                gap = (seq - entry.last_seq) & 0xFFFFFFFF
+                if 1 < gap < 0x80000000:
+                    self.lost_samples += gap - 1
+            entry.last_seq = seq
+        takes, stamp = entry.takes, time.time()
+        # Not in takes: a message this node sends too, not one it takes.
+        return tuple(_frame(frame_id, takes[frame_id], data, stamp) for frame_id, data in frames if frame_id in takes)
+
+    # --- with a shared wakeup: callbacks on Zenoh's threads -------------------------------------
 
     def _receiver(self, entry: _Incoming):
-        wake_on, wakeup, counting, putting = self._wake_on, self._wakeup, self._counting, self._putting
+        wake_on, wakeup = self._wake_on, self._wakeup
 
         def on_sample(sample: zenoh.Sample) -> None:
-            payload = sample.payload
-            try:
-                if len(payload) > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
-                    raise SampleError(entry.key, "size", f"sample of {len(payload)} bytes, at most "
-                                                         f"{MAX_SAMPLE_LENGTH}")
-                seq, frames = _decode(entry, payload.to_bytes())
-            except SampleError:
-                with counting:
-                    self.bad_samples += 1
-                with putting:
-                    stamp = time.time()
-                    for frame_id, extended in entry.protected:
-                        self._put(frame_id, extended, b"", stamp)
-                if wakeup is not None and (wake_on is None or any(i in wake_on for i, _ in entry.protected)):
-                    with wakeup:
-                        wakeup.notify_all()
-                return
-            with counting:
-                if entry.last_seq is not None:
-                    gap = (seq - entry.last_seq) & 0xFFFFFFFF
-                    if 1 < gap < 0x80000000:
-                        self.lost_samples += gap - 1
-                entry.last_seq = seq
-            takes = entry.takes
-            wake = wake_on is None
-            with putting:
-                stamp = time.time()
-                for frame_id, data in frames:
-                    extended = takes.get(frame_id)
-                    if extended is not None:  # None: a message this node sends too, not one it takes
-                        self._put(frame_id, extended, data, stamp)
-                        wake = wake or frame_id in wake_on
-            if wake and wakeup is not None:
+            frames = self._frames(entry, sample)
+            if frames:
+                with self._putting:
+                    self._queue(frames)
+            if wake_on is None or any(m.arbitration_id in wake_on for m in frames):
                 with wakeup:
                     wakeup.notify_all()
 
         return on_sample
 
-    def _put(self, frame_id: int, extended: bool, data: bytes, stamp: float) -> None:
-        """Queue a frame received at ``stamp`` (time.time(), s), on a Zenoh thread that holds
-        ``_putting``; a full queue lets its oldest frame go (one the reader has not looked at)."""
+    def _queue(self, frames: tuple[can.Message, ...]) -> None:
+        """Queue one sample's frames as one item, on a Zenoh thread that holds ``_putting``; a
+        full queue lets its oldest sample go (one the reader has not looked at)."""
         arrived = self._arrived
-        dropped = False
-        if arrived.qsize() >= QUEUE_FRAMES:
+        dropped = 0
+        if arrived.qsize() >= QUEUE_SAMPLES:
             try:
-                arrived.get_nowait()
-                dropped = True
-            except queue.Empty:  # the reader took every frame meanwhile
+                dropped = len(arrived.get_nowait())
+            except queue.Empty:  # the reader took every sample meanwhile
                 pass
-        # An 11-bit frame as the in-process bus builds it (read-only, a quarter of can.Message's
-        # cost: this runs on Zenoh's callback thread, for every frame of every sample).
-        arrived.put(data_frame(frame_id, data, stamp) if not extended else
-                    can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp))
+        arrived.put(frames)
         if dropped:  # counted once its replacement is queued, so the count never runs ahead of the queue
             with self._counting:
-                self.overflowed += 1
+                self.overflowed += dropped
+
+
+def _frame(frame_id: int, extended: bool, data: bytes, stamp: float) -> can.Message:
+    """A received frame; an 11-bit one as the in-process bus builds it (read-only, a quarter of
+    can.Message's cost, for every frame of every sample)."""
+    if extended:
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp)
+    return data_frame(frame_id, data, stamp)
 
 
 def _decode(entry: _Incoming, payload: bytes) -> tuple[int, tuple[Frame, ...]]:

@@ -48,6 +48,7 @@ Two additions where the thesis is silent (both documented in docs/boiler_header.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -162,7 +163,7 @@ def _outputs(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     # Bernoulli across the steam line: x2 = 30 sqrt(p_drum^2 - p_header^2). A flow larger
     # than the drum pressure can push is outside the model; it reads 0 MPa, which the
     # header-pressure sensor range (4 MPa minimum) saturates and the node counts.
-    header = np.sqrt(max(p_drum * p_drum - x2 * x2 / 900.0, 0.0))
+    header = math.sqrt(max(p_drum * p_drum - x2 * x2 / 900.0, 0.0))
     return np.array((level, header, x8))
 
 

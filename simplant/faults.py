@@ -53,6 +53,11 @@ class FaultSchedule:
     windows: tuple[FaultWindow, ...] = ()
     seed: int = 0  # for the corruption draws: a drill is reproducible
 
+    def quiet(self, t: float) -> bool:
+        """No fault is active at ``t`` (one pass over the windows; a node asks this first and
+        looks up each kind only when it is False)."""
+        return not any(w.active(t) for w in self.windows)
+
     def _any(self, kind: str, t: float, target: str | None = None) -> FaultWindow | None:
         for w in self.windows:
             if w.kind == kind and w.active(t) and (target is None or w.target == target):

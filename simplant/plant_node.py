@@ -112,7 +112,7 @@ class PlantBusNode(ABC):
         self._fault_rng = np.random.default_rng(self.faults.seed)
         self._last_frames: dict[int, bytes] = {}  # last fresh sensor frame per frame ID, for frame_frozen
         self._frozen: dict[str, float] = {}
-        self._last_readings: dict[str, float] = {}
+        self._last_readings: list[float] = []  # per sensor, wiring order, as last sent
         self._counter = 0
         self._tx = self._rx = self._bad = self._saturated = self._corrupted = 0
         # Truth, for reports: plant time, the model outputs (before sensor quantization) and
@@ -254,9 +254,10 @@ class PlantBusNode(ABC):
             return
         values = entry.receiver.codec.compiled.decode(data)
         self._last_command_t = self.t
+        quiet = self.faults.quiet(self.t)
         for position, j in entry.positions:
             name = self._actuator_names[j]
-            if not self.faults.actuator_held(name, self.t):
+            if quiet or not self.faults.actuator_held(name, self.t):
                 self.command[j] = values[position]
             else:
                 stuck = self.faults.stuck_position(name, self.t)
@@ -272,11 +273,13 @@ class PlantBusNode(ABC):
         disturbances = [self._saturate(float(v), r)
                         for v, r in zip(self._disturbance_readings(), self._plan.disturbance_ranges)]
         faults, t = self.faults, self.t
-        if not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
-            frozen = faults.frame_frozen(t)
+        quiet = faults.quiet(t)
+        if quiet or not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
+            frozen = not quiet and faults.frame_frozen(t)
+            rate = 0.0 if quiet else faults.corruption_rate(t)
             pool = readings + disturbances  # sensor readings, then disturbances: SensorMessage.order
             for message in self._plan.sensors:
-                self._send_sensor_frame(message.codec, [pool[k] for k in message.order], frozen)
+                self._send_sensor_frame(message.codec, [pool[k] for k in message.order], frozen, rate)
             u = self.u.tolist()
             for fb in self._plan.feedback:
                 values = [min(max(u[j], lo), hi) for j, (lo, hi) in zip(fb.order, fb.ranges)]
@@ -290,30 +293,33 @@ class PlantBusNode(ABC):
     def _sensor_readings(self, y: np.ndarray) -> list[float]:
         """What each transmitter reads now (wiring order, bus units), faults applied."""
         faults, t = self.faults, self.t
-        readings = []
-        plan = self._plan
-        for wire, span, dead in zip(self.wiring.sensors, plan.sensor_ranges, plan.sensor_failed):
-            value = self._saturate(float(y[wire.output]) * wire.scale, span)
-            if faults.sensor_failed(wire.name, t):
-                value = dead  # NAMUR NE 43: a dead transmitter reads below range
-            elif faults.sensor_frozen(wire.name, t):
-                value = self._frozen.setdefault(wire.name, self._last_readings.get(wire.name, value))
-            else:
-                self._frozen.pop(wire.name, None)
-            readings.append(value)
-        self._last_readings = {w.name: v for w, v in zip(self.wiring.sensors, readings)}
+        sensors, plan = self.wiring.sensors, self._plan
+        readings = [self._saturate(float(y[wire.output]) * wire.scale, span)
+                    for wire, span in zip(sensors, plan.sensor_ranges)]
+        if not faults.quiet(t):
+            for i, (wire, dead) in enumerate(zip(sensors, plan.sensor_failed)):
+                if faults.sensor_failed(wire.name, t):
+                    readings[i] = dead  # NAMUR NE 43: a dead transmitter reads below range
+                elif faults.sensor_frozen(wire.name, t):
+                    last = self._last_readings[i] if self._last_readings else readings[i]
+                    readings[i] = self._frozen.setdefault(wire.name, last)
+                else:
+                    self._frozen.pop(wire.name, None)
+        elif self._frozen:
+            self._frozen.clear()  # every freeze is over
+        self._last_readings = readings
         return readings
 
-    def _send_sensor_frame(self, codec: MessageCodec, values: list[float], frozen: bool) -> None:
-        """``values`` in the codec's signal order."""
+    def _send_sensor_frame(self, codec: MessageCodec, values: list[float], frozen: bool, corruption_rate: float) -> None:
+        """``values`` in the codec's signal order; ``frozen``: a hung gateway now;
+        ``corruption_rate``: the probability that a payload bit flips now."""
         last = self._last_frames.get(codec.frame_id)
         if frozen and last is not None:
             self._send(codec.frame_id, last)  # a hung gateway repeats the last frame byte for byte
             return
         frame = codec.compiled.encode(values, self._counter)
         self._last_frames[codec.frame_id] = frame
-        rate = self.faults.corruption_rate(self.t)
-        if rate > 0 and self._fault_rng.random() < rate:
+        if corruption_rate > 0 and self._fault_rng.random() < corruption_rate:
             frame = _flip_bit(frame, int(self._fault_rng.integers(8, 8 * len(frame))))
             self._corrupted += 1
         self._send(codec.frame_id, frame)

@@ -23,7 +23,7 @@ def test_quick_round_trip_measures_both_paths_and_prints_ratios():
 def test_quick_path_breakdown_stamps_every_segment_in_both_processes():
     with tempfile.TemporaryDirectory() as scratch:
         stamps = zenoh_path.measure(20, f"{scratch}/runtime.json")
-    assert all(len(stamps[name]) >= 20 for name in ("p:start", "p:got", "r:cb_in", "r:read_out", "r:put_out"))
+    assert all(len(stamps[name]) >= 20 for name in ("p:start", "p:got", "r:take_in", "r:read_out", "r:put_out"))
     rows = zenoh_path.segments(stamps)
     assert [label for label, _ in rows[:-1]] == [label for label, _, _ in zenoh_path.SEGMENTS]
     assert all(math.isfinite(us) for _, us in rows) and rows[-1][1] > 0  # the trip ends after it starts

@@ -26,6 +26,7 @@ from runtime.commands import SetMode, to_json
 from runtime.io_map import runtime_io
 from runtime.modes import LoopMode
 from runtime.supervisor import Supervisor
+from runtime.zenoh_bus import ZenohBus
 from runtime.zenoh_link import SENDS, ZenohLink, ZenohSettings, peer_config, secure_config
 from tests.conftest import BASELINE, free_port
 
@@ -192,6 +193,17 @@ def test_a_malformed_zenoh_config_file_is_refused_in_one_line(tmp_path):
     assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
     assert result.output.startswith(f"Error: {bad}: not a Zenoh configuration: line 3 column "), result.output
     assert not any(noise in result.output for noise in (".rs:", "-->", "ZError", "/.cargo/", "^"))
+
+
+def test_a_plant_io_wait_on_a_certified_session_ends_at_its_timeout(db, cert_dir, endpoint):
+    # The wake-up that ends it is put for the session itself, which the access control allows.
+    with zenoh.open(secure_config("runtime", cert_dir, listen=[endpoint])) as session:
+        bus = ZenohBus(session, db, BENCH, "Runtime")
+        try:
+            start = time.monotonic()
+            assert bus.recv(timeout=0.2) is None and 0.2 <= time.monotonic() - start < 5.0
+        finally:
+            bus.shutdown()
 
 
 @pytest.mark.slow

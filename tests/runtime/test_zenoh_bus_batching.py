@@ -27,7 +27,16 @@ class _Publisher:
         pass
 
 
+class _NoSamples:
+    """A subscriber's channel that nothing arrives in."""
+
+    def try_recv(self):
+        return None
+
+
 class _Subscriber:
+    handler = _NoSamples()
+
     def undeclare(self):
         pass
 

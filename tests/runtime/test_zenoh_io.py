@@ -3,6 +3,7 @@ cycle exactly as over CAN, corrupted samples reach the supervisor as integrity e
 E2E checks refuse a frame sealed as another message's as on CAN."""
 
 import queue
+import threading
 import time
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from runtime.executor import Executor
 from runtime.io_map import runtime_io
 from runtime.record import CycleLog
 from runtime.supervisor import Supervisor
-from runtime.zenoh_bus import QUEUE_FRAMES, ZenohBus
+from runtime.zenoh_bus import QUEUE_SAMPLES, ZenohBus
 from runtime.zenoh_link import peer_config
 from simplant.node import LoadStep, PlantNode, Scenario
 from tests.conftest import free_port
@@ -180,22 +181,58 @@ def test_lost_samples_are_counted_by_the_gap_in_their_sequence(db, sessions):
         bus.shutdown()
 
 
-def test_a_flooding_peer_costs_the_oldest_frames_never_the_receivers_memory(db, sessions):
+def _flood(sessions, key, samples, first_seq=1):
+    """``samples`` two-frame samples on ``key`` from ``sessions[0]``, every one delivered to
+    ``sessions[1]`` when this returns (Zenoh's BLOCK congestion control: on a loaded machine it
+    would drop some of the flood itself otherwise; then a marker on another key, which the link
+    delivers after them, is waited for)."""
+    publisher = sessions[0].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+    marker = sessions[0].declare_publisher(f"{key}-marker", congestion_control=zenoh.CongestionControl.BLOCK)
+    delivered = threading.Event()
+    heard = sessions[1].declare_subscriber(f"{key}-marker", lambda _: delivered.set())
+    _until(lambda: publisher.matching_status.matching and marker.matching_status.matching)
+    for seq in range(first_seq, first_seq + samples):
+        publisher.put(encode_cycle(key, seq, [(0x100, bytes([seq & 0xFF] * 8)), (0x101, bytes(8))]))
+    marker.put(b"done")
+    assert delivered.wait(20.0)
+    for declared in (heard, marker, publisher):
+        declared.undeclare()
+
+
+def _drain(bus) -> list:
+    frames = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        frames.append(msg)
+    return frames
+
+
+def test_a_flooding_peer_costs_the_oldest_samples_in_the_channel_and_they_count_as_lost(db, sessions):
     key = "fieldloop/zf/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zf", "Runtime")
     try:
-        flood = QUEUE_FRAMES // 2 + 100  # two frames a sample
-        # BLOCK: Zenoh itself drops none of the flood on a loaded machine, so every frame reaches the queue.
-        publisher = sessions[0].declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-        _until(lambda: publisher.matching_status.matching)
-        for seq in range(1, flood + 1):
-            publisher.put(encode_cycle(key, seq, [(0x100, bytes(8)), (0x101, bytes(8))]))
-        _until(lambda: bus.overflowed + QUEUE_FRAMES >= 2 * flood, timeout_s=20.0)
-        held = 0
-        while bus.recv(timeout=0.0) is not None:
-            held += 1
-        assert held == QUEUE_FRAMES and bus.overflowed > 0  # full, and what it let go is counted
-        publisher.undeclare()
+        _flood(sessions, key, 1)
+        assert bus.wait_frame(0x101, 10.0) and len(_drain(bus)) == 2  # sample 1: the counter's start
+        flood = QUEUE_SAMPLES + 100
+        _flood(sessions, key, flood, first_seq=2)  # nothing read meanwhile
+        last = bytes([(flood + 1) & 0xFF] * 8)
+        frames = _drain(bus)
+        assert len(frames) == 2 * QUEUE_SAMPLES  # the newest samples, whole
+        assert frames[-2].data == last
+        assert bus.lost_samples == flood - QUEUE_SAMPLES and bus.bad_samples == 0
+    finally:
+        bus.shutdown()
+
+
+def test_a_flooding_peer_costs_the_oldest_frames_of_the_callbacks_queue_never_the_receivers_memory(db, sessions):
+    key = "fieldloop/zq/plant/cycle"
+    wakeup = threading.Condition()
+    bus = ZenohBus(sessions[1], db, "zq", "Runtime", wakeup)
+    try:
+        flood = QUEUE_SAMPLES + 100
+        _flood(sessions, key, flood)
+        _until(lambda: bus.overflowed + 2 * QUEUE_SAMPLES >= 2 * flood)  # the callbacks' thread is done
+        frames = _drain(bus)
+        assert len(frames) == 2 * QUEUE_SAMPLES and bus.overflowed == 2 * (flood - QUEUE_SAMPLES)
     finally:
         bus.shutdown()
 
@@ -210,8 +247,8 @@ def test_an_oversized_sample_is_refused_before_it_is_read(db, sessions):
 
 
 class _DrainedMeanwhile(queue.SimpleQueue):
-    """A receive queue whose first take finds nothing though it held a frame when the reader
-    looked: a full queue's drop, on a Zenoh thread, took it in between."""
+    """A callbacks' queue whose first take finds nothing though it held a sample when the
+    reader looked: a full queue's drop, on a Zenoh thread, took it in between."""
 
     def __init__(self):
         super().__init__()
@@ -224,9 +261,9 @@ class _DrainedMeanwhile(queue.SimpleQueue):
         return super().get_nowait()
 
 
-def test_the_reader_keeps_going_when_a_frame_it_saw_was_dropped_meanwhile(db, sessions):
+def test_the_reader_keeps_going_when_a_sample_it_saw_was_dropped_meanwhile(db, sessions):
     key = "fieldloop/zd/plant/cycle"
-    bus = ZenohBus(sessions[1], db, "zd", "Runtime")
+    bus = ZenohBus(sessions[1], db, "zd", "Runtime", threading.Condition())
     bus._arrived = _DrainedMeanwhile()  # the race, made certain
     try:
         publisher = sessions[0].declare_publisher(key)
@@ -238,3 +275,59 @@ def test_the_reader_keeps_going_when_a_frame_it_saw_was_dropped_meanwhile(db, se
         publisher.undeclare()
     finally:
         bus.shutdown()
+
+
+def test_a_wait_on_a_silent_channel_ends_at_its_timeout_and_its_wake_up_stays_in_its_session(db, sessions):
+    heard = []
+    listener = sessions[0].declare_subscriber("fieldloop/zw/plant/cycle", heard.append)  # the wake-up's key
+    bus = ZenohBus(sessions[1], db, "zw", "Runtime")
+    try:
+        start = time.monotonic()
+        assert bus.recv(timeout=0.2) is None
+        assert 0.2 <= time.monotonic() - start < 5.0  # woken by its own deadline, not by a frame
+        start = time.monotonic()
+        assert not bus.wait_frame(0x100, 0.2)
+        assert 0.2 <= time.monotonic() - start < 5.0
+        time.sleep(0.2)
+        assert heard == [] and bus.bad_samples == 0
+    finally:
+        bus.shutdown()
+        listener.undeclare()
+
+
+def test_a_wait_ends_when_the_frame_comes_long_before_its_timeout(db, sessions):
+    key = "fieldloop/zv/plant/cycle"
+    bus = ZenohBus(sessions[1], db, "zv", "Runtime")
+    try:
+        assert bus.recv(timeout=0.05) is None  # the timer has run once: its stale deadline is past
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        sender = threading.Timer(0.1, publisher.put, (encode_cycle(key, 1, [(0x100, bytes(8))]),))
+        start = time.monotonic()
+        sender.start()
+        assert bus.wait_frame(0x100, 60.0) and time.monotonic() - start < 30.0
+        assert bus.recv().arbitration_id == 0x100
+        sender.join()
+        publisher.undeclare()
+    finally:
+        bus.shutdown()
+
+
+def test_an_empty_sample_carries_no_frames_and_is_no_bad_sample(db, sessions):
+    key = "fieldloop/ze/plant/cycle"
+    bus, frames = _runtime_bus_receiving(db, sessions, "ze", [(key, b""), (key, encode_cycle(key, 1, [(0x100, bytes(8))]))], 1)
+    try:
+        assert [m.arbitration_id for m in frames] == [0x100] and bus.bad_samples == 0
+    finally:
+        bus.shutdown()
+
+
+def test_a_reader_blocked_in_a_wait_returns_when_the_bus_shuts_down(db, sessions):
+    bus = ZenohBus(sessions[1], db, "zs", "Runtime")
+    result = []
+    reader = threading.Thread(target=lambda: result.append(bus.wait_frame(0x100, 60.0)))
+    reader.start()
+    time.sleep(0.2)
+    bus.shutdown()
+    reader.join(10.0)
+    assert not reader.is_alive() and result == [False]
