@@ -11,6 +11,12 @@
  * reference why. tests/runtime/test_cycle_sample_c.py holds both functions to the reference bit
  * for bit, on hostile random payloads too.
  *
+ * frames() reads a sample straight into the frames the bus hands its reader: for each frame the
+ * node takes, an object of the in-process bus's read-only frame type (runtime.inproc_bus.DataFrame)
+ * with the five slots runtime.inproc_bus.data_frame fills, filled here the way it fills them
+ * (object.__setattr__, i.e. PyObject_GenericSetAttr, since the type refuses ordinary assignment).
+ * Building them was most of a sample's reading in Python.
+ *
  * Hostile input is bounded before it is read: the payload's size first, the frame count next,
  * each frame's length against what is left; nothing is allocated for a refused sample.
  * CRC-32 (zlib's, reflected 0xEDB88320) by table: zlib's headers are not needed to build.
@@ -102,7 +108,7 @@ as_bounded(PyObject *obj, unsigned long long max, const char *name, Py_ssize_t i
 /* True if `id` is among the `n` sorted native uint32 IDs at `ids` (a node's few dozen
  * messages at most; read with memcpy: bytes data need not be aligned for uint32). */
 static int
-sends_id(const char *ids, Py_ssize_t n, uint32_t id)
+has_id(const char *ids, Py_ssize_t n, uint32_t id)
 {
     Py_ssize_t lo = 0, hi = n;
     while (lo < hi) {
@@ -145,12 +151,61 @@ well_formed(const unsigned char *p, Py_ssize_t size, const char *ids, Py_ssize_t
         if (length > MAX_DATA_LENGTH || at + length > end || id > MAX_FRAME_ID) {
             return 0;
         }
-        if (check_ids && !sends_id(ids, n_ids, id)) {
+        if (check_ids && !has_id(ids, n_ids, id)) {
             return 0;
         }
         at += length;
     }
     return at == end;
+}
+
+/* `obj` as a node's frame IDs: None (any ID, `*ids` NULL) or bytes of sorted native uint32 IDs. */
+static int
+as_ids(PyObject *obj, const char *name, int none_ok, const char **ids, Py_ssize_t *n)
+{
+    *ids = NULL;
+    *n = 0;
+    if (obj == Py_None && none_ok) {
+        return 0;
+    }
+    if (!PyBytes_CheckExact(obj) || PyBytes_GET_SIZE(obj) % (Py_ssize_t)sizeof(uint32_t) != 0) {
+        PyErr_Format(PyExc_TypeError, "%s: %sbytes of sorted native uint32 frame IDs", name, none_ok ? "None, or " : "");
+        return -1;
+    }
+    *ids = PyBytes_AS_STRING(obj);
+    *n = PyBytes_GET_SIZE(obj) / (Py_ssize_t)sizeof(uint32_t);
+    return 0;
+}
+
+/* The arguments every reading takes, (payload, sends, prefix): 1 with the payload in `*p` and
+ * `*size` if the reference accepts the sample, 0 if it refuses it, -1 with an exception set. */
+static int
+accepted(PyObject *const *args, const unsigned char **p, Py_ssize_t *size)
+{
+    if (!PyBytes_CheckExact(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "payload: bytes");
+        return -1;
+    }
+    const char *ids;
+    Py_ssize_t n_ids;
+    unsigned long long prefix;
+    if (as_ids(args[1], "sends", 1, &ids, &n_ids) < 0 || as_bounded(args[2], 0xFFFFFFFFull, "prefix", -1, &prefix) < 0) {
+        return -1;
+    }
+    *p = (const unsigned char *)PyBytes_AS_STRING(args[0]);
+    *size = PyBytes_GET_SIZE(args[0]);
+    return well_formed(*p, *size, ids, n_ids, ids != NULL, (uint32_t)prefix);
+}
+
+/* (seq, frames): the sample's counter and `frames`, whose reference is stolen. */
+static PyObject *
+with_seq(const unsigned char *p, PyObject *frames)
+{
+    PyObject *seq = PyLong_FromUnsignedLong((unsigned long)get_u32(p + 1));
+    PyObject *sample = seq == NULL ? NULL : PyTuple_Pack(2, seq, frames);
+    Py_XDECREF(seq);
+    Py_DECREF(frames);
+    return sample;
 }
 
 static PyObject *
@@ -160,29 +215,11 @@ decode(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_TypeError, "decode(payload, sends, prefix)");
         return NULL;
     }
-    if (!PyBytes_CheckExact(args[0])) {
-        PyErr_SetString(PyExc_TypeError, "payload: bytes");
-        return NULL;
-    }
-    const char *ids = NULL;
-    Py_ssize_t n_ids = 0;
-    const int check_ids = args[1] != Py_None;
-    if (check_ids) {
-        if (!PyBytes_CheckExact(args[1]) || PyBytes_GET_SIZE(args[1]) % (Py_ssize_t)sizeof(uint32_t) != 0) {
-            PyErr_SetString(PyExc_TypeError, "sends: None, or bytes of sorted native uint32 frame IDs");
-            return NULL;
-        }
-        ids = PyBytes_AS_STRING(args[1]);
-        n_ids = PyBytes_GET_SIZE(args[1]) / (Py_ssize_t)sizeof(uint32_t);
-    }
-    unsigned long long prefix;
-    if (as_bounded(args[2], 0xFFFFFFFFull, "prefix", -1, &prefix) < 0) {
-        return NULL;
-    }
-    const unsigned char *p = (const unsigned char *)PyBytes_AS_STRING(args[0]);
-    const Py_ssize_t size = PyBytes_GET_SIZE(args[0]);
-    if (!well_formed(p, size, ids, n_ids, check_ids, (uint32_t)prefix)) {
-        Py_RETURN_NONE;
+    const unsigned char *p;
+    Py_ssize_t size;
+    const int ok = accepted(args, &p, &size);
+    if (ok <= 0) {
+        return ok < 0 ? NULL : Py_NewRef(Py_None);
     }
     const int count = p[5];
     PyObject *frames = PyTuple_New(count);
@@ -204,11 +241,83 @@ decode(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         PyTuple_SET_ITEM(frames, i, frame);
         at += ENTRY + length;
     }
-    PyObject *seq = PyLong_FromUnsignedLong((unsigned long)get_u32(p + 1));
-    PyObject *sample = seq == NULL ? NULL : PyTuple_Pack(2, seq, frames);
-    Py_XDECREF(seq);
-    Py_DECREF(frames);
-    return sample;
+    return with_seq(p, frames);
+}
+
+/* The slots runtime.inproc_bus.data_frame fills, by name (interned at import). */
+static PyObject *name_id, *name_channel, *name_dlc, *name_data, *name_timestamp;
+
+/* A frame of `type` as runtime.inproc_bus.data_frame builds it: object.__new__, then its five
+ * slots set with object.__setattr__ (channel None). */
+static PyObject *
+new_frame(PyTypeObject *type, uint32_t frame_id, const unsigned char *data, Py_ssize_t length, PyObject *stamp)
+{
+    PyObject *frame = type->tp_alloc(type, 0);
+    PyObject *id = PyLong_FromUnsignedLong((unsigned long)frame_id);
+    PyObject *dlc = PyLong_FromSsize_t(length);
+    PyObject *bytes = PyBytes_FromStringAndSize((const char *)data, length);
+    int failed = frame == NULL || id == NULL || dlc == NULL || bytes == NULL;
+    failed = failed || PyObject_GenericSetAttr(frame, name_id, id) < 0;
+    failed = failed || PyObject_GenericSetAttr(frame, name_channel, Py_None) < 0;
+    failed = failed || PyObject_GenericSetAttr(frame, name_dlc, dlc) < 0;
+    failed = failed || PyObject_GenericSetAttr(frame, name_data, bytes) < 0;
+    failed = failed || PyObject_GenericSetAttr(frame, name_timestamp, stamp) < 0;
+    Py_XDECREF(id);
+    Py_XDECREF(dlc);
+    Py_XDECREF(bytes);
+    if (failed) {
+        Py_XDECREF(frame);
+        return NULL;
+    }
+    return frame;
+}
+
+static PyObject *
+frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "frames(payload, sends, prefix, takes, frame_type, stamp)");
+        return NULL;
+    }
+    const char *takes;
+    Py_ssize_t n_takes;
+    if (as_ids(args[3], "takes", 0, &takes, &n_takes) < 0) {
+        return NULL;
+    }
+    if (!PyType_Check(args[4]) || ((PyTypeObject *)args[4])->tp_itemsize != 0) {
+        PyErr_SetString(PyExc_TypeError, "frame_type: a fixed-size type (runtime.inproc_bus.DataFrame)");
+        return NULL;
+    }
+    if (!PyFloat_CheckExact(args[5])) {
+        PyErr_SetString(PyExc_TypeError, "stamp: float");
+        return NULL;
+    }
+    const unsigned char *p;
+    Py_ssize_t size;
+    const int ok = accepted(args, &p, &size);
+    if (ok <= 0) {
+        return ok < 0 ? NULL : Py_NewRef(Py_None);
+    }
+    PyObject *out = PyList_New(0);
+    if (out == NULL) {
+        return NULL;
+    }
+    Py_ssize_t at = HEADER;
+    for (int i = 0; i < p[5]; i++) {
+        const uint32_t id = get_u32(p + at);
+        const Py_ssize_t length = p[at + 4];
+        if (has_id(takes, n_takes, id)) {
+            PyObject *frame = new_frame((PyTypeObject *)args[4], id, p + at + ENTRY, length, args[5]);
+            if (frame == NULL || PyList_Append(out, frame) < 0) {
+                Py_XDECREF(frame);
+                Py_DECREF(out);
+                return NULL;
+            }
+            Py_DECREF(frame);
+        }
+        at += ENTRY + length;
+    }
+    return with_seq(p, out);
 }
 
 static PyObject *
@@ -280,6 +389,10 @@ static PyMethodDef methods[] = {
     {"decode", (PyCFunction)(void (*)(void))decode, METH_FASTCALL,
      "decode(payload, sends, prefix) -> (seq, ((frame ID, data), ...)), or None for a sample "
      "protocol.zenoh_sample.decode_cycle refuses; sends: None (any ID) or bytes of sorted native uint32 IDs"},
+    {"frames", (PyCFunction)(void (*)(void))frames, METH_FASTCALL,
+     "frames(payload, sends, prefix, takes, frame_type, stamp) -> (seq, [frame, ...]), or None as decode: "
+     "the frames whose IDs are in takes (bytes of sorted native uint32 IDs), in the sample's order, each a "
+     "frame_type built as runtime.inproc_bus.data_frame builds one, stamped stamp (float, s)"},
     {"pack", (PyCFunction)(void (*)(void))pack, METH_FASTCALL,
      "pack(seq, frames, prefix) -> bytes: protocol.zenoh_sample.pack_cycle"},
     {NULL, NULL, 0, NULL},
@@ -297,6 +410,14 @@ PyMODINIT_FUNC
 PyInit__cycle_sample(void)
 {
     build_crc_table();
+    name_id = PyUnicode_InternFromString("arbitration_id");
+    name_channel = PyUnicode_InternFromString("channel");
+    name_dlc = PyUnicode_InternFromString("dlc");
+    name_data = PyUnicode_InternFromString("data");
+    name_timestamp = PyUnicode_InternFromString("timestamp");
+    if (name_id == NULL || name_channel == NULL || name_dlc == NULL || name_data == NULL || name_timestamp == NULL) {
+        return NULL;
+    }
     PyObject *mod = PyModule_Create(&module);
     if (mod == NULL) {
         return NULL;

@@ -49,7 +49,7 @@ class SharedFrame(can.Message):
         self.__setattr__(name, None)
 
 
-class _DataFrame(SharedFrame):
+class DataFrame(SharedFrame):
     """A received classic data frame with an 11-bit ID, as :meth:`InProcBus.send_bytes` builds
     it: the flags every such frame has are class constants (they shadow can.Message's slots),
     so building one fills five slots, not twelve."""
@@ -67,7 +67,7 @@ class _DataFrame(SharedFrame):
 def data_frame(arbitration_id: int, data: bytes, timestamp: float, channel: str | None = None) -> SharedFrame:
     """A received, read-only classic data frame with an 11-bit ID (``data``: bytes, at most 8;
     ``timestamp``: s), built with five slot writes instead of can.Message's checks and twelve."""
-    frame = object.__new__(_DataFrame)
+    frame = object.__new__(DataFrame)
     _set(frame, "arbitration_id", arbitration_id)
     _set(frame, "channel", channel)
     _set(frame, "dlc", len(data))

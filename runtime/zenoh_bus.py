@@ -58,6 +58,7 @@ import queue
 import struct
 import threading
 import time
+from collections.abc import Sequence
 
 import can
 import zenoh
@@ -68,7 +69,7 @@ from protocol.zenoh_sample import (
     MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, Frame, SampleError, decode_cycle, key_crc,
 )
 from runtime import _cycle_sample
-from runtime.inproc_bus import data_frame
+from runtime.inproc_bus import DataFrame, data_frame
 
 # Samples arrived and not yet looked at, per channel (or in the callbacks' queue): a reader
 # lagging by 256 cycles has stopped; at most MAX_FRAMES frames a sample bounds the memory.
@@ -94,13 +95,15 @@ class _Incoming:
     takes (``takes``: frame ID -> extended), the E2E-protected ones among those, and the
     channel its samples wait in (``handler``; None when a callback takes them)."""
 
-    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "protected", "last_seq", "handler")
+    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "takes_ids", "protected", "last_seq", "handler")
 
     def __init__(self, key: str, sends: list, takes: list):
         self.key, self.prefix = key, key_crc(key)
         self.sends = frozenset(m.frame_id for m in sends)
-        self.sends_ids = struct.pack(f"={len(self.sends)}I", *sorted(self.sends))  # for the compiled reader
+        self.sends_ids = _ids(self.sends)  # for the compiled reader
         self.takes = {m.frame_id: m.is_extended_frame for m in takes}
+        # The compiled reader builds 11-bit frames only: with a 29-bit one among them, Python does.
+        self.takes_ids = None if any(self.takes.values()) else _ids(self.takes)
         self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
         self.last_seq: int | None = None
         self.handler = None
@@ -187,9 +190,9 @@ class ZenohBus:
         self._sender_of: dict[int, _Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
         self._timer: _WakeTimer | None = None  # started by the first wait on a channel
         self._closed = False
-        # With callbacks: each sample's frames, as one tuple, in a queue.SimpleQueue (C: its put
+        # With callbacks: each sample's frames, as one item, in a queue.SimpleQueue (C: its put
         # and timed get cost a fraction of a threading.Condition's wait and notify).
-        self._arrived: queue.SimpleQueue[tuple[can.Message, ...]] = queue.SimpleQueue()
+        self._arrived: queue.SimpleQueue[Sequence[can.Message]] = queue.SimpleQueue()
         self._held: collections.deque[can.Message] = collections.deque()  # looked at, not yet taken
         self._counting = threading.Lock()  # the counters below, which every callback thread updates
         self._putting = threading.Lock()  # the callbacks' queue bound, checked and kept by one at a time
@@ -338,7 +341,7 @@ class ZenohBus:
         self._hold(self._frames(entry, sample))
         return True
 
-    def _hold(self, frames: tuple[can.Message, ...]) -> None:
+    def _hold(self, frames: Sequence[can.Message]) -> None:
         """Keep one sample's frames for ``recv``; beyond :data:`QUEUE_FRAMES` the oldest go."""
         held = self._held
         held.extend(frames)
@@ -369,7 +372,7 @@ class ZenohBus:
 
     # --- a sample's frames ----------------------------------------------------------------------
 
-    def _frames(self, entry: _Incoming, sample: zenoh.Sample) -> tuple[can.Message, ...]:
+    def _frames(self, entry: _Incoming, sample: zenoh.Sample) -> Sequence[can.Message]:
         """The frames of ``sample`` (from ``entry``'s key) this node takes, stamped now; for a
         sample that fails its own check (counted in ``bad_samples``), a frame with no data per
         E2E-protected message; none for an empty sample (a wake-up, :class:`_WakeTimer`)."""
@@ -377,24 +380,22 @@ class ZenohBus:
         size = len(payload)
         if not size:
             return ()
+        stamp = time.time()
         try:
             if size > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
                 raise SampleError(entry.key, "size", f"sample of {size} bytes, at most {MAX_SAMPLE_LENGTH}")
-            seq, frames = _decode(entry, payload.to_bytes())
+            seq, frames = _decode(entry, payload.to_bytes(), stamp)
         except SampleError:
             with self._counting:
                 self.bad_samples += 1
-            stamp = time.time()
-            return tuple(_frame(frame_id, extended, b"", stamp) for frame_id, extended in entry.protected)
+            return [_frame(frame_id, extended, b"", stamp) for frame_id, extended in entry.protected]
         with self._counting:
             if entry.last_seq is not None:
                 gap = (seq - entry.last_seq) & 0xFFFFFFFF
                 if 1 < gap < 0x80000000:
                     self.lost_samples += gap - 1
             entry.last_seq = seq
-        takes, stamp = entry.takes, time.time()
-        # Not in takes: a message this node sends too, not one it takes.
-        return tuple(_frame(frame_id, takes[frame_id], data, stamp) for frame_id, data in frames if frame_id in takes)
+        return frames
 
     # --- with a shared wakeup: callbacks on Zenoh's threads -------------------------------------
 
@@ -412,7 +413,7 @@ class ZenohBus:
 
         return on_sample
 
-    def _queue(self, frames: tuple[can.Message, ...]) -> None:
+    def _queue(self, frames: Sequence[can.Message]) -> None:
         """Queue one sample's frames as one item, on a Zenoh thread that holds ``_putting``; a
         full queue lets its oldest sample go (one the reader has not looked at)."""
         arrived = self._arrived
@@ -436,11 +437,23 @@ def _frame(frame_id: int, extended: bool, data: bytes, stamp: float) -> can.Mess
     return data_frame(frame_id, data, stamp)
 
 
-def _decode(entry: _Incoming, payload: bytes) -> tuple[int, tuple[Frame, ...]]:
-    """The sample's counter and frames (protocol.zenoh_sample.decode_cycle, read in C), or the
-    reference's SampleError naming the field for a sample the compiled reader refuses."""
-    decoded = _cycle_sample.decode(payload, entry.sends_ids, entry.prefix)
+def _decode(entry: _Incoming, payload: bytes, stamp: float) -> tuple[int, Sequence[can.Message]]:
+    """The sample's counter and the frames of it this node takes (not a message it sends too),
+    received at ``stamp`` (time.time(), s), read in C (protocol.zenoh_sample.decode_cycle); or
+    the reference's SampleError naming the field, for a sample the compiled reader refuses."""
+    if entry.takes_ids is not None:
+        decoded = _cycle_sample.frames(payload, entry.sends_ids, entry.prefix, entry.takes_ids, DataFrame, stamp)
+    else:
+        decoded = _cycle_sample.decode(payload, entry.sends_ids, entry.prefix)
+        if decoded is not None:
+            takes = entry.takes
+            decoded = decoded[0], [_frame(i, takes[i], data, stamp) for i, data in decoded[1] if i in takes]
     if decoded is None:
         decode_cycle(entry.key, payload, entry.sends, entry.prefix)  # raises the SampleError that says why
         raise SampleError(entry.key, "sample", "refused by the compiled reader though the reference accepts it")
     return decoded
+
+
+def _ids(frame_ids) -> bytes:
+    """Frame IDs as the compiled reader takes them: sorted native uint32."""
+    return struct.pack(f"={len(frame_ids)}I", *sorted(frame_ids))

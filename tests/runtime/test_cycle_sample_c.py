@@ -16,12 +16,14 @@ import zlib
 
 import numpy as np
 import pytest
+from cantools.database.can import Message
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocol import zenoh_sample as reference
 from protocol.zenoh_sample import SampleError, decode_cycle, key_crc, pack_cycle
 from runtime import _cycle_sample
+from runtime.inproc_bus import DataFrame, data_frame
 from runtime.zenoh_bus import _decode, _Incoming
 
 EXAMPLES = settings(derandomize=True, database=None, deadline=None, max_examples=400,
@@ -49,10 +51,36 @@ def _reference(payload: bytes, sends):
     return sample.seq, sample.frames
 
 
+TAKES = frozenset((0x100, 0x102, 0x700))  # what a receiving node takes of them
+STAMP = 1797946953.25
+
+
+def _as_read(frame) -> tuple:
+    """Everything a reader sees of a received frame."""
+    return (type(frame), frame.arbitration_id, frame.data, frame.dlc, frame.timestamp, frame.channel,
+            frame.is_extended_id, frame.is_remote_frame, frame.is_error_frame, frame.is_fd, frame.is_rx)
+
+
+def _reference_frames(payload: bytes, sends):
+    """The reference's reading as the compiled frames() returns it: the counter and a frame per
+    taken ID, as the in-process bus builds one (runtime.inproc_bus.data_frame), or None."""
+    sample = _reference(payload, sends)
+    if sample is None:
+        return None
+    return sample[0], [_as_read(data_frame(i, data, STAMP)) for i, data in sample[1] if i in TAKES]
+
+
+def _compiled_frames(payload: bytes, sends):
+    read = _cycle_sample.frames(payload, None if sends is None else _ids(sends), PREFIX, _ids(TAKES), DataFrame, STAMP)
+    return None if read is None else (read[0], [_as_read(frame) for frame in read[1]])
+
+
 def _agree(payload: bytes) -> None:
+    """Both compiled readings (decode and frames) read or refuse ``payload`` as the reference does."""
     for sends in (None, SENDS):
         assert _cycle_sample.decode(payload, None if sends is None else _ids(sends), PREFIX) == _reference(payload,
                                                                                                            sends)
+        assert _compiled_frames(payload, sends) == _reference_frames(payload, sends)
 
 
 def _sealed(body: bytes) -> bytes:
@@ -220,11 +248,39 @@ def test_decode_refuses_arguments_of_the_wrong_kind_naming_them(args, error, say
     assert says in str(err.value)
 
 
-class _Message:
-    """What the bus reads of a DBC message to know a sender's frame IDs."""
+_SAMPLE = pack_cycle(1, [(0x100, b"\x01")], PREFIX)
 
-    def __init__(self, frame_id: int):
-        self.frame_id = frame_id
+
+@pytest.mark.parametrize("args, error, says", [
+    ((bytearray(_SAMPLE), None, PREFIX, _ids(TAKES), DataFrame, STAMP), TypeError, "payload"),
+    ((_SAMPLE, None, PREFIX, None, DataFrame, STAMP), TypeError, "takes"),
+    ((_SAMPLE, None, PREFIX, b"\x00\x01", DataFrame, STAMP), TypeError, "takes"),
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), data_frame, STAMP), TypeError, "frame_type"),
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), tuple, STAMP), TypeError, "frame_type"),
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), DataFrame, 1), TypeError, "stamp"),
+    ((_SAMPLE, None, 2**32, _ids(TAKES), DataFrame, STAMP), ValueError, "prefix"),
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), DataFrame), TypeError, "frames"),
+])
+def test_frames_refuses_arguments_of_the_wrong_kind_naming_them(args, error, says):
+    with pytest.raises(error) as err:
+        _cycle_sample.frames(*args)
+    assert says in str(err.value)
+
+
+def test_the_frames_read_are_the_in_process_buses_read_only_frames():
+    frame = _cycle_sample.frames(_SAMPLE, None, PREFIX, _ids(TAKES), DataFrame, STAMP)[1][0]
+    with pytest.raises(AttributeError, match="read-only"):
+        frame.data = b"\x02"
+    assert frame.data == b"\x01" and frame.dlc == 1
+
+
+def _message(frame_id: int) -> Message:
+    """A DBC message without E2E: what the bus reads of one is its ID and its ID's kind."""
+    return Message(frame_id=frame_id, name=f"M{frame_id:X}", length=8, signals=[], is_extended_frame=frame_id > 0x7FF)
+
+
+def _entry(takes=()) -> _Incoming:
+    return _Incoming(KEY, [_message(i) for i in sorted(SENDS)], [_message(i) for i in takes])
 
 
 @pytest.mark.parametrize("payload, field", [
@@ -236,13 +292,21 @@ class _Message:
     (pack_cycle(1, [(0x100, b"")], 0), "crc"),
 ])
 def test_the_bus_refuses_a_sample_with_the_references_error_naming_the_field(payload, field):
-    entry = _Incoming(KEY, [_Message(i) for i in sorted(SENDS)], [])
-    with pytest.raises(SampleError) as err:
-        _decode(entry, payload)
-    assert err.value.field == field and err.value.key == KEY
+    for entry in (_entry(), _entry([0x1ABCDEF])):  # read in C, or in Python
+        with pytest.raises(SampleError) as err:
+            _decode(entry, payload, STAMP)
+        assert err.value.field == field and err.value.key == KEY
 
 
-def test_the_bus_reads_a_good_sample_as_the_reference_does():
-    entry = _Incoming(KEY, [_Message(i) for i in sorted(SENDS)], [])
-    payload = pack_cycle(9, [(0x101, b"\x01\x02"), (0x700, b"\x05")], PREFIX)
-    assert _decode(entry, payload) == _reference(payload, SENDS)
+def test_the_bus_reads_a_good_sample_into_the_frames_its_node_takes_as_the_reference_does():
+    payload = pack_cycle(9, [(0x101, b"\x01\x02"), (0x700, b"\x05"), (0x100, b"")], PREFIX)
+    seq, frames = _decode(_entry(sorted(TAKES)), payload, STAMP)
+    assert (seq, [_as_read(m) for m in frames]) == _reference_frames(payload, SENDS)
+
+
+def test_a_node_taking_a_29_bit_frame_reads_it_as_an_extended_can_message():
+    payload = pack_cycle(9, [(0x1ABCDEF, b"\x01"), (0x700, b"\x05")], PREFIX)
+    entry = _entry([0x1ABCDEF, 0x700])
+    seq, frames = _decode(entry, payload, STAMP)
+    assert seq == 9 and [(m.arbitration_id, m.is_extended_id, m.data, m.timestamp) for m in frames] == [
+        (0x1ABCDEF, True, b"\x01", STAMP), (0x700, False, b"\x05", STAMP)]
