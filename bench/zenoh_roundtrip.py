@@ -13,9 +13,9 @@ rounds taken in turn with the measured path's: a bare ping-pong of one payload t
 plant's cycle sample at the same priority, with a subscriber callback on each side. The ratio
 says what fieldloop's framing and the runtime cycle add on top of Zenoh itself. Target: the
 round trip within 2x the bare one. A reference row, taken in the same blocks: the same echo
-sent from a Python thread that waits for the ping (as a runtime's cycle thread waits for its
-inputs) instead of from Zenoh's callback: what the one thread hop every cycle-thread design has
-costs, so the rest of the gap is fieldloop's own. A second reference row: the bare ping-pong
+sent from a Python thread that a callback hands the ping to, instead of from Zenoh's callback:
+what a second thread hop costs (a cycle thread fed by callbacks has it; ZenohBus's reader, which
+waits on Zenoh's channel itself, has not). A second reference row: the bare ping-pong
 with the plant's integration step before each round, as every framed round has it: the runtime
 process idle meanwhile and the plant's caches filled with the integration, what a round that
 starts so costs Zenoh itself.
@@ -60,8 +60,7 @@ def responder(endpoint: str, rounds: int) -> None:
     # Baseline: echo every ping as a pong, from Zenoh's callback.
     pong = session.declare_publisher(f"fieldloop/{BENCH}/bare/pong", priority=zenoh.Priority.REAL_TIME)
     sub = session.declare_subscriber(f"fieldloop/{BENCH}/bare/ping", lambda s: pong.put(s.payload))
-    # Reference: the same echo from a thread that waits for the ping, as a runtime's cycle
-    # thread waits for its inputs (the one thread hop every cycle-thread design has).
+    # Reference: the same echo from a thread that a callback hands the ping to (a second thread hop).
     hop = _HopEcho(session)
     db = load_database()
     answer_arrivals(ZenohBus(session, db, BENCH, "Runtime", batch_cycles=True), db, rounds, _with_controller)

@@ -69,14 +69,16 @@ def client_config(endpoint: str) -> zenoh.Config:
 
 
 def _config(mode: str, side: str, endpoint: str) -> zenoh.Config:
-    """Scouting off, one explicit endpoint: the fleet's nodes find each other only through it.
-    A malformed endpoint is refused here (Zenoh would accept it and never connect)."""
+    """Scouting off, one explicit endpoint: the fleet's nodes find each other only through it;
+    what a node puts is stamped. A malformed endpoint is refused here (Zenoh would accept it and
+    never connect)."""
     check_endpoint(endpoint, listen=side == "listen")
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5(f"{side}/endpoints", json.dumps([endpoint]))
+    config.insert_json5("timestamping/enabled", "true")  # as runtime.zenoh_link.peer_config
     return config
 
 

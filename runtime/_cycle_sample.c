@@ -253,10 +253,13 @@ static PyObject *
 new_frame(PyTypeObject *type, uint32_t frame_id, const unsigned char *data, Py_ssize_t length, PyObject *stamp)
 {
     PyObject *frame = type->tp_alloc(type, 0);
+    if (frame == NULL) {
+        return NULL;
+    }
     PyObject *id = PyLong_FromUnsignedLong((unsigned long)frame_id);
     PyObject *dlc = PyLong_FromSsize_t(length);
     PyObject *bytes = PyBytes_FromStringAndSize((const char *)data, length);
-    int failed = frame == NULL || id == NULL || dlc == NULL || bytes == NULL;
+    int failed = id == NULL || dlc == NULL || bytes == NULL;
     failed = failed || PyObject_GenericSetAttr(frame, name_id, id) < 0;
     failed = failed || PyObject_GenericSetAttr(frame, name_channel, Py_None) < 0;
     failed = failed || PyObject_GenericSetAttr(frame, name_dlc, dlc) < 0;
@@ -266,7 +269,7 @@ new_frame(PyTypeObject *type, uint32_t frame_id, const unsigned char *data, Py_s
     Py_XDECREF(dlc);
     Py_XDECREF(bytes);
     if (failed) {
-        Py_XDECREF(frame);
+        Py_DECREF(frame);
         return NULL;
     }
     return frame;
@@ -284,8 +287,12 @@ frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
     if (as_ids(args[3], "takes", 0, &takes, &n_takes) < 0) {
         return NULL;
     }
-    if (!PyType_Check(args[4]) || ((PyTypeObject *)args[4])->tp_itemsize != 0) {
-        PyErr_SetString(PyExc_TypeError, "frame_type: a fixed-size type (runtime.inproc_bus.DataFrame)");
+    /* A class made in Python whose instances object.__new__ makes (as data_frame makes them):
+     * tp_alloc without its type's own tp_new is sound for such a class only. */
+    PyTypeObject *type = PyType_Check(args[4]) ? (PyTypeObject *)args[4] : NULL;
+    if (type == NULL || !PyType_HasFeature(type, Py_TPFLAGS_HEAPTYPE) || type->tp_new != PyBaseObject_Type.tp_new
+        || type->tp_itemsize != 0) {
+        PyErr_SetString(PyExc_TypeError, "frame_type: a Python class that object.__new__ makes (runtime.inproc_bus.DataFrame)");
         return NULL;
     }
     if (!PyFloat_CheckExact(args[5])) {
@@ -307,7 +314,7 @@ frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         const uint32_t id = get_u32(p + at);
         const Py_ssize_t length = p[at + 4];
         if (has_id(takes, n_takes, id)) {
-            PyObject *frame = new_frame((PyTypeObject *)args[4], id, p + at + ENTRY, length, args[5]);
+            PyObject *frame = new_frame(type, id, p + at + ENTRY, length, args[5]);
             if (frame == NULL || PyList_Append(out, frame) < 0) {
                 Py_XDECREF(frame);
                 Py_DECREF(out);

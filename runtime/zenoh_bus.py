@@ -31,18 +31,29 @@ reading thread empties itself (``recv``, ``holds``, ``wait_frame``): no Python r
 threads when a sample arrives, so nothing there competes with a runtime cycle for the
 interpreter, and a waiting reader is woken by Zenoh directly, not through a callback thread and
 a queue. A wait blocks on one sender's channel (``wait_frame``: the sender of the frame waited
-for; ``recv``: the node this one takes most messages from); other senders' frames are taken at
-the next read. Zenoh's channels have no timed receive in Python, so a waiting reader's deadline
-is kept by :class:`_WakeTimer`, which ends the wait with an empty sample put on the same key
-for this session only; an empty sample therefore carries no frames, whoever sends it. With a
-shared ``wakeup`` condition (one thread waiting for whichever of many buses has news), the
-subscribers are callbacks instead, which queue each sample's frames and notify it.
+for; ``recv``: the node this one takes most messages from); what other senders sent meanwhile
+is taken when the wait ends. A waiting reader's deadline is kept by
+runtime.zenoh_channel.WakeTimer (zenoh-python's channels have no timed receive), which ends the
+wait with a delete on the same key for this session only: a delete carries no frames, whoever
+sends it. With a shared ``wakeup`` condition (one thread waiting for whichever of many buses has
+news), the subscribers are callbacks instead, which queue each sample's frames and notify it.
+
+**Frame stamps.** A frame's ``timestamp`` is when its sample was put, by its Zenoh timestamp
+(runtime.zenoh_channel.sent_time: the sender's clock; the sessions of runtime.zenoh_link stamp
+what they put, and what reaches them unstamped on its arrival), so the runtime's frame-age check
+(runtime.can_io) treats a backlog that waited in a channel as old, as it treats one that waited
+in a CAN receive queue. A sample without a stamp (no session on its way stamps) is stamped with
+the earliest it can have come: when the reader last emptied its channel, or, in a callback, the
+callback's time.
 
 Bounds: each channel keeps the newest :data:`QUEUE_SAMPLES` samples (what it lets go shows as a
-gap in the sender's counter, ``lost_samples``), the callbacks' queue as many (``overflowed``
-counts the frames of the samples it lets go), and the frames a reader has looked at but not
-taken at most :data:`QUEUE_FRAMES` (``overflowed`` again): a flooding peer costs the oldest
-frames, never the receiver's memory.
+gap in the sender's counter, ``lost_samples``, as samples lost on the way do), the callbacks'
+queue as many (``overflowed`` counts the frames of the samples it lets go), and the frames a
+reader has looked at but not taken at most :data:`QUEUE_FRAMES` (``overflowed`` again): a
+flooding peer costs the oldest frames. A sample waiting in a channel or in Zenoh's own callback
+channel is refused by its size only when it is read, so what the samples held before then may
+take is bounded by Zenoh's largest message (its ``transport/link/rx/max_message_size``), not by
+:data:`~protocol.zenoh_sample.MAX_SAMPLE_LENGTH`.
 
 Zenoh runs in peer mode with explicit endpoints (runtime.zenoh_link.ZenohSettings: a plain
 peer, or mutual TLS with access control), or as a client of a router. The access control admits
@@ -53,7 +64,6 @@ under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.
 from __future__ import annotations
 
 import collections
-import math
 import queue
 import struct
 import threading
@@ -70,12 +80,14 @@ from protocol.zenoh_sample import (
 )
 from runtime import _cycle_sample
 from runtime.inproc_bus import DataFrame, data_frame
+from runtime.zenoh_channel import WakeTimer, sent_time
 
 # Samples arrived and not yet looked at, per channel (or in the callbacks' queue): a reader
-# lagging by 256 cycles has stopped; at most MAX_FRAMES frames a sample bounds the memory.
+# lagging by 256 cycles has stopped.
 QUEUE_SAMPLES = 256
 # Frames looked at (``holds``) and not yet taken: about 340 cycles of the boiler plant's three.
 QUEUE_FRAMES = 1024
+_POLL_S = 0.001  # how a wait goes on if its timer has stopped (it logged why)
 
 
 class _Outgoing:
@@ -93,9 +105,11 @@ class _Outgoing:
 class _Incoming:
     """Another node's cycle key: what its samples may hold (``sends``), which of it this node
     takes (``takes``: frame ID -> extended), the E2E-protected ones among those, and the
-    channel its samples wait in (``handler``; None when a callback takes them)."""
+    channel its samples wait in (``handler``; None when a callback takes them) with when the
+    reader last emptied it (``looked_at``)."""
 
-    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "takes_ids", "protected", "last_seq", "handler")
+    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "takes_ids", "protected", "last_seq", "handler",
+                 "looked_at")
 
     def __init__(self, key: str, sends: list, takes: list):
         self.key, self.prefix = key, key_crc(key)
@@ -107,59 +121,9 @@ class _Incoming:
         self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
         self.last_seq: int | None = None
         self.handler = None
-
-
-class _WakeTimer:
-    """Ends a reader's wait on a Zenoh channel at its deadline. Zenoh's Python channels have
-    no timed receive, so at the deadline this thread puts an empty sample on the channel's key,
-    for this session only; the channel hands it to the waiting reader like any other.
-
-    Deadlines move forward wait after wait, so the thread is woken only when a wait asks for an
-    earlier one than it sleeps towards (or it sleeps towards none): a reader that waits every
-    cycle costs it a wake-up per expired deadline, not per wait."""
-
-    def __init__(self, session: zenoh.Session):
-        self._session = session
-        self._changed = threading.Condition()
-        self._key: str | None = None  # the key of the channel waited on; None: no wait
-        self._deadline = math.inf  # time.monotonic() at which that wait ends
-        self._sleeps_until = math.inf  # what the thread waits for now
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name="zenoh-bus-wake", daemon=True)
-        self._thread.start()
-
-    def arm(self, key: str, deadline: float) -> None:
-        """A wait on ``key``'s channel begins; it ends at ``deadline`` (time.monotonic(), s)."""
-        with self._changed:
-            self._key, self._deadline = key, deadline
-            if deadline < self._sleeps_until:
-                self._changed.notify()
-
-    def disarm(self) -> None:
-        """The wait ended (a sample came)."""
-        with self._changed:
-            self._key = None
-
-    def close(self) -> None:
-        with self._changed:
-            self._closed = True
-            self._changed.notify()
-        self._thread.join(1.0)
-
-    def _run(self) -> None:
-        with self._changed:
-            while not self._closed:
-                key = self._key
-                left = self._deadline - time.monotonic() if key is not None else math.inf
-                if left > 0:
-                    self._sleeps_until = time.monotonic() + left
-                    self._changed.wait(None if left == math.inf else left)
-                    continue
-                self._key, self._sleeps_until = None, math.inf
-                try:
-                    self._session.put(key, b"", allowed_destination=zenoh.Locality.SESSION_LOCAL)
-                except zenoh.ZError:  # the session closed: no reader waits any more
-                    return
+        # time.time() when the reader last emptied the channel: a sample found there without a
+        # stamp arrived since (its stamp then, the earliest it can have come).
+        self.looked_at = time.time()
 
 
 class ZenohBus:
@@ -188,7 +152,7 @@ class ZenohBus:
         self._incoming: list[_Incoming] = []
         self._channels: tuple[_Incoming, ...] = ()  # those whose samples wait in a channel
         self._sender_of: dict[int, _Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
-        self._timer: _WakeTimer | None = None  # started by the first wait on a channel
+        self._timer: WakeTimer | None = None  # ends waits on the channels, if there are any
         self._closed = False
         # With callbacks: each sample's frames, as one item, in a queue.SimpleQueue (C: its put
         # and timed get cost a fraction of a threading.Condition's wait and notify).
@@ -221,6 +185,8 @@ class ZenohBus:
             raise
         # recv waits on the channel of the node this one takes most messages from (its inputs).
         self._primary = max(self._incoming, key=lambda e: len(e.takes), default=None)
+        if self._channels:
+            self._timer = WakeTimer(session)
 
     def _subscribe(self, entry: _Incoming):
         if self._wakeup is None:
@@ -269,14 +235,21 @@ class ZenohBus:
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The oldest frame received, waiting up to ``timeout`` (wall, s). None or 0 returns at
-        once, as before: unlike python-can's ``recv(None)``, which blocks until a frame comes."""
+        once, as before: unlike python-can's ``recv(None)``, which blocks until a frame comes.
+        Each sender's frames come in order; several senders' in the order their channels are
+        emptied."""
         held = self._held
         if not held:
             self._collect()
-            if not held and timeout is not None and timeout > 0 and self._primary is not None:
+            if not held and timeout is not None and timeout > 0:
+                if self._primary is None:  # nobody sends this node anything
+                    time.sleep(timeout)
+                    return None
                 deadline = time.monotonic() + timeout
                 while not held and self._await(self._primary, deadline):
                     pass
+                if not held:
+                    self._collect()  # what other senders sent meanwhile
         return held.popleft() if held else None
 
     def holds(self, *frame_ids: int) -> bool:
@@ -299,12 +272,17 @@ class ZenohBus:
         return True
 
     def _collect(self) -> None:
-        """Move what has arrived (samples in the channels, frames the callbacks queued) to ``_held``."""
+        """Move what has arrived (samples in the channels, at most :data:`QUEUE_SAMPLES` a
+        channel: a flood cannot keep the reader here; frames the callbacks queued) to ``_held``."""
         try:
             for entry in self._channels:
-                handler = entry.handler
-                while (sample := handler.try_recv()) is not None:
-                    self._hold(self._frames(entry, sample))
+                handler, unstamped, now = entry.handler, entry.looked_at, time.time()
+                for _ in range(QUEUE_SAMPLES):
+                    sample = handler.try_recv()
+                    if sample is None:
+                        break
+                    self._hold(self._frames(entry, sample, unstamped))
+                entry.looked_at = now
         except zenoh.ZError:  # the bus shut down meanwhile (its channels went with their subscribers)
             pass
         arrived = self._arrived
@@ -329,16 +307,18 @@ class ZenohBus:
                 return False
             return True
         timer = self._timer
-        if timer is None:
-            timer = self._timer = _WakeTimer(self._session)
+        if not timer.running:  # nothing would end a blocking wait: poll
+            time.sleep(min(remaining, _POLL_S))
+            self._collect()
+            return True
         timer.arm(entry.key, deadline)
         try:
-            sample = handler.recv()  # the interpreter released; a sample, or the timer's empty one
+            sample = handler.recv()  # the interpreter released; a sample, or the timer's delete
         except zenoh.ZError:  # the subscriber was undeclared: shut down
             return False
         finally:
             timer.disarm()
-        self._hold(self._frames(entry, sample))
+        self._hold(self._frames(entry, sample, entry.looked_at))
         return True
 
     def _hold(self, frames: Sequence[can.Message]) -> None:
@@ -361,26 +341,30 @@ class ZenohBus:
         try:
             self.end_of_cycle()  # what was gathered goes out, not down with the bus
         finally:
+            self._closed = True  # first: a reader on another thread starts no wait from now on
             for sub in self._subscribers:
-                sub.undeclare()
+                sub.undeclare()  # which ends a wait in progress
             if self._out is not None:
                 self._out.publisher.undeclare()
             if self._timer is not None:
                 self._timer.close()
-            self._subscribers, self._channels, self._out, self._timer = [], (), None, None
-            self._closed = True
+            self._subscribers, self._channels, self._out = [], (), None
 
     # --- a sample's frames ----------------------------------------------------------------------
 
-    def _frames(self, entry: _Incoming, sample: zenoh.Sample) -> Sequence[can.Message]:
-        """The frames of ``sample`` (from ``entry``'s key) this node takes, stamped now; for a
-        sample that fails its own check (counted in ``bad_samples``), a frame with no data per
-        E2E-protected message; none for an empty sample (a wake-up, :class:`_WakeTimer`)."""
+    def _frames(self, entry: _Incoming, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
+        """The frames of ``sample`` (from ``entry``'s key) this node takes, stamped when it was put
+        (zenoh_channel.sent_time; ``unstamped``, time.time() s, for a sample without a stamp);
+        for a sample that fails its own check (counted in ``bad_samples``), a frame with no data
+        per E2E-protected message; none for a delete (a wake-up, zenoh_channel.WakeTimer: a
+        delete carries no data, whoever sends it)."""
         payload = sample.payload
         size = len(payload)
-        if not size:
+        if not size and sample.kind == zenoh.SampleKind.DELETE:
             return ()
-        stamp = time.time()
+        stamp = sent_time(sample)
+        if stamp is None:
+            stamp = unstamped
         try:
             if size > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
                 raise SampleError(entry.key, "size", f"sample of {size} bytes, at most {MAX_SAMPLE_LENGTH}")
@@ -403,7 +387,7 @@ class ZenohBus:
         wake_on, wakeup = self._wake_on, self._wakeup
 
         def on_sample(sample: zenoh.Sample) -> None:
-            frames = self._frames(entry, sample)
+            frames = self._frames(entry, sample, time.time())
             if frames:
                 with self._putting:
                     self._queue(frames)

@@ -97,7 +97,8 @@ def _check_endpoints(listen: Sequence[str], connect: Sequence[str]) -> None:
 
 
 def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
-    """A peer with scouting off and only the given endpoints (``tcp/host:port``); raises
+    """A peer with scouting off and only the given endpoints (``tcp/host:port``), which stamps
+    what it puts (Zenoh's timestamping: the frame-age check reads the stamps); raises
     :class:`EndpointError` on a malformed one."""
     _check_endpoints(listen, connect)
     config = zenoh.Config()
@@ -106,6 +107,7 @@ def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    config.insert_json5("timestamping/enabled", "true")  # every sample put says when (runtime.zenoh_channel)
     return config
 
 

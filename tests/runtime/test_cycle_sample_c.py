@@ -13,6 +13,7 @@ truncated and bit-flipped samples, which the CRC or the size refuses.
 
 import struct
 import zlib
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -257,6 +258,8 @@ _SAMPLE = pack_cycle(1, [(0x100, b"\x01")], PREFIX)
     ((_SAMPLE, None, PREFIX, b"\x00\x01", DataFrame, STAMP), TypeError, "takes"),
     ((_SAMPLE, None, PREFIX, _ids(TAKES), data_frame, STAMP), TypeError, "frame_type"),
     ((_SAMPLE, None, PREFIX, _ids(TAKES), tuple, STAMP), TypeError, "frame_type"),
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), type(_cycle_sample), STAMP), TypeError, "frame_type"),  # a C type
+    ((_SAMPLE, None, PREFIX, _ids(TAKES), Fraction, STAMP), TypeError, "frame_type"),  # its own __new__
     ((_SAMPLE, None, PREFIX, _ids(TAKES), DataFrame, 1), TypeError, "stamp"),
     ((_SAMPLE, None, 2**32, _ids(TAKES), DataFrame, STAMP), ValueError, "prefix"),
     ((_SAMPLE, None, PREFIX, _ids(TAKES), DataFrame), TypeError, "frames"),

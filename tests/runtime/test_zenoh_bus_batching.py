@@ -20,7 +20,7 @@ class _Publisher:
     def __init__(self, key, puts):
         self.key, self._puts = key, puts
 
-    def put(self, payload):
+    def put(self, payload, **_):
         self._puts.append((self.key, payload))
 
     def undeclare(self):

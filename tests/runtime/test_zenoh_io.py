@@ -13,12 +13,13 @@ import zenoh
 
 from fieldloop.boiler import HilConfig, run_hil
 from fieldloop.hil import BusConfig
+from protocol.codec import MessageCodec
 from protocol.coefficients import load_coefficients
 from protocol.database import e2e_data_id
 from protocol.e2e import protect
 from protocol.zenoh_sample import MAX_SAMPLE_LENGTH, encode_cycle
 from runtime.can_io import CanIO
-from runtime.clock import VirtualClock
+from runtime.clock import VirtualClock, WallClock
 from runtime.executor import Executor
 from runtime.io_map import runtime_io
 from runtime.record import CycleLog
@@ -277,17 +278,27 @@ def test_the_reader_keeps_going_when_a_sample_it_saw_was_dropped_meanwhile(db, s
         bus.shutdown()
 
 
+def _in_a_thread(call, timeout_s=10.0):
+    """``call()``'s result, from a daemon thread given ``timeout_s``: a wait that never ends fails the test, not the run."""
+    result = []
+    thread = threading.Thread(target=lambda: result.append(call()), daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    assert not thread.is_alive(), "the wait did not end"
+    return result[0]
+
+
 def test_a_wait_on_a_silent_channel_ends_at_its_timeout_and_its_wake_up_stays_in_its_session(db, sessions):
     heard = []
     listener = sessions[0].declare_subscriber("fieldloop/zw/plant/cycle", heard.append)  # the wake-up's key
     bus = ZenohBus(sessions[1], db, "zw", "Runtime")
     try:
         start = time.monotonic()
-        assert bus.recv(timeout=0.2) is None
-        assert 0.2 <= time.monotonic() - start < 5.0  # woken by its own deadline, not by a frame
+        assert _in_a_thread(lambda: bus.recv(timeout=0.2)) is None
+        assert 0.2 <= time.monotonic() - start  # woken by its own deadline, not by a frame
         start = time.monotonic()
-        assert not bus.wait_frame(0x100, 0.2)
-        assert 0.2 <= time.monotonic() - start < 5.0
+        assert not _in_a_thread(lambda: bus.wait_frame(0x100, 0.2))
+        assert 0.2 <= time.monotonic() - start
         time.sleep(0.2)
         assert heard == [] and bus.bad_samples == 0
     finally:
@@ -313,11 +324,117 @@ def test_a_wait_ends_when_the_frame_comes_long_before_its_timeout(db, sessions):
         bus.shutdown()
 
 
-def test_an_empty_sample_carries_no_frames_and_is_no_bad_sample(db, sessions):
+def test_a_delete_carries_no_frames_and_is_no_bad_sample_but_an_empty_put_is_one(db, sessions):
     key = "fieldloop/ze/plant/cycle"
-    bus, frames = _runtime_bus_receiving(db, sessions, "ze", [(key, b""), (key, encode_cycle(key, 1, [(0x100, bytes(8))]))], 1)
+    bus = ZenohBus(sessions[1], db, "ze", "Runtime")
     try:
-        assert [m.arbitration_id for m in frames] == [0x100] and bus.bad_samples == 0
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        publisher.delete()
+        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
+        assert bus.wait_frame(0x100, 10.0) and [m.arbitration_id for m in _drain(bus)] == [0x100]
+        assert bus.bad_samples == 0
+        publisher.put(b"")
+        assert bus.wait_frame(0x100, 10.0) and bus.bad_samples == 1  # refused: its protected frames come empty
+        publisher.undeclare()
+    finally:
+        bus.shutdown()
+
+
+def test_a_frame_that_waited_in_the_channel_carries_when_it_was_sent_not_when_it_was_read(db, sessions):
+    plant = ZenohBus(sessions[0], db, "zs", "Plant")
+    bus = ZenohBus(sessions[1], db, "zs", "Runtime")
+    try:
+        _until(plant.matched)
+        sent_at = time.time()
+        plant.send_bytes(0x100, bytes(8))
+        time.sleep(0.5)  # the reader stalls; the sample waits in its channel
+        msg = bus.recv(timeout=5.0)
+        assert msg is not None and sent_at <= msg.timestamp <= sent_at + 0.25 <= time.time() - 0.25
+    finally:
+        plant.shutdown()
+        bus.shutdown()
+
+
+def _unstamping(config):
+    config.insert_json5("timestamping/enabled", "false")  # a session that is not fieldloop's
+    return config
+
+
+@pytest.mark.parametrize("own_stamps", [True, False])
+def test_a_frame_from_a_sender_that_does_not_stamp_is_stamped_on_arrival_or_with_the_readers_last_look(db, own_stamps):
+    port = free_port()
+    receiving = peer_config(connect=[f"tcp/127.0.0.1:{port}"])
+    with zenoh.open(_unstamping(peer_config(listen=[f"tcp/127.0.0.1:{port}"]))) as foreign, \
+            zenoh.open(receiving if own_stamps else _unstamping(receiving)) as own:
+        key = "fieldloop/zu/plant/cycle"
+        bus = ZenohBus(own, db, "zu", "Runtime")
+        try:
+            publisher = foreign.declare_publisher(key)
+            _until(lambda: publisher.matching_status.matching)
+            before = time.time()
+            assert bus.recv(timeout=0.0) is None  # a look: nothing there
+            looked = time.time()
+            publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
+            time.sleep(0.5)
+            msg = bus.recv(timeout=5.0)
+            assert msg is not None
+            if own_stamps:  # this node's session stamps what reaches it unstamped: its arrival
+                assert looked <= msg.timestamp <= looked + 0.25
+            else:  # nobody stamps: the earliest it can have come
+                assert before <= msg.timestamp <= looked
+            publisher.undeclare()
+        finally:
+            bus.shutdown()
+
+
+def test_after_a_stall_the_backlog_that_waited_in_the_channel_is_not_taken_for_fresh(db, sessions):
+    sensors = MessageCodec(db, "BoilerSensors")
+    plant = ZenohBus(sessions[0], db, "zk", "Plant")
+    bus = ZenohBus(sessions[1], db, "zk", "Runtime")
+    rio = runtime_io(db)
+    level = rio.input_index("DrumLevel")
+    io = CanIO(bus, db, rio, timeout_cycles=3)
+    io.use_clock(WallClock(), 0.1)  # the timeout: 0.3 s
+    y, fb = np.zeros(len(rio.inputs)), np.zeros(len(rio.outputs))
+
+    def send(value, counter):
+        values = {"DrumLevel": value, "HeaderPressure": 6.3, "SteamTemp": 500.0, "HeaderLoad": 400.0}
+        plant.send_bytes(sensors.frame_id, sensors.encode(values, counter))
+
+    try:
+        _until(plant.matched)
+        send(1.30, 0)
+        assert bus.wait_frame(sensors.frame_id, 10.0)
+        io.read(y, fb)
+        assert io.input_valid[level] and y[level] == pytest.approx(1.30, abs=1e-3)
+        for counter, value in enumerate((0.90, 0.92, 0.94), start=1):  # sent, then the runtime stalls
+            send(value, counter)
+        time.sleep(1.0)
+        io.read(y, fb)
+        assert not io.input_valid[level] and io.counters().frames_aged >= 1
+        send(1.35, 4)  # the first frame after the stall, fresh
+        assert bus.wait_frame(sensors.frame_id, 10.0)
+        io.read(y, fb)
+        assert io.input_valid[level] and y[level] == pytest.approx(1.35, abs=1e-3)
+    finally:
+        plant.shutdown()
+        bus.shutdown()
+
+
+def test_a_wait_for_the_plant_hands_on_what_the_operator_sent_meanwhile(db, sessions):
+    key = "fieldloop/zo2/operator/cycle"
+    bus = ZenohBus(sessions[1], db, "zo2", "Runtime")
+    command = db.get_message_by_name("RuntimeCommand").frame_id
+    try:
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        sender = threading.Timer(0.05, publisher.put, (encode_cycle(key, 1, [(command, bytes(8))]),))
+        sender.start()
+        msg = bus.recv(timeout=0.5)  # the wait blocks on the plant's channel, which stays silent
+        assert msg is not None and msg.arbitration_id == command
+        sender.join()
+        publisher.undeclare()
     finally:
         bus.shutdown()
 
@@ -325,9 +442,9 @@ def test_an_empty_sample_carries_no_frames_and_is_no_bad_sample(db, sessions):
 def test_a_reader_blocked_in_a_wait_returns_when_the_bus_shuts_down(db, sessions):
     bus = ZenohBus(sessions[1], db, "zs", "Runtime")
     result = []
-    reader = threading.Thread(target=lambda: result.append(bus.wait_frame(0x100, 60.0)))
+    reader = threading.Thread(target=lambda: result.append(bus.wait_frame(0x100, 60.0)), daemon=True)
     reader.start()
-    time.sleep(0.2)
+    _until(lambda: bus._timer._key is not None)  # armed: the reader is in its wait
     bus.shutdown()
     reader.join(10.0)
     assert not reader.is_alive() and result == [False]
