@@ -64,9 +64,10 @@ class WakeTimer:
                 self._changed.notify()
 
     def disarm(self) -> None:
-        """The wait ended (a sample came)."""
-        with self._changed:
-            self._key = None
+        """The wait ended (a sample came). Without the lock: it runs right after every wake-up,
+        and a deadline the thread judges meanwhile costs a stale delete, which the next wait
+        takes as no data and waits on."""
+        self._key = None
 
     def close(self) -> None:
         with self._changed:

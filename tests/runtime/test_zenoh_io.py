@@ -306,6 +306,20 @@ def test_a_wait_on_a_silent_channel_ends_at_its_timeout_and_its_wake_up_stays_in
         listener.undeclare()
 
 
+def test_a_stale_wake_up_in_the_channel_does_not_end_a_later_wait_early(db, sessions):
+    bus = ZenohBus(sessions[1], db, "zy", "Runtime")
+    stale = threading.Timer(0.1, sessions[1].delete, ("fieldloop/zy/plant/cycle",),
+                            {"allowed_destination": zenoh.Locality.SESSION_LOCAL})  # an earlier wait's, late
+    try:
+        start = time.monotonic()
+        stale.start()
+        assert _in_a_thread(lambda: bus.recv(timeout=0.4)) is None
+        assert 0.4 <= time.monotonic() - start and bus.bad_samples == 0
+    finally:
+        stale.join()
+        bus.shutdown()
+
+
 def test_a_wait_ends_when_the_frame_comes_long_before_its_timeout(db, sessions):
     key = "fieldloop/zv/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zv", "Runtime")
