@@ -261,7 +261,7 @@ def report(result: dict, command: str, out=sys.stdout) -> None:
     print("|---|---|---|---|---|---|---|", file=out)
     bare = result["bare"]
     for name, label in (("bare", f"bare Zenoh ping-pong, {result['sample_bytes']} B (baseline)"),
-                        ("bare_hop", "the same, echoed from a thread that waits for the ping (reference)"),
+                        ("bare_hop", "the same, echoed from a thread a callback hands the ping to (reference)"),
                         ("bare_gap", "the bare ping-pong, each after the plant's integration step (reference)"),
                         ("frames", "sensor frames -> CanIO read, write -> actuator frame (no controller step)"),
                         ("fieldloop", "sensor frames -> runtime cycle -> actuator frame (ZenohBus)")):

@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import collections
 import queue
-import struct
 import threading
 import time
 from collections.abc import Sequence
@@ -74,13 +73,10 @@ import can
 import zenoh
 
 from protocol import keys
-from protocol.database import e2e_data_id
-from protocol.zenoh_sample import (
-    MAX_DATA_LENGTH, MAX_FRAMES, MAX_SAMPLE_LENGTH, Frame, SampleError, decode_cycle, key_crc,
-)
+from protocol.zenoh_sample import MAX_DATA_LENGTH, MAX_FRAMES, key_crc
 from runtime import _cycle_sample
-from runtime.inproc_bus import DataFrame, data_frame
-from runtime.zenoh_channel import WakeTimer, sent_time
+from runtime.zenoh_channel import WakeTimer
+from runtime.zenoh_incoming import Incoming
 
 # Samples arrived and not yet looked at, per channel (or in the callbacks' queue): a reader
 # lagging by 256 cycles has stopped.
@@ -100,30 +96,6 @@ class _Outgoing:
         self.publisher = session.declare_publisher(key, priority=zenoh.Priority.REAL_TIME)
         self.seq = 0
         self.batch: list[tuple[int, bytes]] = []
-
-
-class _Incoming:
-    """Another node's cycle key: what its samples may hold (``sends``), which of it this node
-    takes (``takes``: frame ID -> extended), the E2E-protected ones among those, and the
-    channel its samples wait in (``handler``; None when a callback takes them) with when the
-    reader last emptied it (``looked_at``)."""
-
-    __slots__ = ("key", "prefix", "sends", "sends_ids", "takes", "takes_ids", "protected", "last_seq", "handler",
-                 "looked_at")
-
-    def __init__(self, key: str, sends: list, takes: list):
-        self.key, self.prefix = key, key_crc(key)
-        self.sends = frozenset(m.frame_id for m in sends)
-        self.sends_ids = _ids(self.sends)  # for the compiled reader
-        self.takes = {m.frame_id: m.is_extended_frame for m in takes}
-        # The compiled reader builds 11-bit frames only: with a 29-bit one among them, Python does.
-        self.takes_ids = None if any(self.takes.values()) else _ids(self.takes)
-        self.protected = tuple((m.frame_id, m.is_extended_frame) for m in takes if e2e_data_id(m) is not None)
-        self.last_seq: int | None = None
-        self.handler = None
-        # time.time() when the reader last emptied the channel: a sample found there without a
-        # stamp arrived since (its stamp then, the earliest it can have come).
-        self.looked_at = time.time()
 
 
 class ZenohBus:
@@ -149,21 +121,19 @@ class ZenohBus:
         self._wakeup = wakeup
         self._wake_on = wake_on
         self._batching = batch_cycles
-        self._incoming: list[_Incoming] = []
-        self._channels: tuple[_Incoming, ...] = ()  # those whose samples wait in a channel
-        self._sender_of: dict[int, _Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
+        self._incoming: list[Incoming] = []
+        self._channels: tuple[Incoming, ...] = ()  # those whose samples wait in a channel
+        self._sender_of: dict[int, Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
         self._timer: WakeTimer | None = None  # ends waits on the channels, if there are any
         self._closed = False
         # With callbacks: each sample's frames, as one item, in a queue.SimpleQueue (C: its put
         # and timed get cost a fraction of a threading.Condition's wait and notify).
         self._arrived: queue.SimpleQueue[Sequence[can.Message]] = queue.SimpleQueue()
         self._held: collections.deque[can.Message] = collections.deque()  # looked at, not yet taken
-        self._counting = threading.Lock()  # the counters below, which every callback thread updates
+        self._counting = threading.Lock()  # ``overflowed``, which the reader and every callback thread update
         self._putting = threading.Lock()  # the callbacks' queue bound, checked and kept by one at a time
         self._out: _Outgoing | None = None
         self._subscribers: list = []
-        self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
-        self.lost_samples = 0  # gaps in a sender's 32-bit counter
         self.overflowed = 0  # frames dropped from a full receive queue
         self.samples_sent = 0  # samples this node put (one per cycle when batching)
         by_sender: dict[str, list] = {}
@@ -179,7 +149,8 @@ class ZenohBus:
                 takes = [m for m in sent if m.frame_id not in self._sends]  # never its own messages
                 if sender == node or not takes:
                     continue
-                self._subscribers.append(self._subscribe(_Incoming(keys.cycle_key(bench, sender.lower()), sent, takes)))
+                entry = Incoming(keys.cycle_key(bench, sender.lower()), sent, takes, time.time())
+                self._subscribers.append(self._subscribe(entry))
         except BaseException:
             self.shutdown()  # what was declared so far
             raise
@@ -188,7 +159,7 @@ class ZenohBus:
         if self._channels:
             self._timer = WakeTimer(session)
 
-    def _subscribe(self, entry: _Incoming):
+    def _subscribe(self, entry: Incoming):
         if self._wakeup is None:
             subscriber = self._session.declare_subscriber(entry.key, zenoh.handlers.RingChannel(QUEUE_SAMPLES))
             entry.handler = subscriber.handler
@@ -280,9 +251,9 @@ class ZenohBus:
                 for _ in range(QUEUE_SAMPLES):
                     sample = handler.try_recv()
                     if sample is None:
+                        entry.looked_at = now  # emptied: what is found next came after now
                         break
                     self._hold(self._frames(entry, sample, unstamped))
-                entry.looked_at = now
         except zenoh.ZError:  # the bus shut down meanwhile (its channels went with their subscribers)
             pass
         arrived = self._arrived
@@ -293,7 +264,7 @@ class ZenohBus:
                 break
             self._hold(frames)
 
-    def _await(self, entry: _Incoming, deadline: float) -> bool:
+    def _await(self, entry: Incoming, deadline: float) -> bool:
         """Wait for the next sample from ``entry`` (with callbacks: from anyone) and hold its
         frames: False if ``deadline`` (time.monotonic(), s) passes first, or the bus closes."""
         remaining = deadline - time.monotonic()
@@ -332,6 +303,16 @@ class ZenohBus:
             with self._counting:
                 self.overflowed += excess
 
+    @property
+    def bad_samples(self) -> int:
+        """Samples refused by their own check (protocol.zenoh_sample), from every sender."""
+        return sum(entry.bad_samples for entry in self._incoming)
+
+    @property
+    def lost_samples(self) -> int:
+        """Gaps in the senders' 32-bit counters, in samples."""
+        return sum(entry.lost_samples for entry in self._incoming)
+
     def matched(self) -> bool:
         """True once this node's cycle key has a subscriber somewhere (a peer that starts
         exchanging before then loses its first samples)."""
@@ -352,38 +333,13 @@ class ZenohBus:
 
     # --- a sample's frames ----------------------------------------------------------------------
 
-    def _frames(self, entry: _Incoming, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
-        """The frames of ``sample`` (from ``entry``'s key) this node takes, stamped when it was put
-        (zenoh_channel.sent_time; ``unstamped``, time.time() s, for a sample without a stamp);
-        for a sample that fails its own check (counted in ``bad_samples``), a frame with no data
-        per E2E-protected message; none for a delete (a wake-up, zenoh_channel.WakeTimer: a
-        delete carries no data, whoever sends it)."""
-        payload = sample.payload
-        size = len(payload)
-        if not size and sample.kind == zenoh.SampleKind.DELETE:
-            return ()
-        stamp = sent_time(sample)
-        if stamp is None:
-            stamp = unstamped
-        try:
-            if size > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
-                raise SampleError(entry.key, "size", f"sample of {size} bytes, at most {MAX_SAMPLE_LENGTH}")
-            seq, frames = _decode(entry, payload.to_bytes(), stamp)
-        except SampleError:
-            with self._counting:
-                self.bad_samples += 1
-            return [_frame(frame_id, extended, b"", stamp) for frame_id, extended in entry.protected]
-        with self._counting:
-            if entry.last_seq is not None:
-                gap = (seq - entry.last_seq) & 0xFFFFFFFF
-                if 1 < gap < 0x80000000:
-                    self.lost_samples += gap - 1
-            entry.last_seq = seq
-        return frames
+    def _frames(self, entry: Incoming, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
+        """``entry.frames``: every sample's frames are read here, in either mode."""
+        return entry.frames(sample, unstamped)
 
     # --- with a shared wakeup: callbacks on Zenoh's threads -------------------------------------
 
-    def _receiver(self, entry: _Incoming):
+    def _receiver(self, entry: Incoming):
         wake_on, wakeup = self._wake_on, self._wakeup
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -411,33 +367,3 @@ class ZenohBus:
         if dropped:  # counted once its replacement is queued, so the count never runs ahead of the queue
             with self._counting:
                 self.overflowed += dropped
-
-
-def _frame(frame_id: int, extended: bool, data: bytes, stamp: float) -> can.Message:
-    """A received frame; an 11-bit one as the in-process bus builds it (read-only, a quarter of
-    can.Message's cost, for every frame of every sample)."""
-    if extended:
-        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=True, timestamp=stamp)
-    return data_frame(frame_id, data, stamp)
-
-
-def _decode(entry: _Incoming, payload: bytes, stamp: float) -> tuple[int, Sequence[can.Message]]:
-    """The sample's counter and the frames of it this node takes (not a message it sends too),
-    received at ``stamp`` (time.time(), s), read in C (protocol.zenoh_sample.decode_cycle); or
-    the reference's SampleError naming the field, for a sample the compiled reader refuses."""
-    if entry.takes_ids is not None:
-        decoded = _cycle_sample.frames(payload, entry.sends_ids, entry.prefix, entry.takes_ids, DataFrame, stamp)
-    else:
-        decoded = _cycle_sample.decode(payload, entry.sends_ids, entry.prefix)
-        if decoded is not None:
-            takes = entry.takes
-            decoded = decoded[0], [_frame(i, takes[i], data, stamp) for i, data in decoded[1] if i in takes]
-    if decoded is None:
-        decode_cycle(entry.key, payload, entry.sends, entry.prefix)  # raises the SampleError that says why
-        raise SampleError(entry.key, "sample", "refused by the compiled reader though the reference accepts it")
-    return decoded
-
-
-def _ids(frame_ids) -> bytes:
-    """Frame IDs as the compiled reader takes them: sorted native uint32."""
-    return struct.pack(f"={len(frame_ids)}I", *sorted(frame_ids))

@@ -25,7 +25,7 @@ from protocol import zenoh_sample as reference
 from protocol.zenoh_sample import SampleError, decode_cycle, key_crc, pack_cycle
 from runtime import _cycle_sample
 from runtime.inproc_bus import DataFrame, data_frame
-from runtime.zenoh_bus import _decode, _Incoming
+from runtime.zenoh_incoming import Incoming
 
 EXAMPLES = settings(derandomize=True, database=None, deadline=None, max_examples=400,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -282,8 +282,8 @@ def _message(frame_id: int) -> Message:
     return Message(frame_id=frame_id, name=f"M{frame_id:X}", length=8, signals=[], is_extended_frame=frame_id > 0x7FF)
 
 
-def _entry(takes=()) -> _Incoming:
-    return _Incoming(KEY, [_message(i) for i in sorted(SENDS)], [_message(i) for i in takes])
+def _entry(takes=()) -> Incoming:
+    return Incoming(KEY, [_message(i) for i in sorted(SENDS)], [_message(i) for i in takes], STAMP)
 
 
 @pytest.mark.parametrize("payload, field", [
@@ -297,19 +297,19 @@ def _entry(takes=()) -> _Incoming:
 def test_the_bus_refuses_a_sample_with_the_references_error_naming_the_field(payload, field):
     for entry in (_entry(), _entry([0x1ABCDEF])):  # read in C, or in Python
         with pytest.raises(SampleError) as err:
-            _decode(entry, payload, STAMP)
+            entry.decode(payload, STAMP)
         assert err.value.field == field and err.value.key == KEY
 
 
 def test_the_bus_reads_a_good_sample_into_the_frames_its_node_takes_as_the_reference_does():
     payload = pack_cycle(9, [(0x101, b"\x01\x02"), (0x700, b"\x05"), (0x100, b"")], PREFIX)
-    seq, frames = _decode(_entry(sorted(TAKES)), payload, STAMP)
+    seq, frames = _entry(sorted(TAKES)).decode(payload, STAMP)
     assert (seq, [_as_read(m) for m in frames]) == _reference_frames(payload, SENDS)
 
 
 def test_a_node_taking_a_29_bit_frame_reads_it_as_an_extended_can_message():
     payload = pack_cycle(9, [(0x1ABCDEF, b"\x01"), (0x700, b"\x05")], PREFIX)
     entry = _entry([0x1ABCDEF, 0x700])
-    seq, frames = _decode(entry, payload, STAMP)
+    seq, frames = entry.decode(payload, STAMP)
     assert seq == 9 and [(m.arbitration_id, m.is_extended_id, m.data, m.timestamp) for m in frames] == [
         (0x1ABCDEF, True, b"\x01", STAMP), (0x700, False, b"\x05", STAMP)]
