@@ -39,12 +39,14 @@ sends it. With a shared ``wakeup`` condition (one thread waiting for whichever o
 news), the subscribers are callbacks instead, which queue each sample's frames and notify it.
 
 **Frame stamps.** A frame's ``timestamp`` is when its sample was put, by its Zenoh timestamp
-(runtime.zenoh_channel.sent_time: the sender's clock; the sessions of runtime.zenoh_link stamp
-what they put, and what reaches them unstamped on its arrival), so the runtime's frame-age check
-(runtime.can_io) treats a backlog that waited in a channel as old, as it treats one that waited
-in a CAN receive queue. A sample without a stamp (no session on its way stamps) is stamped with
-the earliest it can have come: when the reader last emptied its channel, or, in a callback, the
-callback's time.
+(runtime.zenoh_channel.sent_time; the sessions of runtime.zenoh_link stamp what they put, and
+what reaches them unstamped on its arrival), so the runtime's frame-age check (runtime.can_io)
+treats a backlog that waited in a channel as old, as it treats one that waited in a CAN receive
+queue. The stamping clock may lead this host's (zenoh_channel says why): an age is then short by
+the lead, and a stamp later than the reading's time is not used. A sample without a usable
+stamp is stamped with the earliest it can have come: when the reader last emptied its channel;
+in a callback, the callback's time, which is later than its arrival by Zenoh's hand-over to the
+callback's thread.
 
 Bounds: each channel keeps the newest :data:`QUEUE_SAMPLES` samples (what it lets go shows as a
 gap in the sender's counter, ``lost_samples``, as samples lost on the way do), the callbacks'
@@ -165,7 +167,10 @@ class ZenohBus:
             entry.handler = subscriber.handler
             self._channels += (entry,)
         else:
-            subscriber = self._session.declare_subscriber(entry.key, self._receiver(entry))
+            # A thread of its own per subscriber (Zenoh's default, said here: Incoming's counts
+            # rely on one thread reading one sender), never Zenoh's network thread.
+            handler = zenoh.handlers.Callback(self._receiver(entry), indirect=True)
+            subscriber = self._session.declare_subscriber(entry.key, handler)
         self._incoming.append(entry)
         for frame_id in entry.takes:
             self._sender_of[frame_id] = entry
@@ -334,8 +339,8 @@ class ZenohBus:
     # --- a sample's frames ----------------------------------------------------------------------
 
     def _frames(self, entry: Incoming, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
-        """``entry.frames``: every sample's frames are read here, in either mode."""
-        return entry.frames(sample, unstamped)
+        """``entry.frames``, read now: every sample's frames are read here, in either mode."""
+        return entry.frames(sample, unstamped, time.time())
 
     # --- with a shared wakeup: callbacks on Zenoh's threads -------------------------------------
 

@@ -6,11 +6,14 @@ and a sample taken from it does not say when it came, which the runtime's frame-
 (runtime.can_io: a stalled runtime's backlog is not fresh).
 
 - **When.** :func:`sent_time`: a sample's Zenoh timestamp, which a session with timestamping on
-  (runtime.zenoh_link's configurations) gives everything it puts, and what reaches it without
-  one: its clock (a hybrid logical clock, NTP64 from the Unix epoch, never behind the host's
-  time) when it put it, or when the unstamped sample arrived. On one host that is the clock the
-  receiver judges age on; across hosts the hosts' clocks must agree, as they must for the CAN
-  commands' freshness values (protocol.secoc). Zenoh's per-sample receive
+  (every session runtime.zenoh_link configures) gives everything it puts, and what reaches it
+  without one: its clock when it put it, or when the unstamped sample arrived. That clock is a
+  hybrid logical clock (NTP64 from the Unix epoch): the host's time, or ahead of it, never
+  behind, since it takes on the latest stamp any peer sent it (within Zenoh's tolerance, 500 ms
+  by default) and never goes back, also when the host's clock steps back. So a stamp can lead
+  the receiver's ``time.time()``; the receiver (runtime.zenoh_incoming) does not trust one that
+  does, and an age judged from a stamp is short by the stamping clock's lead. Across hosts
+  their clocks must agree, as they must for the CAN commands' freshness values (protocol.secoc). Zenoh's per-sample receive
   stamp (timestamp instrumentation) would say when it arrived, but costs about 45 us a round trip
   on this machine's plant I/O (BENCHMARKS.md, "Zenoh I/O round trip").
 - **Deadline.** :class:`WakeTimer` ends a reader's blocking ``recv`` at its deadline by putting a
@@ -42,8 +45,9 @@ class WakeTimer:
 
     Deadlines move forward wait after wait, so the thread is woken only when a wait asks for an
     earlier one than it sleeps towards (or it sleeps towards none): a reader that waits every
-    cycle costs it a wake-up per expired deadline, not per wait. If the put ever fails the
-    timer stops (``running`` False, logged once) and readers must not block on it any more."""
+    cycle costs it a wake-up per expired deadline, not per wait. If the delete ever fails, or
+    anything else stops the thread, ``running`` goes False (logged once) and readers must not
+    block on it any more."""
 
     def __init__(self, session: zenoh.Session):
         self._session = session
@@ -76,19 +80,20 @@ class WakeTimer:
         self._thread.join(1.0)
 
     def _run(self) -> None:
-        with self._changed:
-            while not self._closed:
-                key = self._key
-                left = self._deadline - time.monotonic() if key is not None else math.inf
-                if left > 0:
-                    self._sleeps_until = time.monotonic() + left
-                    self._changed.wait(None if left == math.inf else left)
-                    continue
-                self._key, self._sleeps_until = None, math.inf
-                try:
+        try:
+            with self._changed:
+                while not self._closed:
+                    key = self._key
+                    left = self._deadline - time.monotonic() if key is not None else math.inf
+                    if left > 0:
+                        self._sleeps_until = time.monotonic() + left
+                        # Sleep in pieces Condition.wait takes (it refuses more than TIMEOUT_MAX).
+                        self._changed.wait(None if left == math.inf else min(left, threading.TIMEOUT_MAX))
+                        continue
+                    self._key, self._sleeps_until = None, math.inf
                     self._session.delete(key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
-                except Exception:  # the session closed, or worse: no wait can be ended any more
-                    if not self._closed:
-                        logging.getLogger(__name__).exception("waits on %s can no longer be ended", key)
-                    self.running = False
-                    return
+        except Exception:  # the session closed, or worse: no wait can be ended any more
+            if not self._closed:
+                logging.getLogger(__name__).exception("waits on Zenoh channels can no longer be ended")
+        finally:
+            self.running = False

@@ -48,18 +48,20 @@ class Incoming:
         self.bad_samples = 0  # refused by their own check (protocol.zenoh_sample)
         self.lost_samples = 0  # gaps in the sender's 32-bit counter
 
-    def frames(self, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
+    def frames(self, sample: zenoh.Sample, unstamped: float, now: float) -> Sequence[can.Message]:
         """The frames of ``sample`` this node takes, stamped when it was put
-        (zenoh_channel.sent_time; ``unstamped``, time.time() s, for a sample without a stamp);
-        for a sample that fails its own check (counted in ``bad_samples``), a frame with no data
-        per E2E-protected message; none for a delete (a wake-up, zenoh_channel.WakeTimer: a
-        delete carries no data, whoever sends it)."""
+        (zenoh_channel.sent_time), or ``unstamped`` (time.time() s, the earliest it can have
+        come) for a sample without a stamp or with one later than ``now`` (time.time() s, when it
+        is read: a clock ahead of this host's stamped it, and its age cannot be told); for a
+        sample that fails its own check (counted in ``bad_samples``), a frame with no data per
+        E2E-protected message; none for a delete (a wake-up, zenoh_channel.WakeTimer: a delete
+        carries no data, whoever sends it)."""
         payload = sample.payload
         size = len(payload)
         if not size and sample.kind == zenoh.SampleKind.DELETE:
             return ()
         stamp = sent_time(sample)
-        if stamp is None:
+        if stamp is None or stamp > now:
             stamp = unstamped
         try:
             if size > MAX_SAMPLE_LENGTH:  # refused before it is copied out of Zenoh
@@ -77,7 +79,7 @@ class Incoming:
 
     def decode(self, payload: bytes, stamp: float) -> tuple[int, Sequence[can.Message]]:
         """The sample's counter and the frames of it this node takes (not a message it sends
-        too), received at ``stamp`` (time.time(), s), read in C (protocol.zenoh_sample.decode_cycle);
+        too), each stamped ``stamp`` (time.time(), s), read in C (protocol.zenoh_sample.decode_cycle);
         or the reference's SampleError naming the field, for a sample the compiled reader refuses."""
         if self.takes_ids is not None:
             decoded = _cycle_sample.frames(payload, self.sends_ids, self.prefix, self.takes_ids, DataFrame, stamp)

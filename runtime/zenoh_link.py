@@ -285,6 +285,7 @@ class ZenohSettings:
         config = load_config(self.config_file)
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        config.insert_json5("timestamping/enabled", "true")  # the frame-age check reads the stamps, as with peer_config
         return config
 
     def open(self, role: str, listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Session:

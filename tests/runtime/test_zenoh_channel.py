@@ -58,6 +58,14 @@ def test_a_timer_whose_wake_up_fails_stops_and_says_why(caplog):
     assert not timer.running and "can no longer be ended" in caplog.text
 
 
+def test_a_deadline_beyond_what_a_condition_can_wait_for_does_not_stop_the_timer(session):
+    timer = WakeTimer(session)
+    timer.arm("fieldloop/zc/plant/cycle", time.monotonic() + 1e10)  # recv(timeout=1e10)
+    time.sleep(0.2)
+    assert timer.running
+    timer.close()
+
+
 def test_a_wait_still_ends_at_its_deadline_once_its_timer_has_stopped(session):
     bus = ZenohBus(session, load_database(), "zc", "Runtime")
     try:

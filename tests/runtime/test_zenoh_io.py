@@ -2,6 +2,7 @@
 cycle exactly as over CAN, corrupted samples reach the supervisor as integrity errors, and the
 E2E checks refuse a frame sealed as another message's as on CAN."""
 
+import datetime
 import queue
 import threading
 import time
@@ -308,15 +309,19 @@ def test_a_wait_on_a_silent_channel_ends_at_its_timeout_and_its_wake_up_stays_in
 
 def test_a_stale_wake_up_in_the_channel_does_not_end_a_later_wait_early(db, sessions):
     bus = ZenohBus(sessions[1], db, "zy", "Runtime")
-    stale = threading.Timer(0.1, sessions[1].delete, ("fieldloop/zy/plant/cycle",),
-                            {"allowed_destination": zenoh.Locality.SESSION_LOCAL})  # an earlier wait's, late
+
+    def stale_once_armed():  # an earlier wait's wake-up, arriving while this one waits
+        _until(lambda: bus._timer._key is not None)
+        sessions[1].delete("fieldloop/zy/plant/cycle", allowed_destination=zenoh.Locality.SESSION_LOCAL)
+
+    stale = threading.Thread(target=stale_once_armed, daemon=True)
     try:
         start = time.monotonic()
         stale.start()
         assert _in_a_thread(lambda: bus.recv(timeout=0.4)) is None
         assert 0.4 <= time.monotonic() - start and bus.bad_samples == 0
     finally:
-        stale.join()
+        stale.join(10.0)
         bus.shutdown()
 
 
@@ -370,6 +375,14 @@ def test_a_frame_that_waited_in_the_channel_carries_when_it_was_sent_not_when_it
         bus.shutdown()
 
 
+def _listening(session, key) -> threading.Event:
+    """Set once a sample on ``key`` has reached ``session``: a second subscriber's callback, which
+    Zenoh runs after it has handed the sample to every subscriber's channel; the bus unread."""
+    heard = threading.Event()
+    session.declare_subscriber(key, lambda _: heard.set())
+    return heard
+
+
 def _unstamping(config):
     config.insert_json5("timestamping/enabled", "false")  # a session that is not fieldloop's
     return config
@@ -385,13 +398,14 @@ def test_a_frame_from_a_sender_that_does_not_stamp_is_stamped_on_arrival_or_with
         bus = ZenohBus(own, db, "zu", "Runtime")
         try:
             publisher = foreign.declare_publisher(key)
+            heard = _listening(own, key)
             _until(lambda: publisher.matching_status.matching)
             before = time.time()
             assert bus.recv(timeout=0.0) is None  # a look: nothing there
             looked = time.time()
             publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
-            time.sleep(0.5)
-            msg = bus.recv(timeout=5.0)
+            assert heard.wait(10.0)
+            msg = bus.recv(timeout=0.0)
             assert msg is not None
             if own_stamps:  # this node's session stamps what reaches it unstamped: its arrival
                 assert looked <= msg.timestamp <= looked + 0.25
@@ -400,6 +414,27 @@ def test_a_frame_from_a_sender_that_does_not_stamp_is_stamped_on_arrival_or_with
             publisher.undeclare()
         finally:
             bus.shutdown()
+
+
+def test_a_stamp_from_a_clock_ahead_of_this_hosts_is_not_used(db, sessions):
+    key = "fieldloop/zl2/plant/cycle"
+    bus = ZenohBus(sessions[1], db, "zl2", "Runtime")
+    try:
+        publisher = sessions[0].declare_publisher(key)
+        heard = _listening(sessions[1], key)
+        _until(lambda: publisher.matching_status.matching)
+        before = time.time()
+        assert bus.recv(timeout=0.0) is None
+        looked = time.time()
+        now = sessions[0].new_timestamp()
+        ahead = zenoh.Timestamp(now.get_time() + datetime.timedelta(seconds=0.3), now.get_id())
+        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]), timestamp=ahead)
+        assert heard.wait(10.0)
+        msg = bus.recv(timeout=0.0)
+        assert msg is not None and before <= msg.timestamp <= looked  # its age cannot be told: the earliest instead
+        publisher.undeclare()
+    finally:
+        bus.shutdown()
 
 
 def test_after_a_stall_the_backlog_that_waited_in_the_channel_is_not_taken_for_fresh(db, sessions):
