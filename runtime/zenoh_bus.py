@@ -238,14 +238,17 @@ class ZenohBus:
         """Wait up to ``timeout`` (wall, s) until a frame with ``frame_id`` is queued, and leave
         it there for ``recv``: True if one is (a lock-stepped peer waits for the answer to its
         last frames so)."""
+        if self.holds(frame_id):
+            return True
         entry = self._sender_of.get(frame_id)
         if entry is None:
-            return self.holds(frame_id)  # nobody sends it to this node
+            return False  # nobody sends it to this node
         deadline = time.monotonic() + timeout
-        while not self.holds(frame_id):
-            if not self._await(entry, deadline):
-                return False
-        return True
+        held = self._held
+        while self._await(entry, deadline):  # each wait holds what woke it: no look at every channel again
+            if any(m.arbitration_id == frame_id for m in held):
+                return True
+        return False
 
     def _collect(self) -> None:
         """Move what has arrived (samples in the channels, at most :data:`QUEUE_SAMPLES` a
