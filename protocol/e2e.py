@@ -93,6 +93,12 @@ def data_id_crc(data_id: int) -> int:
     return crc8_h2f(bytes((data_id & 0xFF, data_id >> 8)))
 
 
+def data_id_register(data_id: int) -> int:
+    """The CRC's shift register after the two data-ID bytes (``data_id_crc ^ XOR_OUT``): what a
+    check that runs the table loop itself (the checker, the compiled receive table) continues from."""
+    return data_id_crc(data_id) ^ XOR_OUT
+
+
 def compute_crc(payload: bytes, data_id: int) -> int:
     """E2E CRC of ``payload`` under ``data_id`` (byte 0 of ``payload`` is ignored)."""
     return crc8_h2f_update(data_id_crc(data_id), payload[1:])
@@ -224,7 +230,7 @@ class E2EChecker:
                 "timeout_cycles", f"must be >= 1, got {timeout_cycles}"
             )
         self._data_id = data_id
-        self._register = data_id_crc(data_id) ^ XOR_OUT  # CRC shift register after the data ID
+        self._register = data_id_register(data_id)
         self._length = length
         self._max_delta = max_delta_counter
         self._timeout_cycles = timeout_cycles

@@ -41,8 +41,8 @@ import numpy as np
 
 from protocol.codec import MessageCodec, Receiver
 from protocol.compiled_codec import CompiledCodec
-from protocol.crc import H2F_TABLE, XOR_OUT
-from protocol.e2e import COUNTER_MODULO, E2EStatus, crc_ok, data_id_crc
+from protocol.crc import H2F_TABLE
+from protocol.e2e import COUNTER_MODULO, E2EStatus, crc_ok, data_id_register
 from protocol.errors import ConfigurationError, EncodeError, ProtocolError
 from runtime._receive import EXACT_BITS, ReceiveTable
 from runtime._transmit import TransmitTable
@@ -475,7 +475,7 @@ def _input_messages(db, watched: Sequence[str], max_delta_counter: int, timeout_
         # An integer scale and offset go as ints: exact, as the compiled codec computes with them.
         fields.append((row, layout.shift, bits, bool(layout.sign_bit), layout.little_endian, layout.integral,
                        layout.scale, layout.offset))
-    return tuple((codec.frame_id, codec.length, data_id_crc(codec.data_id) ^ XOR_OUT, max_delta_counter,
+    return tuple((codec.frame_id, codec.length, data_id_register(codec.data_id), max_delta_counter,
                   timeout_cycles, tuple(fields)) for codec, fields in messages.values())
 
 
@@ -509,7 +509,7 @@ def _transmit_message(codec: CompiledCodec, sources: dict[str, int], field: str)
                                      f"most {MAX_PACKED_BITS} (the integers a float64 holds exactly)")
         fields.append((sources[layout.name], layout.shift, bits, layout.little_endian, layout.integral, float(layout.scale),
                        float(layout.offset), float(layout.low), float(layout.high)))
-    register = -1 if codec.data_id is None else data_id_crc(codec.data_id) ^ XOR_OUT
+    register = -1 if codec.data_id is None else data_id_register(codec.data_id)
     return codec.length, register, tuple(fields)
 
 
