@@ -62,9 +62,9 @@ class _StampedBus(ZenohBus):
         self._stamps["put_in"].append(t0)
         self._stamps["put_out"].append(time.perf_counter())
 
-    def _frames(self, entry, sample, unstamped):
+    def _frames(self, entry, sample, unstamped, now):
         t0 = time.perf_counter()
-        frames = super()._frames(entry, sample, unstamped)
+        frames = super()._frames(entry, sample, unstamped, now)
         self._stamps["take_in"].append(t0)
         self._stamps["take_out"].append(time.perf_counter())
         return frames

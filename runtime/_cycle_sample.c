@@ -177,10 +177,11 @@ as_ids(PyObject *obj, const char *name, int none_ok, const char **ids, Py_ssize_
     return 0;
 }
 
-/* The arguments every reading takes, (payload, sends, prefix): 1 with the payload in `*p` and
- * `*size` if the reference accepts the sample, 0 if it refuses it, -1 with an exception set. */
+/* The arguments every reading takes, (payload, sends, prefix): 1 with the payload in `*p` if
+ * the reference accepts the sample (its counts and lengths then bound every read of it), 0 if
+ * it refuses it, -1 with an exception set. */
 static int
-accepted(PyObject *const *args, const unsigned char **p, Py_ssize_t *size)
+accepted(PyObject *const *args, const unsigned char **p)
 {
     if (!PyBytes_CheckExact(args[0])) {
         PyErr_SetString(PyExc_TypeError, "payload: bytes");
@@ -193,8 +194,7 @@ accepted(PyObject *const *args, const unsigned char **p, Py_ssize_t *size)
         return -1;
     }
     *p = (const unsigned char *)PyBytes_AS_STRING(args[0]);
-    *size = PyBytes_GET_SIZE(args[0]);
-    return well_formed(*p, *size, ids, n_ids, ids != NULL, (uint32_t)prefix);
+    return well_formed(*p, PyBytes_GET_SIZE(args[0]), ids, n_ids, ids != NULL, (uint32_t)prefix);
 }
 
 /* (seq, frames): the sample's counter and `frames`, whose reference is stolen. */
@@ -216,8 +216,7 @@ decode(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     const unsigned char *p;
-    Py_ssize_t size;
-    const int ok = accepted(args, &p, &size);
+    const int ok = accepted(args, &p);
     if (ok <= 0) {
         return ok < 0 ? NULL : Py_NewRef(Py_None);
     }
@@ -300,8 +299,7 @@ frames(PyObject *module, PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     const unsigned char *p;
-    Py_ssize_t size;
-    const int ok = accepted(args, &p, &size);
+    const int ok = accepted(args, &p);
     if (ok <= 0) {
         return ok < 0 ? NULL : Py_NewRef(Py_None);
     }

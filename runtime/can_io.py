@@ -16,8 +16,9 @@ Frame age. Bound to a clock (:meth:`CanIO.use_clock`, or :meth:`CanIO.judge_age`
 that stamps on another clock), a frame whose receive timestamp (``msg.timestamp``, set by the
 bus; over Zenoh, when its sample was put: runtime.zenoh_bus) is more than the detection
 timeout old when it is read is stale: checked (so the alive counter follows the stream) but
-never used, and an input whose held value came from a frame that old is invalid (a timeout). So after a stall of the runtime the backlog in the receive
-queue is not taken for fresh measurements, however few cycles the runtime itself ran.
+never used, and an input whose held value came from a frame that old is invalid (a timeout).
+So after a stall of the runtime the backlog in the receive queue is not taken for fresh
+measurements, however few cycles the runtime itself ran.
 
 Commands. With a command key (:class:`protocol.secoc.SecOcKey`) a RuntimeCommand frame is
 applied only when the RuntimeCommandAuth frame that follows it, in the same or the next read,

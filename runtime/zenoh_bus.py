@@ -261,7 +261,7 @@ class ZenohBus:
                     if sample is None:
                         entry.looked_at = now  # emptied: what is found next came after now
                         break
-                    self._hold(self._frames(entry, sample, unstamped))
+                    self._hold(self._frames(entry, sample, unstamped, now))
         except zenoh.ZError:  # the bus shut down meanwhile (its channels went with their subscribers)
             pass
         arrived = self._arrived
@@ -297,7 +297,7 @@ class ZenohBus:
             return False
         finally:
             timer.disarm()
-        self._hold(self._frames(entry, sample, entry.looked_at))
+        self._hold(self._frames(entry, sample, entry.looked_at, time.time()))
         return True
 
     def _hold(self, frames: Sequence[can.Message]) -> None:
@@ -341,9 +341,9 @@ class ZenohBus:
 
     # --- a sample's frames ----------------------------------------------------------------------
 
-    def _frames(self, entry: Incoming, sample: zenoh.Sample, unstamped: float) -> Sequence[can.Message]:
-        """``entry.frames``, read now: every sample's frames are read here, in either mode."""
-        return entry.frames(sample, unstamped, time.time())
+    def _frames(self, entry: Incoming, sample: zenoh.Sample, unstamped: float, now: float) -> Sequence[can.Message]:
+        """``entry.frames``: the one place the bus reads a sample, in either mode (a bench times it here)."""
+        return entry.frames(sample, unstamped, now)
 
     # --- with a shared wakeup: callbacks on Zenoh's threads -------------------------------------
 
@@ -351,7 +351,8 @@ class ZenohBus:
         wake_on, wakeup = self._wake_on, self._wakeup
 
         def on_sample(sample: zenoh.Sample) -> None:
-            frames = self._frames(entry, sample, time.time())
+            now = time.time()
+            frames = self._frames(entry, sample, now, now)
             if frames:
                 with self._putting:
                     self._queue(frames)

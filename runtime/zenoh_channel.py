@@ -13,9 +13,10 @@ and a sample taken from it does not say when it came, which the runtime's frame-
   by default) and never goes back, also when the host's clock steps back. So a stamp can lead
   the receiver's ``time.time()``; the receiver (runtime.zenoh_incoming) does not trust one that
   does, and an age judged from a stamp is short by the stamping clock's lead. Across hosts
-  their clocks must agree, as they must for the CAN commands' freshness values (protocol.secoc). Zenoh's per-sample receive
-  stamp (timestamp instrumentation) would say when it arrived, but costs about 45 us a round trip
-  on this machine's plant I/O (BENCHMARKS.md, "Zenoh I/O round trip").
+  their clocks must agree, as they must for the CAN commands' freshness values (protocol.secoc).
+  Zenoh's per-sample receive stamp (timestamp instrumentation) would say when it arrived, but
+  costs 25-40 us a round trip on this machine's plant I/O (BENCHMARKS.md, "Zenoh I/O round
+  trip").
 - **Deadline.** :class:`WakeTimer` ends a reader's blocking ``recv`` at its deadline by putting a
   *delete* on the channel's key for its own session only: the channel hands it to the reader like
   any sample, and a reader takes a delete as no data.

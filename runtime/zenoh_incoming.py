@@ -51,8 +51,9 @@ class Incoming:
     def frames(self, sample: zenoh.Sample, unstamped: float, now: float) -> Sequence[can.Message]:
         """The frames of ``sample`` this node takes, stamped when it was put
         (zenoh_channel.sent_time), or ``unstamped`` (time.time() s, the earliest it can have
-        come) for a sample without a stamp or with one later than ``now`` (time.time() s, when it
-        is read: a clock ahead of this host's stamped it, and its age cannot be told); for a
+        come) for a sample without a stamp or with one later than ``now`` (time.time() s, taken
+        when the reader looked for it: a clock ahead of this host's stamped it, or it came during
+        the look, and its age cannot be told); for a
         sample that fails its own check (counted in ``bad_samples``), a frame with no data per
         E2E-protected message; none for a delete (a wake-up, zenoh_channel.WakeTimer: a delete
         carries no data, whoever sends it)."""

@@ -269,11 +269,11 @@ class PlantBusNode(ABC):
     def _send_sensors(self) -> None:
         y = self.outputs()
         self._record_truth(y)
-        readings = self._sensor_readings(y)
-        disturbances = [self._saturate(float(v), r)
-                        for v, r in zip(self._disturbance_readings(), self._plan.disturbance_ranges)]
         faults, t = self.faults, self.t
         quiet = faults.quiet(t)
+        readings = self._sensor_readings(y, quiet)
+        disturbances = [self._saturate(float(v), r)
+                        for v, r in zip(self._disturbance_readings(), self._plan.disturbance_ranges)]
         if quiet or not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
             frozen = not quiet and faults.frame_frozen(t)
             rate = 0.0 if quiet else faults.corruption_rate(t)
@@ -290,13 +290,14 @@ class PlantBusNode(ABC):
         if self._end_of_cycle is not None:
             self._end_of_cycle()
 
-    def _sensor_readings(self, y: np.ndarray) -> list[float]:
-        """What each transmitter reads now (wiring order, bus units), faults applied."""
+    def _sensor_readings(self, y: np.ndarray, quiet: bool) -> list[float]:
+        """What each transmitter reads now (wiring order, bus units), faults applied (``quiet``:
+        none is active now)."""
         faults, t = self.faults, self.t
         sensors, plan = self.wiring.sensors, self._plan
         readings = [self._saturate(float(y[wire.output]) * wire.scale, span)
                     for wire, span in zip(sensors, plan.sensor_ranges)]
-        if not faults.quiet(t):
+        if not quiet:
             for i, (wire, dead) in enumerate(zip(sensors, plan.sensor_failed)):
                 if faults.sensor_failed(wire.name, t):
                     readings[i] = dead  # NAMUR NE 43: a dead transmitter reads below range

@@ -383,6 +383,21 @@ def _listening(session, key) -> threading.Event:
     return heard
 
 
+def _put_after_a_look(bus, session, publisher, **put_options):
+    """(before, looked, frame): ``bus`` looks at its channels between ``before`` and ``looked``
+    (time.time()) and finds nothing; then ``publisher`` puts one sensor frame, which reaches
+    ``session`` (the bus's) before the bus takes it."""
+    key = str(publisher.key_expr)
+    heard = _listening(session, key)
+    _until(lambda: publisher.matching_status.matching)
+    before = time.time()
+    assert bus.recv(timeout=0.0) is None
+    looked = time.time()
+    publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]), **put_options)
+    assert heard.wait(10.0)
+    return before, looked, bus.recv(timeout=0.0)
+
+
 def _unstamping(config):
     config.insert_json5("timestamping/enabled", "false")  # a session that is not fieldloop's
     return config
@@ -398,14 +413,7 @@ def test_a_frame_from_a_sender_that_does_not_stamp_is_stamped_on_arrival_or_with
         bus = ZenohBus(own, db, "zu", "Runtime")
         try:
             publisher = foreign.declare_publisher(key)
-            heard = _listening(own, key)
-            _until(lambda: publisher.matching_status.matching)
-            before = time.time()
-            assert bus.recv(timeout=0.0) is None  # a look: nothing there
-            looked = time.time()
-            publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
-            assert heard.wait(10.0)
-            msg = bus.recv(timeout=0.0)
+            before, looked, msg = _put_after_a_look(bus, own, publisher)
             assert msg is not None
             if own_stamps:  # this node's session stamps what reaches it unstamped: its arrival
                 assert looked <= msg.timestamp <= looked + 0.25
@@ -421,16 +429,9 @@ def test_a_stamp_from_a_clock_ahead_of_this_hosts_is_not_used(db, sessions):
     bus = ZenohBus(sessions[1], db, "zl2", "Runtime")
     try:
         publisher = sessions[0].declare_publisher(key)
-        heard = _listening(sessions[1], key)
-        _until(lambda: publisher.matching_status.matching)
-        before = time.time()
-        assert bus.recv(timeout=0.0) is None
-        looked = time.time()
         now = sessions[0].new_timestamp()
         ahead = zenoh.Timestamp(now.get_time() + datetime.timedelta(seconds=0.3), now.get_id())
-        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]), timestamp=ahead)
-        assert heard.wait(10.0)
-        msg = bus.recv(timeout=0.0)
+        before, looked, msg = _put_after_a_look(bus, sessions[1], publisher, timestamp=ahead)
         assert msg is not None and before <= msg.timestamp <= looked  # its age cannot be told: the earliest instead
         publisher.undeclare()
     finally:
