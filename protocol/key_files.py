@@ -5,8 +5,10 @@ A key readable by the group or by others is no secret on a shared host: anyone w
 holds the role it gives (docs/security.md). One writable by them can be swapped for a key of the
 attacker's. So every private key fieldloop reads (a TLS identity's key, a signing key, a CAN
 command key) must have no permission bits for the group or others, the mode fieldloop's own
-key-making commands write (0600). Where the operating system has no such bits (not POSIX), the
-check does nothing.
+key-making commands write (0600), and must belong to the account that reads it or to root: the
+owner of a file can read it and change its mode whatever the mode says now (OpenSSH's
+``StrictModes`` asks the same of the files that say whom it trusts). Where the operating system
+has no such bits and owners (not POSIX), the check does nothing.
 """
 
 from __future__ import annotations
@@ -16,10 +18,15 @@ import stat
 
 
 def exposure(status: os.stat_result) -> str | None:
-    """Why a private key file with ``status`` (``os.stat``/``os.fstat``) must not be used, or
-    None: the group or others have a permission bit on it."""
+    """Why a private key file with ``status`` (``os.stat``/``os.fstat``) must not be used, or None
+    if it may: it must belong to this process's (effective) account or to root, and give the
+    group and others no permission bit."""
     if os.name != "posix":
         return None
+    reader = os.geteuid()
+    if status.st_uid not in (reader, 0):
+        return (f"owned by another account (uid {status.st_uid}), which can read or replace it; a private key "
+                f"must belong to the account that uses it (uid {reader}) or to root (chown)")
     mode = stat.S_IMODE(status.st_mode)
     if mode & 0o077:
         return (f"mode {mode:04o} lets other accounts read or replace it; a private key must be its owner's "

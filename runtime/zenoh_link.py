@@ -38,6 +38,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import json
+import os
 import re
 import threading
 import time
@@ -50,6 +51,7 @@ import zenoh
 from protocol import keys
 from protocol.bench_identity import ROLES, common_name, existing_role_files
 from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
+from protocol.key_files import exposure
 from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
 from runtime.commands import CommandError, Refusal, Result, from_json
 from runtime.kernels import make_kernel
@@ -134,6 +136,28 @@ def load_config(path: str | Path) -> zenoh.Config:
         return zenoh.Config.from_json5(text)
     except zenoh.ZError as exc:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: {_json5_reason(str(exc))}") from exc
+
+
+# The private keys a Zenoh 1.x configuration can name (its TLS links; QUIC's take them too).
+TLS_PRIVATE_KEYS = ("transport/link/tls/listen_private_key", "transport/link/tls/connect_private_key")
+
+
+def check_private_keys(config: zenoh.Config, source: str | Path) -> None:
+    """:class:`ZenohConfigError` naming the option and the file if a private key ``config`` (read
+    from ``source``) names is missing or not its owner's alone (protocol.key_files), as a bench
+    certificate directory's keys are checked: Zenoh itself opens them without asking."""
+    for option in TLS_PRIVATE_KEYS:
+        path = json.loads(config.get_json(option))
+        if path is None:
+            continue
+        try:
+            exposed = exposure(os.stat(path))  # by path: Zenoh opens the file itself later
+        except OSError as exc:  # missing or unreadable
+            exposed = exc.strerror or str(exc)
+        except ValueError as exc:  # not a path (a NUL in it)
+            exposed = str(exc)
+        if exposed is not None:
+            raise ZenohConfigError(f"{source}: {option} {path!r}: {exposed}")
 
 
 def _json5_reason(text: str) -> str:
@@ -283,6 +307,7 @@ class ZenohSettings:
             return peer_config(listen, connect)
         _check_endpoints(listen, connect)
         config = load_config(self.config_file)
+        check_private_keys(config, self.config_file)
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
         config.insert_json5("timestamping/enabled", "true")  # the frame-age check reads the stamps, as with peer_config

@@ -120,16 +120,43 @@ def test_a_tls_key_the_group_or_others_may_read_is_refused_before_zenoh_opens(tm
     assert str(key) in str(err.value) and "mode 0640" in str(err.value)
 
 
+def _tls_config(path, identity) -> None:
+    """A Zenoh configuration of the user's own at ``path``: mutual TLS with ``identity``'s files."""
+    path.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
+                                "transport": {"link": {"tls": {
+                                    "root_ca_certificate": str(identity.ca), "enable_mtls": True,
+                                    "listen_certificate": str(identity.certificate),
+                                    "listen_private_key": str(identity.key)}}}}))
+
+
+def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_others_may_read_it(tmp_path):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    _tls_config(config, runtime)
+    runtime.key.chmod(0o644)
+    with pytest.raises(ValueError) as err:
+        ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+    assert str(err.value).startswith(f"{config}: transport/link/tls/listen_private_key '{runtime.key}': mode 0644")
+
+
+def test_a_missing_tls_key_a_users_zenoh_config_names_is_refused_naming_it(tmp_path):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    _tls_config(config, runtime)
+    runtime.key.unlink()
+    with pytest.raises(ValueError) as err:
+        ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+    assert str(err.value) == (f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
+                              f"No such file or directory")
+
+
 def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db, cert_dir, endpoint, tmp_path):
     # A Zenoh configuration of the user's own: mutual TLS, no access control; the runtime's own
     # check is then what stands between a certified peer and the loop.
-    runtime = role_files(cert_dir, "runtime")
     config = tmp_path / "runtime.json5"
-    config.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
-                                  "transport": {"link": {"tls": {
-                                      "root_ca_certificate": str(runtime.ca), "enable_mtls": True,
-                                      "listen_certificate": str(runtime.certificate),
-                                      "listen_private_key": str(runtime.key)}}}}))
+    _tls_config(config, role_files(cert_dir, "runtime"))
     settings = ZenohSettings(config_file=config, operators=("fieldloop-operator-alice",))
     with _runtime(db, endpoint, settings) as (sup, link):
         with RuntimeClient(BENCH, [endpoint], timeout_s=5.0, settings=ZenohSettings(certs=cert_dir)) as client:

@@ -1,0 +1,47 @@
+"""A private key file is used only if it is its reader's alone: owned by this account or root,
+no permission bit for the group or others (protocol.key_files)."""
+
+import os
+
+import pytest
+
+from protocol.key_files import exposure
+
+
+@pytest.fixture
+def key(tmp_path):
+    path = tmp_path / "operator.key"
+    path.write_bytes(b"secret")
+    path.chmod(0o600)
+    return path
+
+
+def _owned_by(path, uid: int) -> os.stat_result:
+    """``path``'s status as if ``uid`` owned it (changing a file's owner takes root)."""
+    fields = list(os.stat(path))
+    fields[4] = uid  # st_uid
+    return os.stat_result(fields)
+
+
+def _another_account() -> int:
+    return next(uid for uid in range(1000, 70000) if uid != os.geteuid())
+
+
+def test_a_key_of_this_account_with_mode_0600_is_used(key):
+    assert exposure(key.stat()) is None
+
+
+@pytest.mark.parametrize("mode", [0o640, 0o604, 0o620, 0o602, 0o644])
+def test_a_key_the_group_or_others_may_read_or_write_is_refused_naming_its_mode(key, mode):
+    key.chmod(mode)
+    assert f"mode {mode:04o}" in exposure(key.stat())
+
+
+def test_a_key_another_account_owns_is_refused_naming_that_account(key):
+    other = _another_account()
+    reason = exposure(_owned_by(key, other))
+    assert f"owned by another account (uid {other})" in reason and f"(uid {os.geteuid()})" in reason
+
+
+def test_a_key_root_owns_is_used(key):
+    assert exposure(_owned_by(key, 0)) is None
