@@ -50,24 +50,27 @@ def certs() -> None:
 
 @certs.command("new")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Directory for ca.pem, ca.key and ROLE.pem, ROLE.key (created if missing).")
+              help="Directory for ca.pem and ROLE.pem, ROLE.key (created if missing).")
 @click.option("--roles", default=",".join(_ROLES), show_default=True,
               help="Comma-separated roles to issue (the certificate's common name is fieldloop-ROLE).")
 @click.option("--host", "hosts", multiple=True, default=("127.0.0.1", "localhost"), show_default=True,
               help="An IP address or DNS name the certificates are valid for (repeatable; a peer checks the name "
                    "it dials).")
 @click.option("--days", type=click.IntRange(1, 3650), default=365, show_default=True, help="Validity, days.")
-def certs_new(out_dir, roles, hosts, days) -> None:
-    """Write a bench CA (ca.pem; ca.key, mode 0600: keep it off the bench) and, per role, ROLE.pem
-    and ROLE.key (mode 0600). Never overwrites a file."""
+@click.option("--ca-key", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Keep the CA's private key in this file (mode 0600), outside --out: whoever holds it can issue "
+                   "any identity. Default: not kept, so a new role takes a new bench.")
+def certs_new(out_dir, roles, hosts, days, ca_key) -> None:
+    """Write a bench CA's certificate (ca.pem) and, per role, ROLE.pem and ROLE.key (mode 0600);
+    the CA's key only where --ca-key says. Never overwrites a file."""
     from protocol.bench_certs import CertificateError, new_bench_certs
 
     wanted = [r.strip() for r in roles.split(",") if r.strip()]
     try:
-        written = new_bench_certs(out_dir, wanted, hosts, days)
+        written = new_bench_certs(out_dir, wanted, hosts, days, ca_key)
     except CertificateError as exc:
         raise click.ClickException(str(exc)) from exc
-    click.echo(f"wrote {', '.join(p.name for p in written)} in {out_dir} (common names "
+    click.echo(f"wrote {', '.join(str(p) for p in written)} (common names "
                f"{', '.join('fieldloop-' + r for r in dict.fromkeys(wanted))}); copy ca.pem and each role's "
                f"ROLE.pem and ROLE.key to the host of that role, the key kept mode 0600 (fieldloop refuses a key "
                f"the group or others may read)")

@@ -4,8 +4,13 @@ Zenoh's mutual TLS and its access control (runtime.zenoh_link.secure_config) nam
 the common name of its certificate, so the role *is* the common name: ``fieldloop-operator``,
 ``fieldloop-runtime``, ``fieldloop-plant``. A certificate directory holds::
 
-    ca.pem, ca.key                     the bench CA (self-signed; ca.key: keep it off the bench)
+    ca.pem                             the bench CA's certificate (self-signed)
     <role>.pem, <role>.key             each role's certificate (signed by the CA) and key
+
+The CA's private key is not in it: whoever holds that key can issue any identity, and the
+directory's files go to the bench's hosts. It is kept only where asked, outside the directory;
+by default it is not kept at all, so the bench's identities are the ones issued with it (a new
+role, or a replacement for a leaked key, takes a new bench CA).
 
 Keys are ECDSA P-256 (PKCS8 PEM, unencrypted, mode 0600); every certificate names
 ``127.0.0.1`` and ``localhost`` (and any further hosts given) so a TLS peer can check the name
@@ -35,34 +40,43 @@ _HOST = re.compile(r"[A-Za-z0-9]([A-Za-z0-9.-]{0,251}[A-Za-z0-9])?")
 
 
 def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: Sequence[str] = DEFAULT_HOSTS,
-                    days: int = DEFAULT_DAYS) -> tuple[Path, ...]:
-    """Write a new CA and one identity per role into ``directory`` (created if missing);
-    returns the files written. Refuses before writing anything if one of them exists."""
+                    days: int = DEFAULT_DAYS, ca_key: str | Path | None = None) -> tuple[Path, ...]:
+    """Write a new CA's certificate and one identity per role into ``directory`` (created if
+    missing); returns the files written. ``ca_key``: the file to keep the CA's private key in
+    (mode 0600), outside ``directory``; None: it is not kept. Refuses before writing anything if
+    one of the files exists."""
     roles = _unique_roles(roles)
     names = _subject_alt_names(hosts)
     if not 1 <= days <= 3650:
         raise CertificateError("days", f"{days}: expected 1..3650")
     root = Path(directory)
-    targets = [root / "ca.pem", root / "ca.key"]
+    targets = [root / "ca.pem"]
+    if ca_key is not None:
+        ca_key = Path(ca_key)
+        if ca_key.resolve().is_relative_to(root.resolve()):
+            raise CertificateError(str(ca_key), f"inside {directory}, whose files go to the bench's hosts; whoever "
+                                                f"holds the CA key can issue any identity: keep it elsewhere")
+        targets.append(ca_key)
     for role in roles:
         files = role_files(root, role)
         targets += [files.certificate, files.key]
     for path in targets:
         if path.exists():
             raise CertificateError(str(path), "already exists; certificates and keys are never overwritten")
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_cert = _ca_certificate(ca_key, days)
-    issued = [(role, *_role_certificate(role, ca_key, ca_cert, names, days)) for role in roles]
+    signer = ec.generate_private_key(ec.SECP256R1())
+    ca_cert = _ca_certificate(signer, days)
+    issued = [(role, *_role_certificate(role, signer, ca_cert, names, days)) for role in roles]
     try:
         root.mkdir(parents=True, exist_ok=True)
         write_new(root / "ca.pem", _pem(ca_cert), 0o644)
-        write_new(root / "ca.key", _key_pem(ca_key), 0o600)
+        if ca_key is not None:
+            write_new(ca_key, _key_pem(signer), 0o600)
         for role, key, cert in issued:
             files = role_files(root, role)
             write_new(files.certificate, _pem(cert), 0o644)
             write_new(files.key, _key_pem(key), 0o600)
     except OSError as exc:
-        raise CertificateError(str(root), f"cannot write the certificates: {exc.strerror or exc}") from exc
+        raise CertificateError(str(exc.filename or root), f"cannot write the certificates: {exc.strerror or exc}") from exc
     return tuple(targets)
 
 

@@ -14,6 +14,7 @@ import pytest
 import zenoh
 from click.testing import CliRunner
 from cryptography import x509
+from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import NameOID
 
 import fieldloop_cli.certs as certs_cli
@@ -192,14 +193,27 @@ def test_the_access_control_admits_cycle_samples_on_the_senders_own_key_only(rol
     assert not _admitted("operator", "put", own_key)
 
 
+def test_certs_new_keeps_the_ca_key_only_where_asked_outside_the_bench_directory(tmp_path):
+    out, ca_key = tmp_path / "bench-certs", tmp_path / "vault" / "ca.key"
+    ca_key.parent.mkdir()
+    inside = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--ca-key", str(out / "ca.key")])
+    assert inside.exit_code == 1 and "keep it elsewhere" in inside.output and not out.exists()
+    result = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--ca-key", str(ca_key)])
+    assert result.exit_code == 0, result.output
+    assert stat.S_IMODE(ca_key.stat().st_mode) == 0o600 and not (out / "ca.key").exists()
+    ca = x509.load_pem_x509_certificate((out / "ca.pem").read_bytes())
+    signer = serialization.load_pem_private_key(ca_key.read_bytes(), password=None)
+    assert signer.public_key().public_numbers() == ca.public_key().public_numbers()
+
+
 def test_certs_new_writes_a_ca_and_each_roles_identity_with_private_keys_0600(tmp_path):
     out = tmp_path / "bench-certs"
     result = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--roles", "operator,plant"])
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in out.iterdir()) == ["ca.key", "ca.pem", "operator.key", "operator.pem",
-                                                    "plant.key", "plant.pem"]
+    assert sorted(p.name for p in out.iterdir()) == ["ca.pem", "operator.key", "operator.pem", "plant.key",
+                                                    "plant.pem"]  # no CA key beside what the hosts get
     assert {p.name: stat.S_IMODE(p.stat().st_mode) for p in out.glob("*.key")} == {
-        "ca.key": 0o600, "operator.key": 0o600, "plant.key": 0o600}
+        "operator.key": 0o600, "plant.key": 0o600}
     cert = x509.load_pem_x509_certificate((out / "operator.pem").read_bytes())
     assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "fieldloop-operator"
     names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
