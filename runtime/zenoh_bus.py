@@ -66,6 +66,7 @@ under ``fieldloop/<bench>/runtime/`` (the DBC's node names, lower case; runtime.
 from __future__ import annotations
 
 import collections
+import math
 import queue
 import threading
 import time
@@ -128,6 +129,7 @@ class ZenohBus:
         self._sender_of: dict[int, Incoming] = {}  # frame ID -> the entry whose channel a wait for it blocks on
         self._timer: WakeTimer | None = None  # ends waits on the channels, if there are any
         self._closed = False
+        self._shut = threading.Event()  # set at shutdown: ends a wait with nobody to wait for
         # With callbacks: each sample's frames, as one item, in a queue.SimpleQueue (C: its put
         # and timed get cost a fraction of a threading.Condition's wait and notify).
         self._arrived: queue.SimpleQueue[Sequence[can.Message]] = queue.SimpleQueue()
@@ -210,18 +212,17 @@ class ZenohBus:
         self.samples_sent += 1
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """The oldest frame received, waiting up to ``timeout`` (wall, s). None or 0 returns at
-        once, as before: unlike python-can's ``recv(None)``, which blocks until a frame comes.
-        Each sender's frames come in order; several senders' in the order their channels are
-        emptied."""
+        """The oldest frame received, waiting up to ``timeout`` (wall, s; 0: not at all; None, as
+        python-can's: until one comes, or None when the bus shuts down). Each sender's frames come
+        in order; several senders' in the order their channels are emptied."""
         held = self._held
         if not held:
             self._collect()
-            if not held and timeout is not None and timeout > 0:
+            if not held and (timeout is None or timeout > 0):
                 if self._primary is None:  # nobody sends this node anything
-                    time.sleep(timeout)
+                    self._shut.wait(timeout)
                     return None
-                deadline = time.monotonic() + timeout
+                deadline = math.inf if timeout is None else time.monotonic() + timeout
                 while not held and self._await(self._primary, deadline):
                     pass
                 if not held:
@@ -280,8 +281,8 @@ class ZenohBus:
             return False
         handler = entry.handler
         if handler is None:
-            try:
-                self._hold(self._arrived.get(timeout=remaining))
+            try:  # an empty item is the shut-down's wake-up
+                self._hold(self._arrived.get(timeout=None if remaining == math.inf else remaining))
             except queue.Empty:
                 return False
             return True
@@ -331,6 +332,8 @@ class ZenohBus:
             self.end_of_cycle()  # what was gathered goes out, not down with the bus
         finally:
             self._closed = True  # first: a reader on another thread starts no wait from now on
+            self._shut.set()
+            self._arrived.put(())  # ends a reader's wait on the callbacks' queue: no frames, then _closed
             for sub in self._subscribers:
                 sub.undeclare()  # which ends a wait in progress
             if self._out is not None:

@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+import cantools
 import numpy as np
 import pytest
 import zenoh
@@ -273,7 +274,7 @@ def test_the_reader_keeps_going_when_a_sample_it_saw_was_dropped_meanwhile(db, s
         publisher.put(encode_cycle(key, 1, [(0x100, bytes(8)), (0x101, bytes(8))]))
         _until(lambda: bus.holds(0x100, 0x101))
         assert bus.holds(0x100, 0x101) and [bus.recv().arbitration_id, bus.recv().arbitration_id] == [0x100, 0x101]
-        assert bus.recv() is None
+        assert bus.recv(0.0) is None
         publisher.undeclare()
     finally:
         bus.shutdown()
@@ -498,3 +499,43 @@ def test_a_reader_blocked_in_a_wait_returns_when_the_bus_shuts_down(db, sessions
     bus.shutdown()
     reader.join(10.0)
     assert not reader.is_alive() and result == [False]
+
+
+@pytest.mark.parametrize("wakeup", [None, threading.Condition()], ids=["channels", "callbacks"])
+def test_recv_without_a_timeout_waits_for_a_frame_as_python_cans_does(db, sessions, wakeup):
+    key = "fieldloop/zn/plant/cycle"
+    bus = ZenohBus(sessions[1], db, "zn", "Runtime", wakeup)
+    try:
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        sender = threading.Timer(0.3, publisher.put, (encode_cycle(key, 1, [(0x100, bytes(8))]),))
+        start = time.monotonic()
+        sender.start()
+        msg = _in_a_thread(bus.recv)
+        assert msg is not None and msg.arbitration_id == 0x100 and time.monotonic() - start >= 0.3
+        sender.join()
+        publisher.undeclare()
+    finally:
+        bus.shutdown()
+
+
+# A bus on which only the reader itself sends.
+_ALONE = cantools.database.load_string('''VERSION ""
+BU_: Runtime
+BO_ 512 Command: 8 Runtime
+ SG_ Value : 0|8@1+ (1,0) [0|255] "" Vector__XXX
+''', database_format="dbc")
+
+
+@pytest.mark.parametrize("wakeup", [None, threading.Condition()], ids=["channels", "callbacks"])
+@pytest.mark.parametrize("alone", [False, True], ids=["with senders", "with nobody sending to it"])
+def test_recv_without_a_timeout_returns_none_when_the_bus_shuts_down(db, sessions, wakeup, alone):
+    bus = ZenohBus(sessions[1], _ALONE if alone else db, "zq", "Runtime", wakeup)
+    result = []
+    reader = threading.Thread(target=lambda: result.append(bus.recv()), daemon=True)
+    reader.start()
+    time.sleep(0.2)
+    assert reader.is_alive()  # waiting, not returned at once
+    bus.shutdown()
+    reader.join(10.0)
+    assert not reader.is_alive() and result == [None]
