@@ -76,7 +76,8 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
             write_new(files.certificate, _pem(cert), 0o644)
             write_new(files.key, _key_pem(key), 0o600)
     except OSError as exc:
-        raise CertificateError(str(exc.filename or root), f"cannot write the certificates: {exc.strerror or exc}") from exc
+        where = str(exc.filename or root)
+        raise CertificateError(where, f"cannot write the certificates: {exc.strerror or exc}") from exc
     return tuple(targets)
 
 
