@@ -42,7 +42,6 @@ import numpy as np
 from cantools.database.can import Database
 from numpy.typing import ArrayLike
 
-from protocol.codec import MessageCodec
 from protocol.e2e import E2EStatus
 from simplant.faults import FaultSchedule
 from simplant.history import History
@@ -100,6 +99,12 @@ class PlantBusNode(ABC):
         hb = self._plan.heartbeat  # the same frame every exchange: encoded once
         self._heartbeat = None if hb is None else (hb.frame_id, hb.encode({hb.signal_names[0]: NODE_OPERATIONAL}))
         self._actuator_names = tuple(w.name for w in wiring.actuators)
+        # Per sensor: its model output and bus units per model unit.
+        self._scaling = tuple((w.output, w.scale) for w in wiring.sensors)
+        # What each exchange encodes, looked up once: (frame ID, positional encoder, value order[, ranges]).
+        self._sensor_frames = tuple((m.codec.frame_id, m.codec.compiled.encode, m.order) for m in self._plan.sensors)
+        self._feedback_frames = tuple((m.codec.frame_id, m.codec.compiled.encode, tuple(zip(m.order, m.ranges)))
+                                      for m in self._plan.feedback)
         self._watchdog_s = watchdog_s
         self._safe_u = dict(safe_u or {})
         unknown = set(self._safe_u) - set(self._actuator_names)
@@ -268,37 +273,44 @@ class PlantBusNode(ABC):
 
     def _send_sensors(self) -> None:
         y = self.outputs()
-        self._record_truth(y)
-        faults, t = self.faults, self.t
+        faults, t, plan, send = self.faults, self.t, self._plan, self._send_frame
         quiet = faults.quiet(t)
-        readings = self._sensor_readings(y, quiet)
-        disturbances = [self._saturate(float(v), r)
-                        for v, r in zip(self._disturbance_readings(), self._plan.disturbance_ranges)]
+        # Sensor readings, then disturbances: SensorMessage.order.
+        pool = (self._sensor_readings(y.tolist(), quiet)
+                + self._saturated_readings(self._disturbance_readings(), plan.disturbance_ranges))
+        sent = 0
         if quiet or not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
-            frozen = not quiet and faults.frame_frozen(t)
-            rate = 0.0 if quiet else faults.corruption_rate(t)
-            pool = readings + disturbances  # sensor readings, then disturbances: SensorMessage.order
-            for message in self._plan.sensors:
-                self._send_sensor_frame(message.codec, [pool[k] for k in message.order], frozen, rate)
-            u = self.u.tolist()
-            for fb in self._plan.feedback:
-                values = [min(max(u[j], lo), hi) for j, (lo, hi) in zip(fb.order, fb.ranges)]
-                self._send(fb.codec.frame_id, fb.codec.compiled.encode(values, self._counter))
+            counter, last_frames = self._counter, self._last_frames
+            if quiet:
+                for frame_id, encode, order in self._sensor_frames:
+                    frame = last_frames[frame_id] = encode([pool[k] for k in order], counter)
+                    send(frame_id, frame)
+            else:
+                frozen, rate = faults.frame_frozen(t), faults.corruption_rate(t)
+                for frame_id, encode, order in self._sensor_frames:
+                    self._send_faulty(frame_id, encode([pool[k] for k in order], counter), frozen, rate)
+            u = self.u.tolist()  # where each drive is, reported within its feedback signal's range
+            for frame_id, encode, positions in self._feedback_frames:
+                send(frame_id, encode([u[j] if lo <= u[j] <= hi else min(max(u[j], lo), hi)
+                                       for j, (lo, hi) in positions], counter))
+            sent = len(self._sensor_frames) + len(self._feedback_frames)
         if self._heartbeat is not None:
-            self._send(*self._heartbeat)
+            send(*self._heartbeat)
+            sent += 1
+        self._tx += sent
         self._counter = (self._counter + 1) & 0xF
         if self._end_of_cycle is not None:
             self._end_of_cycle()
+        self._record_truth(y)  # once the frames are out: the record is no part of the bus's path
 
-    def _sensor_readings(self, y: np.ndarray, quiet: bool) -> list[float]:
-        """What each transmitter reads now (wiring order, bus units), faults applied (``quiet``:
-        none is active now)."""
-        faults, t = self.faults, self.t
-        sensors, plan = self.wiring.sensors, self._plan
-        readings = [self._saturate(float(y[wire.output]) * wire.scale, span)
-                    for wire, span in zip(sensors, plan.sensor_ranges)]
+    def _sensor_readings(self, y: list[float], quiet: bool) -> list[float]:
+        """What each transmitter reads now (wiring order, bus units) from the model outputs
+        ``y``, faults applied (``quiet``: none is active now)."""
+        readings = self._saturated_readings([y[output] * scale for output, scale in self._scaling],
+                                            self._plan.sensor_ranges)
         if not quiet:
-            for i, (wire, dead) in enumerate(zip(sensors, plan.sensor_failed)):
+            faults, t = self.faults, self.t
+            for i, (wire, dead) in enumerate(zip(self.wiring.sensors, self._plan.sensor_failed)):
                 if faults.sensor_failed(wire.name, t):
                     readings[i] = dead  # NAMUR NE 43: a dead transmitter reads below range
                 elif faults.sensor_frozen(wire.name, t):
@@ -311,28 +323,30 @@ class PlantBusNode(ABC):
         self._last_readings = readings
         return readings
 
-    def _send_sensor_frame(self, codec: MessageCodec, values: list[float], frozen: bool, corruption_rate: float) -> None:
-        """``values`` in the codec's signal order; ``frozen``: a hung gateway now;
-        ``corruption_rate``: the probability that a payload bit flips now."""
-        last = self._last_frames.get(codec.frame_id)
+    def _saturated_readings(self, values, spans: tuple[tuple[float, float], ...]) -> list[float]:
+        """``values`` as transmitters with these ranges read them (:func:`transmitter_reading`),
+        the saturated ones counted."""
+        readings = []
+        for value, (lo, hi) in zip(values, spans):
+            value = float(value)
+            if not lo <= value <= hi:  # NaN too: only then the function call
+                value, _ = transmitter_reading(value, lo, hi)
+                self._saturated += 1
+            readings.append(value)
+        return readings
+
+    def _send_faulty(self, frame_id: int, frame: bytes, frozen: bool, corruption_rate: float) -> None:
+        """One sensor frame, as encoded now, while some fault is active: ``frozen``: a hung
+        gateway now; ``corruption_rate``: the probability that a payload bit flips now."""
+        last = self._last_frames.get(frame_id)
         if frozen and last is not None:
-            self._send(codec.frame_id, last)  # a hung gateway repeats the last frame byte for byte
+            self._send_frame(frame_id, last)  # a hung gateway repeats the last frame byte for byte
             return
-        frame = codec.compiled.encode(values, self._counter)
-        self._last_frames[codec.frame_id] = frame
+        self._last_frames[frame_id] = frame
         if corruption_rate > 0 and self._fault_rng.random() < corruption_rate:
             frame = _flip_bit(frame, int(self._fault_rng.integers(8, 8 * len(frame))))
             self._corrupted += 1
-        self._send(codec.frame_id, frame)
-
-    def _saturate(self, value: float, span: tuple[float, float]) -> float:
-        reading, saturated = transmitter_reading(value, *span)
-        self._saturated += saturated
-        return reading
-
-    def _send(self, frame_id: int, data: bytes) -> None:
-        self._send_frame(frame_id, data)
-        self._tx += 1
+        self._send_frame(frame_id, frame)
 
     def _send_message(self, frame_id: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
