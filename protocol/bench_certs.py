@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import datetime
 import ipaddress
+import os
 import re
 from pathlib import Path
 from typing import Sequence
@@ -50,27 +51,23 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     if not 1 <= days <= 3650:
         raise CertificateError("days", f"{days}: expected 1..3650")
     root = Path(directory)
-    targets = [root / "ca.pem"]
-    if ca_key is not None:
-        ca_key = Path(ca_key)
-        if ca_key.resolve().is_relative_to(root.resolve()):
-            raise CertificateError(str(ca_key), f"inside {directory}, whose files go to the bench's hosts; whoever "
-                                                f"holds the CA key can issue any identity: keep it elsewhere")
-        targets.append(ca_key)
+    ca_key = None if ca_key is None else _ca_key_file(Path(ca_key), root)
+    targets = [] if ca_key is None else [ca_key]
+    targets.append(root / "ca.pem")
     for role in roles:
         files = role_files(root, role)
         targets += [files.certificate, files.key]
     for path in targets:
-        if path.exists():
+        if os.path.lexists(path):  # a dangling link too: the file would be created where it points
             raise CertificateError(str(path), "already exists; certificates and keys are never overwritten")
     signer = ec.generate_private_key(ec.SECP256R1())
     ca_cert = _ca_certificate(signer, days)
     issued = [(role, *_role_certificate(role, signer, ca_cert, names, days)) for role in roles]
     try:
+        if ca_key is not None:  # first: if it cannot be kept, nothing of the bench is written
+            write_new(ca_key, _key_pem(signer), 0o600)
         root.mkdir(parents=True, exist_ok=True)
         write_new(root / "ca.pem", _pem(ca_cert), 0o644)
-        if ca_key is not None:
-            write_new(ca_key, _key_pem(signer), 0o600)
         for role, key, cert in issued:
             files = role_files(root, role)
             write_new(files.certificate, _pem(cert), 0o644)
@@ -79,6 +76,21 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
         where = str(exc.filename or root)
         raise CertificateError(where, f"cannot write the certificates: {exc.strerror or exc}") from exc
     return tuple(targets)
+
+
+def _ca_key_file(path: Path, root: Path) -> Path:
+    """``path``, where the CA key may be kept: in an existing directory, not inside ``root``
+    (whose files go to the bench's hosts: whoever holds the CA key can issue any identity)."""
+    try:
+        inside = path.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError) as exc:  # a loop of links
+        raise CertificateError(str(path), f"cannot be resolved: {exc}") from exc
+    if inside:
+        raise CertificateError(str(path), f"inside {root}, whose files go to the bench's hosts; whoever holds the "
+                                          f"CA key can issue any identity: keep it elsewhere")
+    if not path.parent.is_dir():
+        raise CertificateError(str(path), f"no directory {path.parent} to keep the CA key in")
+    return path
 
 
 def _unique_roles(roles: Sequence[str]) -> tuple[str, ...]:

@@ -53,8 +53,9 @@ def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
     files = role_files(directory, role)
     for path in (files.ca, files.certificate, files.key):
         if not path.is_file():
-            raise CertificateError(str(path), f"missing: no {role} identity in {directory} "
-                                              f"(fieldloop certs new --out {directory} --roles {role})")
+            raise CertificateError(str(path), f"missing: no {role} identity in {directory} (a bench's identities "
+                                              f"are issued together: fieldloop certs new --out NEW_DIR, and every "
+                                              f"host takes its files from NEW_DIR)")
     # By path: Zenoh opens the key itself later, so this cannot check the very file it reads.
     exposed = exposure(files.key.stat())
     if exposed is not None:

@@ -82,6 +82,10 @@ def check_endpoint(endpoint: str, listen: bool) -> None:
 
     Checked here because in peer mode Zenoh accepts a malformed connect endpoint without a
     word and then never connects: a typo would look like a silent runtime."""
+    if "private_key" in endpoint.partition("#")[2].lower():
+        # Zenoh reads a key an endpoint's own settings name, unchecked: keys go in the configuration.
+        raise EndpointError(f"Zenoh endpoint '{endpoint}' names a private key: give TLS keys with --certs or in "
+                            f"--zenoh-config, where fieldloop checks them")
     protocol, slash, address = endpoint.partition("/")
     if protocol and slash and protocol not in _HOST_PORT_PROTOCOLS:
         return  # Zenoh checks the other protocols' addresses (and refuses unknown protocols)
@@ -138,16 +142,22 @@ def load_config(path: str | Path) -> zenoh.Config:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: {_json5_reason(str(exc))}") from exc
 
 
-# The private keys a Zenoh 1.x configuration can name (its TLS links; QUIC's take them too).
+# The private keys a Zenoh 1.x configuration can name (its TLS links; QUIC's take them too),
+# as files, or inline in the configuration itself.
 TLS_PRIVATE_KEYS = ("transport/link/tls/listen_private_key", "transport/link/tls/connect_private_key")
+TLS_INLINE_KEYS = tuple(f"{option}_base64" for option in TLS_PRIVATE_KEYS)
 
 
 def check_private_keys(config: zenoh.Config, source: str | Path) -> None:
     """:class:`ZenohConfigError` naming the option and the file if a private key ``config`` (read
-    from ``source``) names is missing or not its owner's alone (protocol.key_files), as a bench
-    certificate directory's keys are checked: Zenoh itself opens them without asking."""
-    for option in TLS_PRIVATE_KEYS:
-        path = json.loads(config.get_json(option))
+    from the file ``source``) names is missing or not its owner's alone (protocol.key_files), as
+    a bench certificate directory's keys are checked: Zenoh opens them without asking. A key
+    inline in the configuration makes the configuration file a private key, checked so too."""
+    named = [(option, json.loads(config.get_json(option))) for option in TLS_PRIVATE_KEYS]
+    for option in TLS_INLINE_KEYS:
+        if json.loads(config.get_json(option)) is not None:
+            named.append((option, str(source)))  # the configuration file holds the key itself
+    for option, path in named:
         if path is None:
             continue
         try:

@@ -3,8 +3,10 @@ control and the runtime's own allow-list. Real zenoh sessions (peer, scouting of
 127.0.0.1 ports; certificates made by protocol.bench_certs into tmp_path; the runtime is a
 Supervisor cycled on a thread behind a real ZenohLink (as tests/runtime/test_deploy_bounded.py)."""
 
+import base64
 import contextlib
 import json
+import os
 import stat
 import threading
 import time
@@ -121,24 +123,52 @@ def test_a_tls_key_the_group_or_others_may_read_is_refused_before_zenoh_opens(tm
     assert str(key) in str(err.value) and "mode 0640" in str(err.value)
 
 
-def _tls_config(path, identity) -> None:
-    """A Zenoh configuration of the user's own at ``path``: mutual TLS with ``identity``'s files."""
+def _tls_config(path, identity, side="listen") -> None:
+    """A Zenoh configuration of the user's own at ``path``: mutual TLS with ``identity``'s files
+    on the ``side`` (``listen``, ``connect``) of its links."""
     path.write_text(json.dumps({"mode": "peer", "scouting": {"multicast": {"enabled": False}},
                                 "transport": {"link": {"tls": {
                                     "root_ca_certificate": str(identity.ca), "enable_mtls": True,
-                                    "listen_certificate": str(identity.certificate),
-                                    "listen_private_key": str(identity.key)}}}}))
+                                    f"{side}_certificate": str(identity.certificate),
+                                    f"{side}_private_key": str(identity.key)}}}}))
 
 
-def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_others_may_read_it(tmp_path):
+def _refusal(config) -> str:
+    with pytest.raises(ValueError) as err:
+        ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+    return str(err.value)
+
+
+@pytest.mark.parametrize("side", ["listen", "connect"])
+def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_others_may_read_it(tmp_path, side):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    _tls_config(config, runtime, side)
+    runtime.key.chmod(0o644)
+    assert _refusal(config).startswith(f"{config}: transport/link/tls/{side}_private_key '{runtime.key}': mode 0644")
+
+
+def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_another_account_owns_it(tmp_path, monkeypatch):
     new_bench_certs(tmp_path)
     runtime = role_files(tmp_path, "runtime")
     config = tmp_path / "runtime.json5"
     _tls_config(config, runtime)
-    runtime.key.chmod(0o644)
-    with pytest.raises(ValueError) as err:
-        ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
-    assert str(err.value).startswith(f"{config}: transport/link/tls/listen_private_key '{runtime.key}': mode 0644")
+    owner = _owned_by_another_account(runtime.key, monkeypatch)
+    assert _refusal(config).startswith(f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
+                                       f"owned by another account (uid {owner})")
+
+
+def _owned_by_another_account(path, monkeypatch) -> int:
+    """Make ``path`` another account's than the reader's (root gives it away; anyone else reads as
+    another account: only root can give a file away); returns its owner."""
+    owner = path.stat().st_uid
+    if os.geteuid() == 0:
+        owner = 4242
+        os.chown(path, owner, -1)
+    else:
+        monkeypatch.setattr(os, "geteuid", lambda: owner + 1)
+    return owner
 
 
 def test_a_missing_tls_key_a_users_zenoh_config_names_is_refused_naming_it(tmp_path):
@@ -147,10 +177,28 @@ def test_a_missing_tls_key_a_users_zenoh_config_names_is_refused_naming_it(tmp_p
     config = tmp_path / "runtime.json5"
     _tls_config(config, runtime)
     runtime.key.unlink()
-    with pytest.raises(ValueError) as err:
-        ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
-    assert str(err.value) == (f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
-                              f"No such file or directory")
+    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
+                                f"No such file or directory")
+
+
+def test_a_users_zenoh_config_holding_a_key_inline_is_itself_refused_if_others_may_read_it(tmp_path):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"link": {"tls": {
+        "listen_private_key_base64": base64.b64encode(runtime.key.read_bytes()).decode()}}}}))
+    config.chmod(0o644)
+    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key_base64 '{config}': mode 0644 lets "
+                                f"other accounts read or replace it; a private key must be its owner's alone "
+                                f"(chmod 600)")
+    config.chmod(0o600)
+    ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+
+
+def test_an_endpoint_naming_a_private_key_of_its_own_is_refused(tmp_path):
+    key = role_files(tmp_path, "runtime").key
+    with pytest.raises(ValueError, match="names a private key: give TLS keys with --certs or in --zenoh-config"):
+        peer_config(listen=[f"tls/127.0.0.1:{free_port()}#listen_private_key_file={key}"])
 
 
 def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db, cert_dir, endpoint, tmp_path):
@@ -191,6 +239,17 @@ def test_the_access_control_admits_cycle_samples_on_the_senders_own_key_only(rol
     assert _admitted(role, "put", own_key) and _admitted(role, "declare_subscriber", other_key)
     assert not _admitted(role, "put", other_key)  # a plant cannot pose as the runtime, nor the reverse
     assert not _admitted("operator", "put", own_key)
+
+
+@pytest.mark.parametrize("where", ["out/ca.key", "out/sub/../ca.key", "link/ca.key", "no-such-dir/ca.key",
+                                   "dangling"])
+def test_certs_new_refuses_a_ca_key_file_inside_the_bench_directory_or_nowhere_writing_nothing(tmp_path, where):
+    out = tmp_path / "out"
+    (tmp_path / "link").symlink_to(out, target_is_directory=True)  # the bench directory by another name
+    (tmp_path / "dangling").symlink_to(tmp_path / "elsewhere" / "ca.key")  # a link to a file that cannot be made
+    result = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--ca-key", str(tmp_path / where)])
+    assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
+    assert not out.exists() and not (tmp_path / "elsewhere").exists()
 
 
 def test_certs_new_keeps_the_ca_key_only_where_asked_outside_the_bench_directory(tmp_path):

@@ -43,5 +43,8 @@ def test_a_key_another_account_owns_is_refused_naming_that_account(key):
     assert f"owned by another account (uid {other})" in reason and f"(uid {os.geteuid()})" in reason
 
 
-def test_a_key_root_owns_is_used(key):
+def test_a_key_root_owns_is_used_by_any_account(key, monkeypatch):
+    reader = _another_account()
+    monkeypatch.setattr(os, "geteuid", lambda: reader)  # the reader is not root
     assert exposure(_owned_by(key, 0)) is None
+    assert "owned by another account" in exposure(_owned_by(key, reader + 1))
