@@ -32,10 +32,11 @@ threads when a sample arrives, so nothing there competes with a runtime cycle fo
 interpreter, and a waiting reader is woken by Zenoh directly, not through a callback thread and
 a queue. A wait blocks on one sender's channel (``wait_frame``: the sender of the frame waited
 for; ``recv``: the node this one takes most messages from); what other senders sent meanwhile
-is taken when the wait ends. A waiting reader's deadline is kept by
-runtime.zenoh_channel.WakeTimer (zenoh-python's channels have no timed receive), which ends the
-wait with a delete on the same key for this session only: a delete carries no frames, whoever
-sends it. With a shared ``wakeup`` condition (one thread waiting for whichever of many buses has
+is taken when the wait ends, and during a ``recv`` longer than a tenth of a second at least every
+tenth of a second (a command that comes while the runtime waits for the plant, say). A waiting
+reader's deadline is kept by runtime.zenoh_channel.WakeTimer (zenoh-python's channels have no
+timed receive), which ends the wait with a delete on the same key for this session only: a
+delete carries no frames, whoever sends it. With a shared ``wakeup`` condition (one thread waiting for whichever of many buses has
 news), the subscribers are callbacks instead, which queue each sample's frames and notify it.
 
 **Frame stamps.** A frame's ``timestamp`` is when its sample was put, by its Zenoh timestamp
@@ -87,6 +88,7 @@ QUEUE_SAMPLES = 256
 # Frames looked at (``holds``) and not yet taken: about 340 cycles of the boiler plant's three.
 QUEUE_FRAMES = 1024
 _POLL_S = 0.001  # how a wait goes on if its timer has stopped (it logged why)
+_OTHERS_S = 0.1  # how often a longer wait on one sender's channel looks at the other senders'
 
 
 class _Outgoing:
@@ -213,21 +215,33 @@ class ZenohBus:
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The oldest frame received, waiting up to ``timeout`` (wall, s; 0: not at all; None, as
-        python-can's: until one comes, or None when the bus shuts down). Each sender's frames come
-        in order; several senders' in the order their channels are emptied."""
+        python-can's: until one comes, or None when the bus shuts down, which must be
+        :meth:`shutdown`: with callbacks, closing the session alone does not end the wait). Each
+        sender's frames come in order; several senders' in the order their channels are emptied."""
         held = self._held
         if not held:
             self._collect()
             if not held and (timeout is None or timeout > 0):
-                if self._primary is None:  # nobody sends this node anything
-                    self._shut.wait(timeout)
-                    return None
-                deadline = math.inf if timeout is None else time.monotonic() + timeout
-                while not held and self._await(self._primary, deadline):
-                    pass
-                if not held:
-                    self._collect()  # what other senders sent meanwhile
+                forever = timeout is None or timeout >= threading.TIMEOUT_MAX  # what a wait can be given
+                self._wait_for_any(math.inf if forever else time.monotonic() + timeout)
         return held.popleft() if held else None
+
+    def _wait_for_any(self, deadline: float) -> None:
+        """Wait until a frame is held, the bus shuts down or ``deadline`` (time.monotonic(), s;
+        inf: none) passes. A wait blocks on the primary sender's channel; while others send too,
+        in slices of :data:`_OTHERS_S`, after each of which their channels are looked at."""
+        if self._primary is None:  # nobody sends this node anything
+            self._shut.wait(None if deadline == math.inf else max(deadline - time.monotonic(), 0.0))
+            return
+        held, others = self._held, len(self._channels) > 1
+        while not held and not self._closed:
+            end = min(deadline, time.monotonic() + _OTHERS_S) if others else deadline
+            while not held and self._await(self._primary, end):
+                pass
+            if not held:
+                self._collect()  # what the other senders sent meanwhile
+            if time.monotonic() >= deadline:
+                return
 
     def holds(self, *frame_ids: int) -> bool:
         """True if a frame of each of ``frame_ids`` is queued (not taken: ``recv`` still gets it)."""

@@ -519,6 +519,37 @@ def test_recv_without_a_timeout_waits_for_a_frame_as_python_cans_does(db, sessio
         bus.shutdown()
 
 
+@pytest.mark.parametrize("timeout", [None, 60.0], ids=["no timeout", "a long one"])
+def test_a_long_wait_for_the_plant_returns_soon_with_what_the_operator_sent(db, sessions, timeout):
+    key = "fieldloop/zo3/operator/cycle"
+    bus = ZenohBus(sessions[1], db, "zo3", "Runtime")
+    command = db.get_message_by_name("RuntimeCommand").frame_id
+    try:
+        publisher = sessions[0].declare_publisher(key)
+        _until(lambda: publisher.matching_status.matching)
+        sender = threading.Timer(0.05, publisher.put, (encode_cycle(key, 1, [(command, bytes(8))]),))
+        start = time.monotonic()
+        sender.start()
+        msg = _in_a_thread(lambda: bus.recv(timeout))  # blocked on the plant's channel, which stays silent
+        assert msg is not None and msg.arbitration_id == command and time.monotonic() - start < 5.0
+        sender.join()
+        publisher.undeclare()
+    finally:
+        bus.shutdown()
+
+
+def test_recv_takes_a_timeout_longer_than_a_thread_can_wait_as_none(db, sessions):
+    bus = ZenohBus(sessions[1], _ALONE, "zq2", "Runtime")
+    result = []
+    reader = threading.Thread(target=lambda: result.append(bus.recv(1e300)), daemon=True)
+    reader.start()
+    time.sleep(0.2)
+    assert reader.is_alive()
+    bus.shutdown()
+    reader.join(10.0)
+    assert not reader.is_alive() and result == [None]
+
+
 # A bus on which only the reader itself sends.
 _ALONE = cantools.database.load_string('''VERSION ""
 BU_: Runtime
