@@ -273,35 +273,41 @@ class PlantBusNode(ABC):
 
     def _send_sensors(self) -> None:
         y = self.outputs()
-        faults, t, plan, send = self.faults, self.t, self._plan, self._send_frame
+        faults, t = self.faults, self.t
         quiet = faults.quiet(t)
         # Sensor readings, then disturbances: SensorMessage.order.
         pool = (self._sensor_readings(y.tolist(), quiet)
-                + self._saturated_readings(self._disturbance_readings(), plan.disturbance_ranges))
+                + self._saturated_readings(self._disturbance_readings(), self._plan.disturbance_ranges))
         sent = 0
         if quiet or not faults.frame_lost(t):  # lost: the sensor node is silent, heartbeat aside
-            counter, last_frames = self._counter, self._last_frames
-            if quiet:
-                for frame_id, encode, order in self._sensor_frames:
-                    frame = last_frames[frame_id] = encode([pool[k] for k in order], counter)
-                    send(frame_id, frame)
-            else:
-                frozen, rate = faults.frame_frozen(t), faults.corruption_rate(t)
-                for frame_id, encode, order in self._sensor_frames:
-                    self._send_faulty(frame_id, encode([pool[k] for k in order], counter), frozen, rate)
-            u = self.u.tolist()  # where each drive is, reported within its feedback signal's range
-            for frame_id, encode, positions in self._feedback_frames:
-                send(frame_id, encode([u[j] if lo <= u[j] <= hi else min(max(u[j], lo), hi)
-                                       for j, (lo, hi) in positions], counter))
-            sent = len(self._sensor_frames) + len(self._feedback_frames)
+            sent = self._send_measurements(pool, quiet)
         if self._heartbeat is not None:
-            send(*self._heartbeat)
+            self._send_frame(*self._heartbeat)
             sent += 1
         self._tx += sent
         self._counter = (self._counter + 1) & 0xF
         if self._end_of_cycle is not None:
             self._end_of_cycle()
-        self._record_truth(y)  # once the frames are out: the record is no part of the bus's path
+        # Once the frames are out, off the bus's path (a send that raises ends the exchange unrecorded).
+        self._record_truth(y)
+
+    def _send_measurements(self, pool: list[float], quiet: bool) -> int:
+        """The sensor frames of ``pool`` (readings in SensorMessage.order), their faults applied
+        unless ``quiet``, then the feedback frames; returns how many frames that was."""
+        counter, send, last_frames = self._counter, self._send_frame, self._last_frames
+        if quiet:
+            for frame_id, encode, order in self._sensor_frames:
+                frame = last_frames[frame_id] = encode([pool[k] for k in order], counter)
+                send(frame_id, frame)
+        else:
+            frozen, rate = self.faults.frame_frozen(self.t), self.faults.corruption_rate(self.t)
+            for frame_id, encode, order in self._sensor_frames:
+                self._send_faulty(frame_id, encode([pool[k] for k in order], counter), frozen, rate)
+        u = self.u.tolist()  # where each drive is, reported within its feedback signal's range
+        for frame_id, encode, positions in self._feedback_frames:
+            send(frame_id, encode([u[j] if lo <= u[j] <= hi else min(max(u[j], lo), hi) for j, (lo, hi) in positions],
+                                  counter))
+        return len(self._sensor_frames) + len(self._feedback_frames)
 
     def _sensor_readings(self, y: list[float], quiet: bool) -> list[float]:
         """What each transmitter reads now (wiring order, bus units) from the model outputs
@@ -329,7 +335,7 @@ class PlantBusNode(ABC):
         readings = []
         for value, (lo, hi) in zip(values, spans):
             value = float(value)
-            if not lo <= value <= hi:  # NaN too: only then the function call
+            if not lo <= value <= hi:  # transmitter_reading's own test (NaN fails it too): only then the call
                 value, _ = transmitter_reading(value, lo, hi)
                 self._saturated += 1
             readings.append(value)
