@@ -56,7 +56,8 @@ def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
             raise CertificateError(str(path), f"missing: no {role} identity in {directory} (a bench's identities "
                                               f"are issued together: fieldloop certs new --out NEW_DIR, and every "
                                               f"host takes its files from NEW_DIR)")
-    # By path: Zenoh opens the key itself later, so this cannot check the very file it reads.
+    # By path, to refuse early; the file read for the session is judged again as read
+    # (runtime.zenoh_link.secure_config).
     exposed = exposure(files.key.stat())
     if exposed is not None:
         raise CertificateError(str(files.key), exposed)

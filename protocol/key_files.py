@@ -15,6 +15,12 @@ from __future__ import annotations
 
 import os
 import stat
+from pathlib import Path
+
+from protocol.errors import ConfigurationError
+from protocol.strict_json import StrictJsonError, read_bounded
+
+MAX_PRIVATE_KEY_BYTES = 64 * 1024  # a PEM key: an EC one is ~250 bytes, an 8192-bit RSA one ~6.5 KB
 
 
 def exposure(status: os.stat_result) -> str | None:
@@ -32,3 +38,19 @@ def exposure(status: os.stat_result) -> str | None:
         return (f"mode {mode:04o} lets other accounts read or replace it; a private key must be its owner's "
                 f"alone (chmod 600)")
     return None
+
+
+def read_private_key(path: str | Path, max_bytes: int = MAX_PRIVATE_KEY_BYTES) -> bytes:
+    """The bytes of the private key file at ``path``, judged by :func:`exposure` on the file
+    opened (its ``fstat``: the file read, not whatever the path names later) and bounded by
+    ``max_bytes``; ConfigurationError naming the path otherwise (missing, unreadable, too
+    large, exposed)."""
+    def owner_only(status: os.stat_result) -> None:
+        exposed = exposure(status)
+        if exposed is not None:
+            raise ConfigurationError(os.fspath(path), exposed)
+
+    try:
+        return read_bounded(path, max_bytes, owner_only)
+    except StrictJsonError as exc:
+        raise ConfigurationError(os.fspath(path), str(exc)) from None

@@ -43,8 +43,7 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
 from protocol.errors import ConfigurationError
-from protocol.key_files import exposure
-from protocol.strict_json import StrictJsonError, read_bounded
+from protocol.key_files import read_private_key
 
 KEY_BYTES = 16  # AES-128
 MAC_BYTES = 4  # truncated MAC on the wire: 32 bits
@@ -92,16 +91,10 @@ class SecOcKey:
         """The key in the file at ``path``: 32 hex digits, at most MAX_KEY_FILE_BYTES read; a file
         the group or others may access is refused (protocol.key_files)."""
         source = os.fspath(path)
-
-        def owner_only(status: os.stat_result) -> None:
-            exposed = exposure(status)
-            if exposed is not None:
-                raise SecOcKeyError(source, exposed)
-
         try:
-            data = read_bounded(path, MAX_KEY_FILE_BYTES, owner_only)
-        except StrictJsonError as exc:
-            raise SecOcKeyError(source, str(exc)) from None
+            data = read_private_key(path, MAX_KEY_FILE_BYTES)
+        except ConfigurationError as exc:
+            raise SecOcKeyError(source, exc.reason) from None
         try:
             text = data.decode("ascii")
         except UnicodeDecodeError:

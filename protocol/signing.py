@@ -19,7 +19,6 @@ import binascii
 import hashlib
 import os
 import re
-from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
@@ -31,7 +30,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from protocol.coefficients import CoefficientError, canonical_bytes, check_seal, document_signature
 from protocol.errors import ConfigurationError
-from protocol.key_files import exposure
+from protocol.key_files import read_private_key
 from protocol.strict_json import StrictJsonError, read_bounded
 
 ALGORITHM = "Ed25519"
@@ -127,21 +126,19 @@ def _private_key(path: str | Path) -> Ed25519PrivateKey:
     return key
 
 
-def _read_key_file(path: str | Path, check: Callable[[os.stat_result], None] | None = None) -> bytes:
+def _read_key_file(path: str | Path) -> bytes:
     try:
-        return read_bounded(path, MAX_KEY_FILE_BYTES, check)
+        return read_bounded(path, MAX_KEY_FILE_BYTES)
     except StrictJsonError as exc:
         raise KeyFileError(str(path), str(exc)) from None
 
 
 def _read_private_key_file(path: str | Path) -> bytes:
-    """The private key file's bytes; refused if the group or others may access it (protocol.key_files)."""
-    def owner_only(status: os.stat_result) -> None:
-        exposed = exposure(status)
-        if exposed is not None:
-            raise KeyFileError(str(path), exposed)
-
-    return _read_key_file(path, owner_only)
+    """The private key file's bytes; refused unless it is its owner's alone (protocol.key_files)."""
+    try:
+        return read_private_key(path, MAX_KEY_FILE_BYTES)
+    except ConfigurationError as exc:
+        raise KeyFileError(exc.field, exc.reason) from None
 
 
 @dataclass(frozen=True)

@@ -35,10 +35,10 @@ querier's TLS link, or the operator name its attachment claims; others are refus
 
 from __future__ import annotations
 
+import base64
 import collections
 import concurrent.futures
 import json
-import os
 import re
 import threading
 import time
@@ -51,7 +51,8 @@ import zenoh
 from protocol import keys
 from protocol.bench_identity import ROLES, common_name, existing_role_files
 from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
-from protocol.key_files import exposure
+from protocol.errors import ConfigurationError
+from protocol.key_files import read_private_key
 from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
 from runtime.commands import CommandError, Refusal, Result, from_json
 from runtime.kernels import make_kernel
@@ -143,31 +144,36 @@ def load_config(path: str | Path) -> zenoh.Config:
 
 
 # The private keys a Zenoh 1.x configuration can name (its TLS links; QUIC's take them too),
-# as files, or inline in the configuration itself.
+# as files, or inline in the configuration itself (base64 of the file's bytes).
 TLS_PRIVATE_KEYS = ("transport/link/tls/listen_private_key", "transport/link/tls/connect_private_key")
 TLS_INLINE_KEYS = tuple(f"{option}_base64" for option in TLS_PRIVATE_KEYS)
 
 
-def check_private_keys(config: zenoh.Config, source: str | Path) -> None:
-    """:class:`ZenohConfigError` naming the option and the file if a private key ``config`` (read
-    from the file ``source``) names is missing or not its owner's alone (protocol.key_files), as
-    a bench certificate directory's keys are checked: Zenoh opens them without asking. A key
-    inline in the configuration makes the configuration file a private key, checked so too."""
-    named = [(option, json.loads(config.get_json(option))) for option in TLS_PRIVATE_KEYS]
+def inline_private_keys(config: zenoh.Config, source: str | Path) -> None:
+    """Put every private key file ``config`` (read from the file ``source``) names into it inline,
+    as read and checked here (protocol.key_files.read_private_key: the bytes Zenoh uses are those
+    judged, not a file it would open again later); :class:`ZenohConfigError` naming the option
+    and the file if one is missing or not its owner's alone. A key already inline makes the
+    configuration file a private key, judged so."""
     for option in TLS_INLINE_KEYS:
         if json.loads(config.get_json(option)) is not None:
-            named.append((option, str(source)))  # the configuration file holds the key itself
-    for option, path in named:
-        if path is None:
-            continue
-        try:
-            exposed = exposure(os.stat(path))  # by path: Zenoh opens the file itself later
-        except OSError as exc:  # missing or unreadable
-            exposed = exc.strerror or str(exc)
-        except ValueError as exc:  # not a path (a NUL in it)
-            exposed = str(exc)
-        if exposed is not None:
-            raise ZenohConfigError(f"{source}: {option} {path!r}: {exposed}")
+            _judge_key_file(source, option, source)  # the configuration file holds the key itself
+    for option in TLS_PRIVATE_KEYS:
+        path = json.loads(config.get_json(option))
+        if path is not None:
+            config.insert_json5(f"{option}_base64", json.dumps(_inline(_judge_key_file(path, option, source))))
+            config.insert_json5(option, "null")
+
+
+def _judge_key_file(path: str | Path, option: str, source: str | Path) -> bytes:
+    try:
+        return read_private_key(path)
+    except ValueError as exc:  # ConfigurationError; a NUL in the path
+        raise ZenohConfigError(f"{source}: {option} {str(path)!r}: {getattr(exc, 'reason', exc)}") from None
+
+
+def _inline(key: bytes) -> str:
+    return base64.b64encode(key).decode("ascii")
 
 
 def _json5_reason(text: str) -> str:
@@ -257,12 +263,16 @@ def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), c
         files = existing_role_files(cert_dir, role)
     except ValueError as exc:  # CertificateError: a missing file, or an unknown role
         raise ZenohConfigError(str(exc)) from exc
+    try:  # inline, as read and judged here: Zenoh does not open the file again later
+        key = _inline(read_private_key(files.key))
+    except ConfigurationError as exc:
+        raise ZenohConfigError(str(exc)) from None
     config = peer_config(listen, connect)
-    identity = {"certificate": str(files.certificate.resolve()), "private_key": str(files.key.resolve())}
+    identity = {"certificate": str(files.certificate.resolve()), "private_key_base64": key}
     config.insert_json5("transport/link/tls", json.dumps({
         "root_ca_certificate": str(files.ca.resolve()), "enable_mtls": True, "verify_name_on_connect": True,
         # A peer both listens and connects: the same identity on either side of a link.
-        **{f"{side}_{what}": path for side in ("listen", "connect") for what, path in identity.items()},
+        **{f"{side}_{what}": value for side in ("listen", "connect") for what, value in identity.items()},
     }))
     # Payloads go through the authenticated link only, not through shared memory segments that
     # other processes of the host might map.
@@ -317,7 +327,7 @@ class ZenohSettings:
             return peer_config(listen, connect)
         _check_endpoints(listen, connect)
         config = load_config(self.config_file)
-        check_private_keys(config, self.config_file)
+        inline_private_keys(config, self.config_file)
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
         config.insert_json5("timestamping/enabled", "true")  # the frame-age check reads the stamps, as with peer_config

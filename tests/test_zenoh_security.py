@@ -178,7 +178,7 @@ def test_a_missing_tls_key_a_users_zenoh_config_names_is_refused_naming_it(tmp_p
     _tls_config(config, runtime)
     runtime.key.unlink()
     assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
-                                f"No such file or directory")
+                                f"cannot read {runtime.key}: No such file or directory")
 
 
 def test_a_users_zenoh_config_holding_a_key_inline_is_itself_refused_if_others_may_read_it(tmp_path):
@@ -193,6 +193,28 @@ def test_a_users_zenoh_config_holding_a_key_inline_is_itself_refused_if_others_m
                                 f"(chmod 600)")
     config.chmod(0o600)
     ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+
+
+@pytest.mark.parametrize("source", ["certs", "config"])
+def test_zenoh_is_given_the_tls_key_as_judged_not_a_file_to_open_again(tmp_path, source):
+    # Swapped after the check (a race a writer of the key's directory could win): the session
+    # still holds the key that was read and judged.
+    new_bench_certs(tmp_path / "certs")
+    runtime = role_files(tmp_path / "certs", "runtime")
+    config_file = tmp_path / "runtime.json5"
+    _tls_config(config_file, runtime)
+    settings = ZenohSettings(certs=tmp_path / "certs") if source == "certs" else ZenohSettings(config_file=config_file)
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    judged = runtime.key.read_bytes()
+    config = settings.config("runtime", listen=[endpoint])
+    runtime.key.write_bytes(b"not a key")
+    assert json.loads(config.get_json("transport/link/tls/listen_private_key")) is None
+    assert base64.b64decode(json.loads(config.get_json("transport/link/tls/listen_private_key_base64"))) == judged
+    with zenoh.open(config) as listener, zenoh.open(secure_config("operator", tmp_path / "certs", connect=[endpoint])):
+        deadline = time.monotonic() + 10.0
+        while not listener.info.peers_zid() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert [link.auth_identifier for link in listener.info.links()] == ["fieldloop-operator"]
 
 
 def test_an_endpoint_naming_a_private_key_of_its_own_is_refused(tmp_path):

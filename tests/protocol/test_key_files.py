@@ -1,11 +1,13 @@
 """A private key file is used only if it is its reader's alone: owned by this account or root,
-no permission bit for the group or others (protocol.key_files)."""
+no permission bit for the group or others (protocol.key_files); it is read bounded, and judged
+on the file opened."""
 
 import os
 
 import pytest
 
-from protocol.key_files import exposure
+from protocol.errors import ConfigurationError
+from protocol.key_files import exposure, read_private_key
 
 
 @pytest.fixture
@@ -48,3 +50,24 @@ def test_a_key_root_owns_is_used_by_any_account(key, monkeypatch):
     monkeypatch.setattr(os, "geteuid", lambda: reader)  # the reader is not root
     assert exposure(_owned_by(key, 0)) is None
     assert "owned by another account" in exposure(_owned_by(key, reader + 1))
+
+
+def test_a_key_of_its_owners_alone_is_read_whole(key):
+    assert read_private_key(key) == b"secret"
+
+
+def test_an_exposed_key_is_refused_unread_naming_its_path(key):
+    key.chmod(0o644)
+    with pytest.raises(ConfigurationError) as err:
+        read_private_key(key)
+    assert err.value.field == str(key) and "mode 0644" in err.value.reason
+
+
+@pytest.mark.parametrize("case", ["too large", "a directory", "missing"])
+def test_what_is_no_key_file_is_refused_naming_its_path(key, case):
+    path = {"too large": key, "a directory": key.parent, "missing": key.parent / "none.key"}[case]
+    if case == "too large":
+        key.write_bytes(bytes(100))
+    with pytest.raises(ConfigurationError) as err:
+        read_private_key(path, max_bytes=64)
+    assert err.value.field == str(path)
