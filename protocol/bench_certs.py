@@ -63,19 +63,28 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     signer = ec.generate_private_key(ec.SECP256R1())
     ca_cert = _ca_certificate(signer, days)
     issued = [(role, *_role_certificate(role, signer, ca_cert, names, days)) for role in roles]
+    contents = [] if ca_key is None else [(_key_pem(signer), 0o600)]
+    contents.append((_pem(ca_cert), 0o644))
+    for _, key, cert in issued:
+        contents += [(_pem(cert), 0o644), (_key_pem(key), 0o600)]
+    _write_all(root, list(zip(targets, contents)))
+    return tuple(targets)
+
+
+def _write_all(root: Path, files: list[tuple[Path, tuple[bytes, int]]]) -> None:
+    """Write each (path, (bytes, mode)) new, ``root`` made first; all or none: what was written
+    is removed if one fails (a half bench would refuse the next try as existing)."""
+    written: list[Path] = []
     try:
-        if ca_key is not None:  # first: if it cannot be kept, nothing of the bench is written
-            write_new(ca_key, _key_pem(signer), 0o600)
         root.mkdir(parents=True, exist_ok=True)
-        write_new(root / "ca.pem", _pem(ca_cert), 0o644)
-        for role, key, cert in issued:
-            files = role_files(root, role)
-            write_new(files.certificate, _pem(cert), 0o644)
-            write_new(files.key, _key_pem(key), 0o600)
+        for path, (data, mode) in files:
+            write_new(path, data, mode)
+            written.append(path)
     except OSError as exc:
+        for path in written:
+            path.unlink(missing_ok=True)
         where = str(exc.filename or root)
         raise CertificateError(where, f"cannot write the certificates: {exc.strerror or exc}") from exc
-    return tuple(targets)
 
 
 def _ca_key_file(path: Path, root: Path) -> Path:

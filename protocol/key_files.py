@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import os
 import stat
+from collections.abc import Callable
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
-from protocol.strict_json import StrictJsonError, read_bounded
 
 MAX_PRIVATE_KEY_BYTES = 64 * 1024  # a PEM key: an EC one is ~250 bytes, an 8192-bit RSA one ~6.5 KB
 
@@ -42,15 +42,36 @@ def exposure(status: os.stat_result) -> str | None:
 
 def read_private_key(path: str | Path, max_bytes: int = MAX_PRIVATE_KEY_BYTES) -> bytes:
     """The bytes of the private key file at ``path``, judged by :func:`exposure` on the file
-    opened (its ``fstat``: the file read, not whatever the path names later) and bounded by
-    ``max_bytes``; ConfigurationError naming the path otherwise (missing, unreadable, too
-    large, exposed)."""
-    def owner_only(status: os.stat_result) -> None:
-        exposed = exposure(status)
-        if exposed is not None:
-            raise ConfigurationError(os.fspath(path), exposed)
+    opened (its ``fstat``: the file read, not whatever the path names later); ConfigurationError
+    naming the path otherwise (missing, unreadable, not a regular file, too large, exposed)."""
+    return read_regular_file(path, max_bytes, exposure)
 
+
+def read_regular_file(path: str | Path, max_bytes: int,
+                      judge: Callable[[os.stat_result], str | None] = lambda status: None) -> bytes:
+    """The bytes of the regular file at ``path``, at most ``max_bytes``, refused (ConfigurationError
+    naming the path) if it is not one or ``judge`` gives a reason on the status of the file
+    opened. Opened without blocking: a FIFO or a device path returns at once, refused."""
+    field = os.fspath(path)
     try:
-        return read_bounded(path, max_bytes, owner_only)
-    except StrictJsonError as exc:
-        raise ConfigurationError(os.fspath(path), str(exc)) from None
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | os.O_NOCTTY)
+    except OSError as exc:
+        raise ConfigurationError(field, exc.strerror or str(exc)) from None
+    except ValueError as exc:  # a NUL in the path
+        raise ConfigurationError(field, str(exc)) from None
+    try:
+        status = os.fstat(fd)
+        if not stat.S_ISREG(status.st_mode):
+            raise ConfigurationError(field, "not a regular file")
+        reason = judge(status)
+        if reason is not None:
+            raise ConfigurationError(field, reason)
+        if status.st_size > max_bytes:
+            raise ConfigurationError(field, f"{status.st_size} bytes: larger than {max_bytes} bytes")
+        with os.fdopen(os.dup(fd), "rb") as f:  # reads it all (a bare os.read may read part)
+            data = f.read(max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:  # it grew since
+        raise ConfigurationError(field, f"larger than {max_bytes} bytes")
+    return data

@@ -36,8 +36,9 @@ is taken when the wait ends, and during a ``recv`` longer than a tenth of a seco
 tenth of a second (a command that comes while the runtime waits for the plant, say). A waiting
 reader's deadline is kept by runtime.zenoh_channel.WakeTimer (zenoh-python's channels have no
 timed receive), which ends the wait with a delete on the same key for this session only: a
-delete carries no frames, whoever sends it. With a shared ``wakeup`` condition (one thread waiting for whichever of many buses has
-news), the subscribers are callbacks instead, which queue each sample's frames and notify it.
+delete carries no frames, whoever sends it. With a shared ``wakeup`` condition (one thread
+waiting for whichever of many buses has news), the subscribers are callbacks instead, which
+queue each sample's frames and notify it.
 
 **Frame stamps.** A frame's ``timestamp`` is when its sample was put, by its Zenoh timestamp
 (runtime.zenoh_channel.sent_time; the sessions of runtime.zenoh_link stamp what they put, and
@@ -308,7 +309,8 @@ class ZenohBus:
         timer.arm(entry.key, deadline)
         try:
             sample = handler.recv()  # the interpreter released; a sample, or the timer's delete
-        except zenoh.ZError:  # the subscriber was undeclared: shut down
+        except zenoh.ZError:  # the subscriber is gone (shut down, or its session closed): no wait can end well
+            self._closed = True
             return False
         finally:
             timer.disarm()

@@ -87,7 +87,9 @@ class WakeTimer:
                     key = self._key
                     left = self._deadline - time.monotonic() if key is not None else math.inf
                     if left > 0:
-                        self._sleeps_until = time.monotonic() + left
+                        # The deadline itself, not the clock plus what is left: a later wait for the
+                        # same deadline (a reader's next recv in one read) is then no earlier.
+                        self._sleeps_until = self._deadline if key is not None else math.inf
                         # Sleep in pieces Condition.wait takes (it refuses more than TIMEOUT_MAX).
                         self._changed.wait(None if left == math.inf else min(left, threading.TIMEOUT_MAX))
                         continue

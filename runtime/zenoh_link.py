@@ -35,10 +35,10 @@ querier's TLS link, or the operator name its attachment claims; others are refus
 
 from __future__ import annotations
 
-import base64
 import collections
 import concurrent.futures
 import json
+import os
 import re
 import threading
 import time
@@ -52,12 +52,13 @@ from protocol import keys
 from protocol.bench_identity import ROLES, common_name, existing_role_files
 from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
 from protocol.errors import ConfigurationError
-from protocol.key_files import read_private_key
+from protocol.key_files import read_private_key, read_regular_file
 from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
 from runtime.commands import CommandError, Refusal, Result, from_json
 from runtime.kernels import make_kernel
 from runtime.supervisor import Deployment, Event, StatusQuery, Supervisor
 from runtime.telemetry import telemetry_key
+from runtime.zenoh_files import MAX_FILE_BYTES, inline_base64, inline_named_files
 
 # A request the cycle thread took just as its submitter gave up: its answer comes within the
 # same boundary (bounded work), so this is only ever reached if the cycle thread died.
@@ -129,8 +130,14 @@ _JSON5_WHY = re.compile(r"^\s*=\s*(.+)$", re.M)
 def load_config(path: str | Path) -> zenoh.Config:
     """The Zenoh configuration (JSON5 or JSON) in the file at ``path``, bounded in size and
     nesting before Zenoh parses it; :class:`ZenohConfigError` in one line if it is refused."""
+    return _read_config(path)[0]
+
+
+def _read_config(path: str | Path) -> tuple[zenoh.Config, os.stat_result]:
+    """:func:`load_config`, and the status of the file it was read from."""
+    opened: list[os.stat_result] = []
     try:
-        text = read_bounded(path, MAX_CONFIG_BYTES).decode("utf-8")
+        text = read_bounded(path, MAX_CONFIG_BYTES, opened.append).decode("utf-8")
     except (StrictJsonError, UnicodeDecodeError) as exc:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: {exc}") from exc
     depth = nesting_depth(text)  # brackets in JSON5 comments count too: a bound, not a parse
@@ -138,42 +145,9 @@ def load_config(path: str | Path) -> zenoh.Config:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: nested {depth} levels deep, more than "
                                f"{MAX_CONFIG_DEPTH}")
     try:
-        return zenoh.Config.from_json5(text)
+        return zenoh.Config.from_json5(text), opened[0]
     except zenoh.ZError as exc:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: {_json5_reason(str(exc))}") from exc
-
-
-# The private keys a Zenoh 1.x configuration can name (its TLS links; QUIC's take them too),
-# as files, or inline in the configuration itself (base64 of the file's bytes).
-TLS_PRIVATE_KEYS = ("transport/link/tls/listen_private_key", "transport/link/tls/connect_private_key")
-TLS_INLINE_KEYS = tuple(f"{option}_base64" for option in TLS_PRIVATE_KEYS)
-
-
-def inline_private_keys(config: zenoh.Config, source: str | Path) -> None:
-    """Put every private key file ``config`` (read from the file ``source``) names into it inline,
-    as read and checked here (protocol.key_files.read_private_key: the bytes Zenoh uses are those
-    judged, not a file it would open again later); :class:`ZenohConfigError` naming the option
-    and the file if one is missing or not its owner's alone. A key already inline makes the
-    configuration file a private key, judged so."""
-    for option in TLS_INLINE_KEYS:
-        if json.loads(config.get_json(option)) is not None:
-            _judge_key_file(source, option, source)  # the configuration file holds the key itself
-    for option in TLS_PRIVATE_KEYS:
-        path = json.loads(config.get_json(option))
-        if path is not None:
-            config.insert_json5(f"{option}_base64", json.dumps(_inline(_judge_key_file(path, option, source))))
-            config.insert_json5(option, "null")
-
-
-def _judge_key_file(path: str | Path, option: str, source: str | Path) -> bytes:
-    try:
-        return read_private_key(path)
-    except ValueError as exc:  # ConfigurationError; a NUL in the path
-        raise ZenohConfigError(f"{source}: {option} {str(path)!r}: {getattr(exc, 'reason', exc)}") from None
-
-
-def _inline(key: bytes) -> str:
-    return base64.b64encode(key).decode("ascii")
 
 
 def _json5_reason(text: str) -> str:
@@ -263,14 +237,15 @@ def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), c
         files = existing_role_files(cert_dir, role)
     except ValueError as exc:  # CertificateError: a missing file, or an unknown role
         raise ZenohConfigError(str(exc)) from exc
-    try:  # inline, as read and judged here: Zenoh does not open the file again later
-        key = _inline(read_private_key(files.key))
+    try:  # inline, as read and judged here: Zenoh opens no file after the check (runtime.zenoh_files)
+        ca = inline_base64(read_regular_file(files.ca, MAX_FILE_BYTES))
+        identity = {"certificate_base64": inline_base64(read_regular_file(files.certificate, MAX_FILE_BYTES)),
+                    "private_key_base64": inline_base64(read_private_key(files.key))}
     except ConfigurationError as exc:
         raise ZenohConfigError(str(exc)) from None
     config = peer_config(listen, connect)
-    identity = {"certificate": str(files.certificate.resolve()), "private_key_base64": key}
     config.insert_json5("transport/link/tls", json.dumps({
-        "root_ca_certificate": str(files.ca.resolve()), "enable_mtls": True, "verify_name_on_connect": True,
+        "root_ca_certificate_base64": ca, "enable_mtls": True, "verify_name_on_connect": True,
         # A peer both listens and connects: the same identity on either side of a link.
         **{f"{side}_{what}": value for side in ("listen", "connect") for what, value in identity.items()},
     }))
@@ -326,8 +301,11 @@ class ZenohSettings:
         if self.config_file is None:
             return peer_config(listen, connect)
         _check_endpoints(listen, connect)
-        config = load_config(self.config_file)
-        inline_private_keys(config, self.config_file)
+        config, status = _read_config(self.config_file)
+        try:
+            inline_named_files(config, self.config_file, status)
+        except ConfigurationError as exc:
+            raise ZenohConfigError(f"{self.config_file}: {exc}") from None
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
         config.insert_json5("timestamping/enabled", "true")  # the frame-age check reads the stamps, as with peer_config

@@ -20,6 +20,7 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import NameOID
 
 import fieldloop_cli.certs as certs_cli
+import protocol.bench_certs as bench_certs
 from fieldloop.remote import RuntimeClient
 from fieldloop_cli.main import cli
 from protocol import keys
@@ -146,7 +147,7 @@ def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_others_may_read_it(t
     config = tmp_path / "runtime.json5"
     _tls_config(config, runtime, side)
     runtime.key.chmod(0o644)
-    assert _refusal(config).startswith(f"{config}: transport/link/tls/{side}_private_key '{runtime.key}': mode 0644")
+    assert _refusal(config).startswith(f"{config}: transport/link/tls/{side}_private_key: '{runtime.key}': mode 0644")
 
 
 def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_another_account_owns_it(tmp_path, monkeypatch):
@@ -155,7 +156,7 @@ def test_a_tls_key_a_users_zenoh_config_names_is_refused_if_another_account_owns
     config = tmp_path / "runtime.json5"
     _tls_config(config, runtime)
     owner = _owned_by_another_account(runtime.key, monkeypatch)
-    assert _refusal(config).startswith(f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
+    assert _refusal(config).startswith(f"{config}: transport/link/tls/listen_private_key: '{runtime.key}': "
                                        f"owned by another account (uid {owner})")
 
 
@@ -177,8 +178,8 @@ def test_a_missing_tls_key_a_users_zenoh_config_names_is_refused_naming_it(tmp_p
     config = tmp_path / "runtime.json5"
     _tls_config(config, runtime)
     runtime.key.unlink()
-    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key '{runtime.key}': "
-                                f"cannot read {runtime.key}: No such file or directory")
+    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key: '{runtime.key}': "
+                                f"No such file or directory")
 
 
 def test_a_users_zenoh_config_holding_a_key_inline_is_itself_refused_if_others_may_read_it(tmp_path):
@@ -188,9 +189,9 @@ def test_a_users_zenoh_config_holding_a_key_inline_is_itself_refused_if_others_m
     config.write_text(json.dumps({"transport": {"link": {"tls": {
         "listen_private_key_base64": base64.b64encode(runtime.key.read_bytes()).decode()}}}}))
     config.chmod(0o644)
-    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key_base64 '{config}': mode 0644 lets "
-                                f"other accounts read or replace it; a private key must be its owner's alone "
-                                f"(chmod 600)")
+    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key_base64: held in {config}, which is "
+                                f"then a private key: mode 0644 lets other accounts read or replace it; a private "
+                                f"key must be its owner's alone (chmod 600)")
     config.chmod(0o600)
     ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
 
@@ -207,14 +208,60 @@ def test_zenoh_is_given_the_tls_key_as_judged_not_a_file_to_open_again(tmp_path,
     endpoint = f"tls/127.0.0.1:{free_port()}"
     judged = runtime.key.read_bytes()
     config = settings.config("runtime", listen=[endpoint])
-    runtime.key.write_bytes(b"not a key")
-    assert json.loads(config.get_json("transport/link/tls/listen_private_key")) is None
+    operator = secure_config("operator", tmp_path / "certs", connect=[endpoint])  # before the swap: the same CA file
+    for path in (runtime.key, runtime.certificate, runtime.ca):  # an attacker's CA would admit anyone
+        path.write_bytes(b"not what was judged")
+    for option in ("root_ca_certificate", "listen_certificate", "listen_private_key"):
+        assert json.loads(config.get_json(f"transport/link/tls/{option}")) is None
     assert base64.b64decode(json.loads(config.get_json("transport/link/tls/listen_private_key_base64"))) == judged
-    with zenoh.open(config) as listener, zenoh.open(secure_config("operator", tmp_path / "certs", connect=[endpoint])):
+    with zenoh.open(config) as listener, zenoh.open(operator):
         deadline = time.monotonic() + 10.0
         while not listener.info.peers_zid() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert [link.auth_identifier for link in listener.info.links()] == ["fieldloop-operator"]
+
+
+def test_a_large_zenoh_config_holding_its_key_inline_is_taken_when_it_is_its_owners_alone(tmp_path):
+    new_bench_certs(tmp_path)
+    key = base64.b64encode(role_files(tmp_path, "runtime").key.read_bytes()).decode()
+    config = tmp_path / "runtime.json5"
+    padding = "// " + "x" * 100 + "\n"
+    config.write_text(padding * 800 + json.dumps({"transport": {"link": {"tls": {"listen_private_key_base64": key}}}}))
+    config.chmod(0o600)
+    assert config.stat().st_size > 64 * 1024
+    settings = ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+    assert json.loads(settings.get_json("transport/link/tls/listen_private_key_base64")) == key
+
+
+@pytest.mark.parametrize(("option", "auth"), [
+    ("transport/auth/usrpwd/password", {"usrpwd": {"user": "plant", "password": "secret"}}),
+    ("transport/auth/pubkey/private_key_pem", {"pubkey": {"private_key_pem": "-----BEGIN..."}}),
+])
+def test_a_users_zenoh_config_holding_another_secret_inline_is_refused_if_others_may_read_it(tmp_path, option, auth):
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"auth": auth}}))
+    config.chmod(0o644)
+    assert _refusal(config).startswith(f"{config}: {option}: held in {config}, which is then a private key: mode 0644")
+
+
+def test_an_exposed_pubkey_private_key_file_a_users_zenoh_config_names_is_refused(tmp_path):
+    key = tmp_path / "pubkey.pem"
+    key.write_text("-----BEGIN RSA PRIVATE KEY-----\n")
+    key.chmod(0o644)
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"auth": {"pubkey": {"private_key_file": str(key)}}}}))
+    assert _refusal(config).startswith(f"{config}: transport/auth/pubkey/private_key_file: '{key}': mode 0644")
+
+
+def test_a_key_given_both_as_a_file_and_inline_is_refused_as_ambiguous(tmp_path):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"link": {"tls": {"listen_private_key": str(runtime.key),
+                                                                  "listen_private_key_base64": "QUJD"}}}}))
+    config.chmod(0o600)
+    assert _refusal(config) == (f"{config}: transport/link/tls/listen_private_key: given both as a file and inline "
+                                f"(transport/link/tls/listen_private_key_base64): give one")
 
 
 def test_an_endpoint_naming_a_private_key_of_its_own_is_refused(tmp_path):
@@ -272,6 +319,24 @@ def test_certs_new_refuses_a_ca_key_file_inside_the_bench_directory_or_nowhere_w
     result = CliRunner().invoke(cli, ["certs", "new", "--out", str(out), "--ca-key", str(tmp_path / where)])
     assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
     assert not out.exists() and not (tmp_path / "elsewhere").exists()
+
+
+def test_certs_new_that_fails_midway_leaves_nothing_written(tmp_path, monkeypatch):
+    out, ca_key = tmp_path / "out", tmp_path / "ca.key"
+    real, calls = bench_certs.write_new, []
+
+    def fails_at_the_fourth(path, data, mode):
+        calls.append(path)
+        if len(calls) == 4:
+            raise OSError(28, "No space left on device", str(path))
+        real(path, data, mode)
+
+    monkeypatch.setattr(bench_certs, "write_new", fails_at_the_fourth)
+    with pytest.raises(ValueError, match="No space left on device"):
+        bench_certs.new_bench_certs(out, ca_key=ca_key)
+    assert not ca_key.exists() and list(out.iterdir()) == []
+    monkeypatch.setattr(bench_certs, "write_new", real)
+    assert ca_key in bench_certs.new_bench_certs(out, ca_key=ca_key)  # the next try is not refused as existing
 
 
 def test_certs_new_keeps_the_ca_key_only_where_asked_outside_the_bench_directory(tmp_path):

@@ -3,6 +3,7 @@ no permission bit for the group or others (protocol.key_files); it is read bound
 on the file opened."""
 
 import os
+import threading
 
 import pytest
 
@@ -63,11 +64,31 @@ def test_an_exposed_key_is_refused_unread_naming_its_path(key):
     assert err.value.field == str(key) and "mode 0644" in err.value.reason
 
 
-@pytest.mark.parametrize("case", ["too large", "a directory", "missing"])
-def test_what_is_no_key_file_is_refused_naming_its_path(key, case):
+@pytest.mark.parametrize(("case", "reason"), [("too large", "100 bytes: larger than 64 bytes"),
+                                              ("a directory", "not a regular file"),
+                                              ("missing", "No such file or directory")])
+def test_what_is_no_key_file_is_refused_naming_its_path(key, case, reason):
     path = {"too large": key, "a directory": key.parent, "missing": key.parent / "none.key"}[case]
     if case == "too large":
         key.write_bytes(bytes(100))
     with pytest.raises(ConfigurationError) as err:
         read_private_key(path, max_bytes=64)
-    assert err.value.field == str(path)
+    assert (err.value.field, err.value.reason) == (str(path), reason)
+
+
+def test_a_fifo_named_as_a_key_is_refused_at_once_not_waited_on(tmp_path):
+    fifo = tmp_path / "key.fifo"
+    os.mkfifo(fifo, 0o600)  # opened for reading the usual way, it would wait for a writer forever
+    result = []
+    reader = threading.Thread(target=lambda: result.append(_refusal_of(fifo)), daemon=True)
+    reader.start()
+    reader.join(10.0)
+    assert result == ["not a regular file"]
+
+
+def _refusal_of(path) -> str:
+    try:
+        read_private_key(path)
+    except ConfigurationError as exc:
+        return exc.reason
+    return "read"

@@ -550,6 +550,21 @@ def test_recv_takes_a_timeout_longer_than_a_thread_can_wait_as_none(db, sessions
     assert not reader.is_alive() and result == [None]
 
 
+def test_a_wait_ends_when_the_session_closes_under_the_bus(db):
+    session = zenoh.open(peer_config(listen=[f"tcp/127.0.0.1:{free_port()}"]))
+    bus = ZenohBus(session, db, "zc", "Runtime")
+    result = []
+    reader = threading.Thread(target=lambda: result.append(bus.recv()), daemon=True)
+    reader.start()
+    time.sleep(0.2)
+    session.close()  # not bus.shutdown(): its subscribers go with the session
+    reader.join(10.0)
+    assert not reader.is_alive() and result == [None]
+    start = time.monotonic()
+    assert bus.recv(1.0) is None and time.monotonic() - start < 0.9  # no wait on a dead channel, nor a spin on it
+    bus.shutdown()
+
+
 # A bus on which only the reader itself sends.
 _ALONE = cantools.database.load_string('''VERSION ""
 BU_: Runtime
