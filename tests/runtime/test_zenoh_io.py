@@ -473,19 +473,31 @@ def test_after_a_stall_the_backlog_that_waited_in_the_channel_is_not_taken_for_f
         bus.shutdown()
 
 
+def _recv_with_a_put_after(bus, session, key, frame_id, delay_s, recv):
+    """What ``recv()`` returns while ``session`` puts a sample of one ``frame_id`` frame on
+    ``key`` after ``delay_s``, and how long it took, s."""
+    publisher = session.declare_publisher(key)
+    try:
+        _until(lambda: publisher.matching_status.matching)
+        sender = threading.Timer(delay_s, publisher.put, (encode_cycle(key, 1, [(frame_id, bytes(8))]),))
+        start = time.monotonic()
+        sender.start()
+        msg = _in_a_thread(recv)
+        waited = time.monotonic() - start
+        sender.join()
+        return msg, waited
+    finally:
+        publisher.undeclare()
+
+
 def test_a_wait_for_the_plant_hands_on_what_the_operator_sent_meanwhile(db, sessions):
     key = "fieldloop/zo2/operator/cycle"
     bus = ZenohBus(sessions[1], db, "zo2", "Runtime")
     command = db.get_message_by_name("RuntimeCommand").frame_id
     try:
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        sender = threading.Timer(0.05, publisher.put, (encode_cycle(key, 1, [(command, bytes(8))]),))
-        sender.start()
-        msg = bus.recv(timeout=0.5)  # the wait blocks on the plant's channel, which stays silent
+        # The wait blocks on the plant's channel, which stays silent.
+        msg, _ = _recv_with_a_put_after(bus, sessions[0], key, command, 0.05, lambda: bus.recv(timeout=0.5))
         assert msg is not None and msg.arbitration_id == command
-        sender.join()
-        publisher.undeclare()
     finally:
         bus.shutdown()
 
@@ -506,15 +518,8 @@ def test_recv_without_a_timeout_waits_for_a_frame_as_python_cans_does(db, sessio
     key = "fieldloop/zn/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zn", "Runtime", wakeup)
     try:
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        sender = threading.Timer(0.3, publisher.put, (encode_cycle(key, 1, [(0x100, bytes(8))]),))
-        start = time.monotonic()
-        sender.start()
-        msg = _in_a_thread(bus.recv)
-        assert msg is not None and msg.arbitration_id == 0x100 and time.monotonic() - start >= 0.3
-        sender.join()
-        publisher.undeclare()
+        msg, waited = _recv_with_a_put_after(bus, sessions[0], key, 0x100, 0.3, bus.recv)
+        assert msg is not None and msg.arbitration_id == 0x100 and waited >= 0.3
     finally:
         bus.shutdown()
 
@@ -524,16 +529,9 @@ def test_a_long_wait_for_the_plant_returns_soon_with_what_the_operator_sent(db, 
     key = "fieldloop/zo3/operator/cycle"
     bus = ZenohBus(sessions[1], db, "zo3", "Runtime")
     command = db.get_message_by_name("RuntimeCommand").frame_id
-    try:
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        sender = threading.Timer(0.05, publisher.put, (encode_cycle(key, 1, [(command, bytes(8))]),))
-        start = time.monotonic()
-        sender.start()
-        msg = _in_a_thread(lambda: bus.recv(timeout))  # blocked on the plant's channel, which stays silent
-        assert msg is not None and msg.arbitration_id == command and time.monotonic() - start < 5.0
-        sender.join()
-        publisher.undeclare()
+    try:  # blocked on the plant's channel, which stays silent
+        msg, waited = _recv_with_a_put_after(bus, sessions[0], key, command, 0.05, lambda: bus.recv(timeout))
+        assert msg is not None and msg.arbitration_id == command and waited < 5.0
     finally:
         bus.shutdown()
 
