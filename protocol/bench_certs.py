@@ -75,16 +75,16 @@ def _write_all(root: Path, files: list[tuple[Path, tuple[bytes, int]]]) -> None:
     """Write each (path, (bytes, mode)) new, ``root`` made first; all or none: what was written
     is removed if one fails (a half bench would refuse the next try as existing)."""
     written: list[Path] = []
+    where = root
     try:
         root.mkdir(parents=True, exist_ok=True)
-        for path, (data, mode) in files:
-            write_new(path, data, mode)
-            written.append(path)
+        for where, (data, mode) in files:
+            write_new(where, data, mode)
+            written.append(where)
     except OSError as exc:
         for path in written:
             path.unlink(missing_ok=True)
-        where = str(exc.filename or root)
-        raise CertificateError(where, f"cannot write the certificates: {exc.strerror or exc}") from exc
+        raise CertificateError(str(where), f"cannot write the certificates: {exc.strerror or exc}") from exc
 
 
 def _ca_key_file(path: Path, root: Path) -> Path:

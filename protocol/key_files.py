@@ -47,31 +47,58 @@ def read_private_key(path: str | Path, max_bytes: int = MAX_PRIVATE_KEY_BYTES) -
     return read_regular_file(path, max_bytes, exposure)
 
 
+def tampering(status: os.stat_result) -> str | None:
+    """Why a file that says whom to trust (a CA certificate, a peer's public key) with ``status``
+    must not be used, or None if it may: another account than this process's or root, or the
+    group or others, could replace it (it may be readable by all)."""
+    if os.name != "posix":
+        return None
+    if status.st_uid not in (os.geteuid(), 0):
+        return f"owned by another account (uid {status.st_uid}), which can replace it (chown)"
+    mode = stat.S_IMODE(status.st_mode)
+    if mode & 0o022:
+        return f"mode {mode:04o} lets other accounts replace it (chmod 644)"
+    return None
+
+
 def read_regular_file(path: str | Path, max_bytes: int,
-                      judge: Callable[[os.stat_result], str | None] = lambda status: None) -> bytes:
+                      judge: Callable[[os.stat_result], str | None] = tampering) -> bytes:
     """The bytes of the regular file at ``path``, at most ``max_bytes``, refused (ConfigurationError
-    naming the path) if it is not one or ``judge`` gives a reason on the status of the file
-    opened. Opened without blocking: a FIFO or a device path returns at once, refused."""
+    naming the path) if it is not one or ``judge`` (by default :func:`tampering`) gives a reason on
+    the status of the file opened. Anything but a regular file is refused before it is opened (a
+    FIFO would block the open, a device may act on it), and what is opened must be what was
+    looked at."""
     field = os.fspath(path)
     try:
+        looked_at = os.stat(path)
+        if not stat.S_ISREG(looked_at.st_mode):
+            raise ConfigurationError(field, "not a regular file")
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | os.O_NOCTTY)
+        try:
+            data = _judged_read(fd, field, looked_at, max_bytes, judge)
+        finally:
+            os.close(fd)
+    except ConfigurationError:
+        raise
     except OSError as exc:
         raise ConfigurationError(field, exc.strerror or str(exc)) from None
     except ValueError as exc:  # a NUL in the path
         raise ConfigurationError(field, str(exc)) from None
-    try:
-        status = os.fstat(fd)
-        if not stat.S_ISREG(status.st_mode):
-            raise ConfigurationError(field, "not a regular file")
-        reason = judge(status)
-        if reason is not None:
-            raise ConfigurationError(field, reason)
-        if status.st_size > max_bytes:
-            raise ConfigurationError(field, f"{status.st_size} bytes: larger than {max_bytes} bytes")
-        with os.fdopen(os.dup(fd), "rb") as f:  # reads it all (a bare os.read may read part)
-            data = f.read(max_bytes + 1)
-    finally:
-        os.close(fd)
+    return data
+
+
+def _judged_read(fd: int, field: str, looked_at: os.stat_result, max_bytes: int,
+                 judge: Callable[[os.stat_result], str | None]) -> bytes:
+    status = os.fstat(fd)
+    if (status.st_dev, status.st_ino) != (looked_at.st_dev, looked_at.st_ino) or not stat.S_ISREG(status.st_mode):
+        raise ConfigurationError(field, "replaced while it was opened")
+    reason = judge(status)
+    if reason is not None:
+        raise ConfigurationError(field, reason)
+    if status.st_size > max_bytes:
+        raise ConfigurationError(field, f"{status.st_size} bytes: larger than {max_bytes} bytes")
+    with os.fdopen(os.dup(fd), "rb") as f:  # reads it all (a bare os.read may read part)
+        data = f.read(max_bytes + 1)
     if len(data) > max_bytes:  # it grew since
         raise ConfigurationError(field, f"larger than {max_bytes} bytes")
     return data

@@ -91,13 +91,20 @@ def generate_keypair(directory: str | Path, name: str) -> tuple[Path, Path]:
 
 
 def write_new(path: Path, data: bytes, mode: int) -> None:
-    """Create ``path`` with ``data``, readable as ``mode`` allows; OSError if it exists."""
+    """Create ``path`` with ``data``, readable as ``mode`` allows; OSError if it exists. A write
+    that fails leaves no file behind (a part of one would be refused as existing next time)."""
     # O_EXCL: never replace a key; the mode is set at creation, so a private key is never
     # readable by others, not even for a moment (fchmod: the umask can only narrow it).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    os.fchmod(fd, mode)
-    with os.fdopen(fd, "wb") as fh:  # writes it all (a bare os.write may write part)
-        fh.write(data)
+    try:
+        os.fchmod(fd, mode)
+        with os.fdopen(os.dup(fd), "wb") as fh:  # writes it all (a bare os.write may write part)
+            fh.write(data)
+    except BaseException:
+        os.unlink(path)  # the file this call created: O_EXCL made sure of that
+        raise
+    finally:
+        os.close(fd)
 
 
 def sign_document(document: Mapping[str, Any], key_path: str | Path) -> dict[str, Any]:

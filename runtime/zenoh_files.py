@@ -3,12 +3,12 @@
 Zenoh opens the files its configuration names when a session opens, after anything fieldloop
 checked: a file swapped in between (a CA certificate for an attacker's, a key for one of theirs)
 would be used unchecked. So each file below is read here once, bounded, from a regular file, and
-judged on the file opened (protocol.key_files): a secret must be its owner's alone. Its bytes
+judged on the file opened (protocol.key_files): a secret must be its owner's alone, a file that
+says whom to trust (a certificate, a public key) must be replaceable by nobody else. Its bytes
 then go into the configuration in the option's inline form and the path is cleared, so Zenoh
-reads nothing from disk that was not judged. A secret written inline makes the configuration
-file itself a secret, judged so. ``transport/auth/pubkey/known_keys_file`` and
-``transport/auth/usrpwd/dictionary_file`` have no inline form in Zenoh 1.x: they are judged (the
-dictionary as a secret) and Zenoh opens them again.
+reads no file of these from disk. A secret written inline makes the configuration file itself a
+secret, judged so. usrpwd's ``dictionary_file`` has no inline form in Zenoh 1.x, so Zenoh would
+read it again after any check: it is refused (usrpwd's ``user`` and ``password`` are inline).
 """
 
 from __future__ import annotations
@@ -22,15 +22,16 @@ from pathlib import Path
 import zenoh
 
 from protocol.errors import ConfigurationError
-from protocol.key_files import exposure, read_regular_file
+from protocol.key_files import exposure, read_regular_file, tampering
 
-MAX_FILE_BYTES = 1024 * 1024  # a certificate chain or a key is a few KiB; a pubkey known-keys list more
+MAX_FILE_BYTES = 1024 * 1024  # a certificate chain or a key is a few KiB
 
 
 @dataclass(frozen=True)
 class NamedFile:
     """A configuration ``option`` naming a file; ``inline``: the option holding its content
-    instead (None: Zenoh has none), ``base64`` or PEM ``text``; ``secret``: its owner's alone."""
+    instead (None: Zenoh has none, and the option is refused), ``base64`` or PEM ``text``;
+    ``secret``: its owner's alone (else: replaceable by nobody else)."""
 
     option: str
     inline: str | None
@@ -48,7 +49,6 @@ NAMED_FILES = (
     NamedFile(f"{_TLS}/connect_private_key", f"{_TLS}/connect_private_key_base64", secret=True),
     NamedFile(f"{_PUBKEY}/public_key_file", f"{_PUBKEY}/public_key_pem", "text"),
     NamedFile(f"{_PUBKEY}/private_key_file", f"{_PUBKEY}/private_key_pem", "text", secret=True),
-    NamedFile(f"{_PUBKEY}/known_keys_file", None),
     NamedFile("transport/auth/usrpwd/dictionary_file", None, secret=True),
 )
 # Secrets a configuration can hold itself.
@@ -70,15 +70,18 @@ def inline_named_files(config: zenoh.Config, source: str | Path, source_status: 
         path = _value(config, named.option)
         if path is None:
             continue
-        if named.inline is not None and _value(config, named.inline) is not None:
+        if named.inline is None:
+            raise ConfigurationError(named.option, f"{path!r}: Zenoh would read it again after any check, and "
+                                                   f"takes it in no other form: not supported")
+        if _value(config, named.inline) is not None:
             raise ConfigurationError(named.option, f"given both as a file and inline ({named.inline}): give one")
         try:
-            data = read_regular_file(path, MAX_FILE_BYTES, exposure if named.secret else lambda status: None)
+            data = read_regular_file(path, MAX_FILE_BYTES, exposure if named.secret else tampering)
+            inline = _encoded(data, named.encoding)
         except ConfigurationError as exc:
-            raise ConfigurationError(named.option, f"{str(path)!r}: {exc.reason}") from None
-        if named.inline is not None:
-            config.insert_json5(named.inline, json.dumps(_encoded(data, named.encoding, named.option)))
-            config.insert_json5(named.option, "null")
+            raise ConfigurationError(named.option, f"{path!r}: {exc.reason}") from None
+        config.insert_json5(named.inline, json.dumps(inline))
+        config.insert_json5(named.option, "null")
 
 
 def inline_base64(data: bytes) -> str:
@@ -86,13 +89,13 @@ def inline_base64(data: bytes) -> str:
     return base64.b64encode(data).decode("ascii")
 
 
-def _encoded(data: bytes, encoding: str, option: str) -> str:
+def _encoded(data: bytes, encoding: str) -> str:
     if encoding == "base64":
         return inline_base64(data)
     try:
         return data.decode("ascii")  # PEM
     except UnicodeDecodeError:
-        raise ConfigurationError(option, "not a PEM file (not ASCII text)") from None
+        raise ConfigurationError("text", "not a PEM file (not ASCII text)") from None
 
 
 def _value(config: zenoh.Config, option: str):

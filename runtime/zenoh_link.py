@@ -84,10 +84,11 @@ def check_endpoint(endpoint: str, listen: bool) -> None:
 
     Checked here because in peer mode Zenoh accepts a malformed connect endpoint without a
     word and then never connects: a typo would look like a silent runtime."""
-    if "private_key" in endpoint.partition("#")[2].lower():
-        # Zenoh reads a key an endpoint's own settings name, unchecked: keys go in the configuration.
-        raise EndpointError(f"Zenoh endpoint '{endpoint}' names a private key: give TLS keys with --certs or in "
-                            f"--zenoh-config, where fieldloop checks them")
+    settings = endpoint.partition("#")[2].lower()
+    if "private_key" in settings or "_file" in settings or "certificate" in settings:
+        # Zenoh reads the keys and certificates an endpoint's own settings name, unchecked.
+        raise EndpointError(f"Zenoh endpoint '{endpoint}' names a key or certificate of its own: give them with "
+                            f"--certs or in --zenoh-config, where fieldloop checks them")
     protocol, slash, address = endpoint.partition("/")
     if protocol and slash and protocol not in _HOST_PORT_PROTOCOLS:
         return  # Zenoh checks the other protocols' addresses (and refuses unknown protocols)
@@ -127,14 +128,11 @@ _JSON5_AT = re.compile(r"-->\s*(\d+):(\d+)")
 _JSON5_WHY = re.compile(r"^\s*=\s*(.+)$", re.M)
 
 
-def load_config(path: str | Path) -> zenoh.Config:
+def load_config(path: str | Path) -> tuple[zenoh.Config, os.stat_result]:
     """The Zenoh configuration (JSON5 or JSON) in the file at ``path``, bounded in size and
-    nesting before Zenoh parses it; :class:`ZenohConfigError` in one line if it is refused."""
-    return _read_config(path)[0]
-
-
-def _read_config(path: str | Path) -> tuple[zenoh.Config, os.stat_result]:
-    """:func:`load_config`, and the status of the file it was read from."""
+    nesting before Zenoh parses it, and the status of the file it was read from (which judges a
+    configuration holding a secret: runtime.zenoh_files); :class:`ZenohConfigError` in one line
+    if it is refused. The files it names are still paths: :meth:`ZenohSettings.config` reads them in."""
     opened: list[os.stat_result] = []
     try:
         text = read_bounded(path, MAX_CONFIG_BYTES, opened.append).decode("utf-8")
@@ -301,7 +299,7 @@ class ZenohSettings:
         if self.config_file is None:
             return peer_config(listen, connect)
         _check_endpoints(listen, connect)
-        config, status = _read_config(self.config_file)
+        config, status = load_config(self.config_file)
         try:
             inline_named_files(config, self.config_file, status)
         except ConfigurationError as exc:

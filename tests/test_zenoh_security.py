@@ -264,10 +264,49 @@ def test_a_key_given_both_as_a_file_and_inline_is_refused_as_ambiguous(tmp_path)
                                 f"(transport/link/tls/listen_private_key_base64): give one")
 
 
-def test_an_endpoint_naming_a_private_key_of_its_own_is_refused(tmp_path):
-    key = role_files(tmp_path, "runtime").key
-    with pytest.raises(ValueError, match="names a private key: give TLS keys with --certs or in --zenoh-config"):
-        peer_config(listen=[f"tls/127.0.0.1:{free_port()}#listen_private_key_file={key}"])
+@pytest.mark.parametrize("setting", ["listen_private_key_file", "root_ca_certificate_file",
+                                     "connect_certificate_base64"])
+def test_an_endpoint_naming_a_key_or_certificate_of_its_own_is_refused(tmp_path, setting):
+    endpoint = f"tls/127.0.0.1:{free_port()}#{setting}={tmp_path / 'file.pem'}"
+    with pytest.raises(ValueError, match="names a key or certificate of its own: give them with --certs or in "
+                                         "--zenoh-config"):
+        peer_config(listen=[endpoint])
+
+
+def test_a_ca_certificate_others_may_replace_is_refused_and_one_all_may_read_is_taken(tmp_path):
+    new_bench_certs(tmp_path)
+    runtime = role_files(tmp_path, "runtime")
+    config = tmp_path / "runtime.json5"
+    _tls_config(config, runtime)
+    assert stat.S_IMODE(runtime.ca.stat().st_mode) == 0o644
+    ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
+    runtime.ca.chmod(0o666)  # anyone could put their own CA there: it would admit anyone
+    assert _refusal(config) == (f"{config}: transport/link/tls/root_ca_certificate: '{runtime.ca}': mode 0666 lets "
+                                f"other accounts replace it (chmod 644)")
+
+
+def test_a_usrpwd_dictionary_file_is_refused_as_zenoh_would_read_it_again(tmp_path):
+    dictionary = tmp_path / "users.txt"
+    dictionary.write_text("plant:secret\n")
+    dictionary.chmod(0o600)
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"auth": {"usrpwd": {"dictionary_file": str(dictionary)}}}}))
+    assert _refusal(config) == (f"{config}: transport/auth/usrpwd/dictionary_file: '{dictionary}': Zenoh would read "
+                                f"it again after any check, and takes it in no other form: not supported")
+
+
+def test_pubkey_key_files_a_users_zenoh_config_names_go_in_inline(tmp_path):
+    public, private = tmp_path / "id.pub.pem", tmp_path / "id.pem"
+    public.write_text("-----BEGIN RSA PUBLIC KEY-----\nAAAA\n-----END RSA PUBLIC KEY-----\n")
+    private.write_text("-----BEGIN RSA PRIVATE KEY-----\nBBBB\n-----END RSA PRIVATE KEY-----\n")
+    private.chmod(0o600)
+    config = tmp_path / "runtime.json5"
+    config.write_text(json.dumps({"transport": {"auth": {"pubkey": {"public_key_file": str(public),
+                                                                      "private_key_file": str(private)}}}}))
+    settings = ZenohSettings(config_file=config).config("runtime", listen=[f"tcp/127.0.0.1:{free_port()}"])
+    for option, path in (("public_key", public), ("private_key", private)):
+        assert json.loads(settings.get_json(f"transport/auth/pubkey/{option}_file")) is None
+        assert json.loads(settings.get_json(f"transport/auth/pubkey/{option}_pem")) == path.read_text()
 
 
 def test_the_runtime_refuses_a_certified_operator_missing_from_its_allow_list(db, cert_dir, endpoint, tmp_path):

@@ -8,7 +8,8 @@ import threading
 import pytest
 
 from protocol.errors import ConfigurationError
-from protocol.key_files import exposure, read_private_key
+from protocol.key_files import exposure, read_private_key, read_regular_file
+from protocol.signing import write_new
 
 
 @pytest.fixture
@@ -92,3 +93,16 @@ def _refusal_of(path) -> str:
     except ConfigurationError as exc:
         return exc.reason
     return "read"
+
+
+def test_a_file_that_cannot_be_read_is_refused_in_one_line_naming_it():
+    with pytest.raises(ConfigurationError) as err:  # a regular file, mode 0600, this account's: reading fails
+        read_regular_file("/proc/self/mem", 1024)
+    assert err.value.field == "/proc/self/mem" and "\n" not in str(err.value)
+
+
+def test_a_key_file_whose_write_fails_is_not_left_behind(tmp_path):
+    path = tmp_path / "half.key"
+    with pytest.raises(TypeError):
+        write_new(path, "not bytes", 0o600)  # the file is created, then the write fails
+    assert not path.exists()
