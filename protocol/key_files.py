@@ -48,16 +48,17 @@ def read_private_key(path: str | Path, max_bytes: int = MAX_PRIVATE_KEY_BYTES) -
 
 
 def tampering(status: os.stat_result) -> str | None:
-    """Why a file that says whom to trust (a CA certificate, a peer's public key) with ``status``
-    must not be used, or None if it may: another account than this process's or root, or the
-    group or others, could replace it (it may be readable by all)."""
+    """Why a file that says whom to trust (a CA certificate, a peer's public key), or the
+    directory of such files, with ``status`` must not be used, or None if it may: another account
+    than this process's or root, or the group or others, could replace it (it may be readable by
+    all)."""
     if os.name != "posix":
         return None
     if status.st_uid not in (os.geteuid(), 0):
         return f"owned by another account (uid {status.st_uid}), which can replace it (chown)"
     mode = stat.S_IMODE(status.st_mode)
     if mode & 0o022:
-        return f"mode {mode:04o} lets other accounts replace it (chmod 644)"
+        return f"mode {mode:04o} lets other accounts replace it (chmod go-w)"
     return None
 
 

@@ -30,8 +30,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from protocol.coefficients import CoefficientError, canonical_bytes, check_seal, document_signature
 from protocol.errors import ConfigurationError
-from protocol.key_files import read_private_key
-from protocol.strict_json import StrictJsonError, read_bounded
+from protocol.key_files import read_private_key, read_regular_file, tampering
 
 ALGORITHM = "Ed25519"
 MAX_TRUSTED_KEYS = 256  # *.pub files in a trusted-keys directory
@@ -133,13 +132,6 @@ def _private_key(path: str | Path) -> Ed25519PrivateKey:
     return key
 
 
-def _read_key_file(path: str | Path) -> bytes:
-    try:
-        return read_bounded(path, MAX_KEY_FILE_BYTES)
-    except StrictJsonError as exc:
-        raise KeyFileError(str(path), str(exc)) from None
-
-
 def _read_private_key_file(path: str | Path) -> bytes:
     """The private key file's bytes; refused unless it is its owner's alone (protocol.key_files)."""
     try:
@@ -158,10 +150,14 @@ class TrustedKeys:
     @classmethod
     def load(cls, directory: str | Path) -> TrustedKeys:
         """Every ``*.pub`` file in ``directory``: at most :data:`MAX_TRUSTED_KEYS` files of at
-        most :data:`MAX_KEY_FILE_BYTES` each, every one an Ed25519 public key, at least one."""
+        most :data:`MAX_KEY_FILE_BYTES` each, every one an Ed25519 public key, at least one; the
+        directory and each file replaceable by no other account."""
         root = Path(directory)
         if not root.is_dir():
             raise KeyFileError(str(root), "not a directory (of *.pub files)")
+        replaceable = tampering(root.stat())  # whoever may add a file here may add a key
+        if replaceable is not None:
+            raise KeyFileError(str(root), replaceable)
         files = sorted(islice(root.glob("*.pub"), MAX_TRUSTED_KEYS + 1))
         if len(files) > MAX_TRUSTED_KEYS:
             raise KeyFileError(str(root), f"more than {MAX_TRUSTED_KEYS} *.pub files")
@@ -196,9 +192,13 @@ class TrustedKeys:
 
 
 def load_public_key(path: str | Path) -> TrustedKey:
-    """The Ed25519 public key in the PEM file at ``path`` (at most MAX_KEY_FILE_BYTES)."""
+    """The Ed25519 public key in the PEM file at ``path`` (at most MAX_KEY_FILE_BYTES), a file no
+    other account may replace (protocol.key_files.tampering)."""
     path = Path(path)
-    data = _read_key_file(path)
+    try:
+        data = read_regular_file(path, MAX_KEY_FILE_BYTES)
+    except ConfigurationError as exc:
+        raise KeyFileError(exc.field, exc.reason) from None
     try:
         public = serialization.load_pem_public_key(data)
     except (ValueError, UnsupportedAlgorithm):

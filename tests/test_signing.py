@@ -189,6 +189,16 @@ def test_a_trusted_key_file_larger_than_the_limit_is_refused_naming_it(tmp_path)
     assert err.value.field.endswith("big.pub") and f"larger than {MAX_KEY_FILE_BYTES} bytes" in err.value.reason
 
 
+@pytest.mark.parametrize("what", ["directory", "key file"])
+def test_a_trusted_keys_directory_or_key_others_may_replace_is_refused_naming_it(keys, what):
+    trusted = keys[1]
+    path = trusted if what == "directory" else trusted / "ops.pub"
+    path.chmod(stat.S_IMODE(path.stat().st_mode) | stat.S_IWGRP)  # whoever may write there may add a key
+    with pytest.raises(KeyFileError) as err:
+        TrustedKeys.load(trusted)
+    assert err.value.field == str(path) and "lets other accounts replace it (chmod go-w)" in err.value.reason
+
+
 def test_a_private_key_in_the_trusted_directory_is_refused(tmp_path, keys):
     (tmp_path / "oops.pub").write_bytes(keys[0].read_bytes())
     with pytest.raises(KeyFileError, match="not a PEM public key"):

@@ -282,7 +282,7 @@ def test_a_ca_certificate_others_may_replace_is_refused_and_one_all_may_read_is_
     ZenohSettings(config_file=config).config("runtime", listen=[f"tls/127.0.0.1:{free_port()}"])
     runtime.ca.chmod(0o666)  # anyone could put their own CA there: it would admit anyone
     assert _refusal(config) == (f"{config}: transport/link/tls/root_ca_certificate: '{runtime.ca}': mode 0666 lets "
-                                f"other accounts replace it (chmod 644)")
+                                f"other accounts replace it (chmod go-w)")
 
 
 def test_a_usrpwd_dictionary_file_is_refused_as_zenoh_would_read_it_again(tmp_path):
