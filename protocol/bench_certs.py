@@ -32,7 +32,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from protocol.bench_identity import ROLES, CertificateError, check_role, common_name, role_files
-from protocol.signing import write_new
+from protocol.signing import write_all_new
 
 DEFAULT_HOSTS = ("127.0.0.1", "localhost")
 DEFAULT_DAYS = 365
@@ -67,24 +67,13 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     contents.append((_pem(ca_cert), 0o644))
     for _, key, cert in issued:
         contents += [(_pem(cert), 0o644), (_key_pem(key), 0o600)]
-    _write_all(root, list(zip(targets, contents)))
-    return tuple(targets)
-
-
-def _write_all(root: Path, files: list[tuple[Path, tuple[bytes, int]]]) -> None:
-    """Write each (path, (bytes, mode)) new, ``root`` made first; all or none: what was written
-    is removed if one fails (a half bench would refuse the next try as existing)."""
-    written: list[Path] = []
-    where = root
     try:
         root.mkdir(parents=True, exist_ok=True)
-        for where, (data, mode) in files:
-            write_new(where, data, mode)
-            written.append(where)
+        write_all_new([(path, data, mode) for path, (data, mode) in zip(targets, contents)])
     except OSError as exc:
-        for path in written:
-            path.unlink(missing_ok=True)
-        raise CertificateError(str(where), f"cannot write the certificates: {exc.strerror or exc}") from exc
+        where = str(exc.filename or root)
+        raise CertificateError(where, f"cannot write the certificates: {exc.strerror or exc}") from exc
+    return tuple(targets)
 
 
 def _ca_key_file(path: Path, root: Path) -> Path:

@@ -67,8 +67,8 @@ def read_regular_file(path: str | Path, max_bytes: int,
     """The bytes of the regular file at ``path``, at most ``max_bytes``, refused (ConfigurationError
     naming the path) if it is not one or ``judge`` (by default :func:`tampering`) gives a reason on
     the status of the file opened. Anything but a regular file is refused before it is opened (a
-    FIFO would block the open, a device may act on it), and what is opened must be what was
-    looked at."""
+    device may act on being opened: a watchdog arms), and what is opened must be what was looked
+    at; opened without blocking, for a FIFO put there in between."""
     field = os.fspath(path)
     try:
         looked_at = os.stat(path)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import contextlib
 import hashlib
 import os
 import re
@@ -82,16 +83,16 @@ def generate_keypair(directory: str | Path, name: str) -> tuple[Path, Path]:
                                                 serialization.PublicFormat.SubjectPublicKeyInfo)
     try:
         root.mkdir(parents=True, exist_ok=True)
-        write_new(key_path, key_pem, 0o600)
-        write_new(pub_path, pub_pem, 0o644)
+        write_all_new([(key_path, key_pem, 0o600), (pub_path, pub_pem, 0o644)])
     except OSError as exc:
-        raise KeyFileError(str(root), f"cannot write the key pair: {exc.strerror or exc}") from exc
+        raise KeyFileError(str(exc.filename or root), f"cannot write the key pair: {exc.strerror or exc}") from exc
     return key_path, pub_path
 
 
 def write_new(path: Path, data: bytes, mode: int) -> None:
     """Create ``path`` with ``data``, readable as ``mode`` allows; OSError if it exists. A write
-    that fails leaves no file behind (a part of one would be refused as existing next time)."""
+    that fails or is interrupted leaves no file behind (a part of one would be refused as existing
+    next time)."""
     # O_EXCL: never replace a key; the mode is set at creation, so a private key is never
     # readable by others, not even for a moment (fchmod: the umask can only narrow it).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
@@ -100,10 +101,36 @@ def write_new(path: Path, data: bytes, mode: int) -> None:
         with os.fdopen(os.dup(fd), "wb") as fh:  # writes it all (a bare os.write may write part)
             fh.write(data)
     except BaseException:
-        os.unlink(path)  # the file this call created: O_EXCL made sure of that
+        _remove_if_same(path, os.fstat(fd))
         raise
     finally:
         os.close(fd)
+
+
+def write_all_new(files: list[tuple[Path, bytes, int]]) -> None:
+    """:func:`write_new` for each (path, bytes, mode), all or none: if one fails or the run is
+    interrupted, those written are removed again (the OSError names the file that failed)."""
+    written: list[tuple[Path, os.stat_result]] = []
+    try:
+        for path, data, mode in files:
+            try:
+                write_new(path, data, mode)
+            except OSError as exc:
+                exc.filename = exc.filename or str(path)
+                raise
+            written.append((path, os.stat(path)))
+    except BaseException:
+        for path, status in written:
+            _remove_if_same(path, status)
+        raise
+
+
+def _remove_if_same(path: Path, status: os.stat_result) -> None:
+    """Remove ``path`` if it is still the file of ``status`` (a file put there since is another's)."""
+    with contextlib.suppress(OSError):
+        now = os.lstat(path)
+        if (now.st_dev, now.st_ino) == (status.st_dev, status.st_ino):
+            os.unlink(path)
 
 
 def sign_document(document: Mapping[str, Any], key_path: str | Path) -> dict[str, Any]:

@@ -52,8 +52,8 @@ from protocol import keys
 from protocol.bench_identity import ROLES, common_name, existing_role_files
 from protocol.coefficients import CoefficientError, SignatureVerifier, parse_coefficient_bytes
 from protocol.errors import ConfigurationError
-from protocol.key_files import read_private_key, read_regular_file
-from protocol.strict_json import StrictJsonError, nesting_depth, read_bounded
+from protocol.key_files import read_private_key, read_regular_file, tampering
+from protocol.strict_json import nesting_depth
 from runtime.commands import CommandError, Refusal, Result, from_json
 from runtime.kernels import make_kernel
 from runtime.supervisor import Deployment, Event, StatusQuery, Supervisor
@@ -67,6 +67,8 @@ MAX_QUEUED_EVENTS = 4096  # events waiting for the publishing thread: far more t
 
 
 _HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
+# Words of the '#' settings an endpoint may not carry (Zenoh 1.x's TLS keys, certificates and checks).
+_OWN_TLS_SETTINGS = ("private_key", "certificate", "_file", "enable_mtls", "verify_name")
 _MALFORMED = "malformed Zenoh endpoint '{endpoint}': expected tcp/HOST:PORT, PORT 1..65535 (e.g. tcp/127.0.0.1:7447)"
 
 
@@ -85,10 +87,11 @@ def check_endpoint(endpoint: str, listen: bool) -> None:
     Checked here because in peer mode Zenoh accepts a malformed connect endpoint without a
     word and then never connects: a typo would look like a silent runtime."""
     settings = endpoint.partition("#")[2].lower()
-    if "private_key" in settings or "_file" in settings or "certificate" in settings:
-        # Zenoh reads the keys and certificates an endpoint's own settings name, unchecked.
-        raise EndpointError(f"Zenoh endpoint '{endpoint}' names a key or certificate of its own: give them with "
-                            f"--certs or in --zenoh-config, where fieldloop checks them")
+    if any(word in settings for word in _OWN_TLS_SETTINGS):
+        # An endpoint's own settings override the session's TLS section: its files would be read
+        # unchecked, and mutual TLS or the name check could be turned off for one link.
+        raise EndpointError(f"Zenoh endpoint '{endpoint}' sets TLS keys, certificates or checks of its own: give "
+                            f"them with --certs or in --zenoh-config, where fieldloop checks them")
     protocol, slash, address = endpoint.partition("/")
     if protocol and slash and protocol not in _HOST_PORT_PROTOCOLS:
         return  # Zenoh checks the other protocols' addresses (and refuses unknown protocols)
@@ -134,10 +137,11 @@ def load_config(path: str | Path) -> tuple[zenoh.Config, os.stat_result]:
     configuration holding a secret: runtime.zenoh_files); :class:`ZenohConfigError` in one line
     if it is refused. The files it names are still paths: :meth:`ZenohSettings.config` reads them in."""
     opened: list[os.stat_result] = []
-    try:
-        text = read_bounded(path, MAX_CONFIG_BYTES, opened.append).decode("utf-8")
-    except (StrictJsonError, UnicodeDecodeError) as exc:
-        raise ZenohConfigError(f"{path}: not a Zenoh configuration: {exc}") from exc
+    try:  # a regular file, opened without blocking: a FIFO given by mistake must not hang the command
+        text = read_regular_file(path, MAX_CONFIG_BYTES, opened.append).decode("utf-8")
+    except (ConfigurationError, UnicodeDecodeError) as exc:
+        reason = exc.reason if isinstance(exc, ConfigurationError) else exc
+        raise ZenohConfigError(f"{path}: not a Zenoh configuration: {reason}") from exc
     depth = nesting_depth(text)  # brackets in JSON5 comments count too: a bound, not a parse
     if depth > MAX_CONFIG_DEPTH:
         raise ZenohConfigError(f"{path}: not a Zenoh configuration: nested {depth} levels deep, more than "
@@ -236,8 +240,9 @@ def secure_config(role: str, cert_dir: str | Path, listen: Sequence[str] = (), c
     except ValueError as exc:  # CertificateError: a missing file, or an unknown role
         raise ZenohConfigError(str(exc)) from exc
     try:  # inline, as read and judged here: Zenoh opens no file after the check (runtime.zenoh_files)
-        ca = inline_base64(read_regular_file(files.ca, MAX_FILE_BYTES))
-        identity = {"certificate_base64": inline_base64(read_regular_file(files.certificate, MAX_FILE_BYTES)),
+        ca = inline_base64(read_regular_file(files.ca, MAX_FILE_BYTES, tampering))
+        identity = {"certificate_base64": inline_base64(read_regular_file(files.certificate, MAX_FILE_BYTES,
+                                                                          tampering)),
                     "private_key_base64": inline_base64(read_private_key(files.key))}
     except ConfigurationError as exc:
         raise ZenohConfigError(str(exc)) from None

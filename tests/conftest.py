@@ -1,6 +1,8 @@
 """Shared fixtures: the packaged DBC and the shipped baseline coefficient file; the hypothesis
-profile (no per-example deadline: on a loaded 2-core machine one example can take seconds)."""
+profile (no per-example deadline: on a loaded 2-core machine one example can take seconds); the
+umask the tests' files are made under."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,16 @@ BASELINE = REPO / "examples" / "boiler_pi.json"
 
 settings.register_profile("fieldloop", deadline=None)
 settings.load_profile("fieldloop")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _standard_umask():
+    """Files and directories the tests make get the modes umask 022 gives, whatever the runner's
+    (002 makes them group-writable, and a trust file others could replace is refused:
+    protocol.key_files.tampering). The tests of that refusal set their modes themselves."""
+    previous = os.umask(0o022)
+    yield
+    os.umask(previous)
 
 
 @pytest.fixture(scope="session")

@@ -21,6 +21,7 @@ from cryptography.x509.oid import NameOID
 
 import fieldloop_cli.certs as certs_cli
 import protocol.bench_certs as bench_certs
+import protocol.signing as signing
 from fieldloop.remote import RuntimeClient
 from fieldloop_cli.main import cli
 from protocol import keys
@@ -264,13 +265,18 @@ def test_a_key_given_both_as_a_file_and_inline_is_refused_as_ambiguous(tmp_path)
                                 f"(transport/link/tls/listen_private_key_base64): give one")
 
 
-@pytest.mark.parametrize("setting", ["listen_private_key_file", "root_ca_certificate_file",
-                                     "connect_certificate_base64"])
-def test_an_endpoint_naming_a_key_or_certificate_of_its_own_is_refused(tmp_path, setting):
-    endpoint = f"tls/127.0.0.1:{free_port()}#{setting}={tmp_path / 'file.pem'}"
-    with pytest.raises(ValueError, match="names a key or certificate of its own: give them with --certs or in "
-                                         "--zenoh-config"):
-        peer_config(listen=[endpoint])
+@pytest.mark.parametrize("setting", ["listen_private_key_file=/k.pem", "root_ca_certificate_file=/ca.pem",
+                                     "connect_certificate_base64=QUJD", "enable_mtls=false",
+                                     "verify_name_on_connect=false"])
+def test_an_endpoint_setting_tls_files_or_checks_of_its_own_is_refused(setting):
+    # Its settings would override the session's TLS section for that link.
+    with pytest.raises(ValueError, match="sets TLS keys, certificates or checks of its own: give them with --certs "
+                                         "or in --zenoh-config"):
+        peer_config(listen=[f"tls/127.0.0.1:{free_port()}#{setting}"])
+
+
+def test_an_endpoint_with_link_settings_that_are_no_tls_checks_is_taken():
+    peer_config(listen=[f"tls/127.0.0.1:{free_port()}#so_sndbuf=65536;tls_handshake_timeout_ms=5000"])
 
 
 def test_a_ca_certificate_others_may_replace_is_refused_and_one_all_may_read_is_taken(tmp_path):
@@ -285,20 +291,31 @@ def test_a_ca_certificate_others_may_replace_is_refused_and_one_all_may_read_is_
                                 f"other accounts replace it (chmod go-w)")
 
 
-def test_a_usrpwd_dictionary_file_is_refused_as_zenoh_would_read_it_again(tmp_path):
-    dictionary = tmp_path / "users.txt"
-    dictionary.write_text("plant:secret\n")
-    dictionary.chmod(0o600)
+@pytest.mark.parametrize(("auth", "why"), [
+    ({"usrpwd": {"dictionary_file": "users.txt"}}, "Zenoh would read it again after any check"),
+    ({"pubkey": {"known_keys_file": "known.txt"}}, "Zenoh 1.x ignores it: pubkey authentication would admit any key"),
+])
+def test_file_options_zenoh_would_read_again_or_ignore_are_refused_saying_why(tmp_path, auth, why):
     config = tmp_path / "runtime.json5"
-    config.write_text(json.dumps({"transport": {"auth": {"usrpwd": {"dictionary_file": str(dictionary)}}}}))
-    assert _refusal(config) == (f"{config}: transport/auth/usrpwd/dictionary_file: '{dictionary}': Zenoh would read "
-                                f"it again after any check, and takes it in no other form: not supported")
+    config.write_text(json.dumps({"transport": {"auth": auth}}))
+    option = f"transport/auth/{next(iter(auth))}/{next(iter(next(iter(auth.values()))))}"
+    assert _refusal(config).startswith(f"{config}: {option}: not supported: {why}")
+
+
+def test_with_certificates_a_ca_others_may_replace_is_refused_before_zenoh_opens(tmp_path):
+    new_bench_certs(tmp_path)
+    ca = role_files(tmp_path, "runtime").ca
+    ca.chmod(0o664)
+    with pytest.raises(ValueError) as err:
+        secure_config("runtime", tmp_path, listen=[f"tls/127.0.0.1:{free_port()}"])
+    assert str(err.value) == f"{ca}: mode 0664 lets other accounts replace it (chmod go-w)"
 
 
 def test_pubkey_key_files_a_users_zenoh_config_names_go_in_inline(tmp_path):
     public, private = tmp_path / "id.pub.pem", tmp_path / "id.pem"
     public.write_text("-----BEGIN RSA PUBLIC KEY-----\nAAAA\n-----END RSA PUBLIC KEY-----\n")
     private.write_text("-----BEGIN RSA PRIVATE KEY-----\nBBBB\n-----END RSA PRIVATE KEY-----\n")
+    public.chmod(0o644)  # whatever the umask
     private.chmod(0o600)
     config = tmp_path / "runtime.json5"
     config.write_text(json.dumps({"transport": {"auth": {"pubkey": {"public_key_file": str(public),
@@ -360,21 +377,25 @@ def test_certs_new_refuses_a_ca_key_file_inside_the_bench_directory_or_nowhere_w
     assert not out.exists() and not (tmp_path / "elsewhere").exists()
 
 
-def test_certs_new_that_fails_midway_leaves_nothing_written(tmp_path, monkeypatch):
+@pytest.mark.parametrize("failure", [OSError(28, "No space left on device"), KeyboardInterrupt()],
+                         ids=["a write fails", "the run is interrupted"])
+def test_certs_new_that_stops_midway_leaves_nothing_written(tmp_path, monkeypatch, failure):
     out, ca_key = tmp_path / "out", tmp_path / "ca.key"
-    real, calls = bench_certs.write_new, []
+    real, calls = signing.write_new, []
 
-    def fails_at_the_fourth(path, data, mode):
+    def stops_at_the_fourth(path, data, mode):
         calls.append(path)
         if len(calls) == 4:
-            raise OSError(28, "No space left on device", str(path))
+            raise failure
         real(path, data, mode)
 
-    monkeypatch.setattr(bench_certs, "write_new", fails_at_the_fourth)
-    with pytest.raises(ValueError, match="No space left on device"):
+    monkeypatch.setattr(signing, "write_new", stops_at_the_fourth)
+    with pytest.raises((ValueError, KeyboardInterrupt)) as err:
         bench_certs.new_bench_certs(out, ca_key=ca_key)
     assert not ca_key.exists() and list(out.iterdir()) == []
-    monkeypatch.setattr(bench_certs, "write_new", real)
+    if isinstance(failure, OSError):
+        assert err.value.field == str(calls[3]) and "No space left on device" in err.value.reason
+    monkeypatch.setattr(signing, "write_new", real)
     assert ca_key in bench_certs.new_bench_certs(out, ca_key=ca_key)  # the next try is not refused as existing
 
 
