@@ -116,6 +116,8 @@ class ProcessBench:
     def start(self) -> None:
         """Server first; then plant and runtime, which say when they are set up; then the
         shared epoch, a moment ahead, so neither starts late."""
+        if self.spec.certs is not None:
+            self._check_certs()
         if self.can_port:
             self.start_server()
         self.rendezvous = self.out_dir / "rendezvous"
@@ -171,6 +173,17 @@ class ProcessBench:
     def zenoh_endpoint(self) -> str:
         """The runtime's Zenoh endpoint (TLS with certificates)."""
         return f"{'tls' if self.spec.certs else 'tcp'}/{LOOPBACK}:{self.zenoh_port}"
+
+    def _check_certs(self) -> None:
+        """Each child's identity judged here first (as its session will judge it: missing,
+        exposed or replaceable files), so a refusal is one line, not a child that did not come up."""
+        from runtime.zenoh_link import ZenohConfigError, ZenohSettings  # only a bench on certificates needs Zenoh here
+
+        for role in ("plant", "runtime"):
+            try:
+                ZenohSettings(certs=self.spec.certs).config(role, listen=[self.zenoh_endpoint])
+            except ZenohConfigError as exc:
+                raise RuntimeError(f"the {role}'s identity: {exc}") from None
 
     def _certs_args(self) -> list[str]:
         return ["--certs", str(self.spec.certs)] if self.spec.certs else []

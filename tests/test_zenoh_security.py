@@ -477,3 +477,14 @@ def test_a_process_bench_on_certificates_runs_its_plant_io_and_serves_only_its_o
     assert runtime["counters"]["frames_rx"] > 100 and plant["counters"]["frames_rx"] > 100
     assert plant["watchdog_trips"] == 0 and runtime["requests_refused"] == 0
     assert runtime["events_unpublished"] == 0 and runtime["events"]  # every event the run logged went out
+
+
+def test_a_process_bench_whose_certificates_are_refused_says_so_in_one_line_before_starting_anyone(tmp_path):
+    new_bench_certs(tmp_path / "certs")
+    ca = role_files(tmp_path / "certs", "runtime").ca
+    ca.chmod(0o666)
+    result = CliRunner().invoke(cli, ["hil", "--processes", "--certs", str(tmp_path / "certs"),
+                                      "--out", str(tmp_path / "out"), "--minutes", "1"])
+    assert result.exit_code == 1 and result.output.count("\n") == 1, result.output
+    assert f"the plant's identity: {ca}: mode 0666 lets other accounts replace it" in result.output
+    assert not list((tmp_path / "out").glob("*.log"))  # no child was started
