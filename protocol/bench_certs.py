@@ -68,7 +68,7 @@ def new_bench_certs(directory: str | Path, roles: Sequence[str] = ROLES, hosts: 
     for _, key, cert in issued:
         contents += [(_pem(cert), 0o644), (_key_pem(key), 0o600)]
     try:
-        root.mkdir(parents=True, exist_ok=True)
+        root.mkdir(mode=0o755, parents=True, exist_ok=True)  # not group-writable under umask 002
         write_all_new([(path, data, mode) for path, (data, mode) in zip(targets, contents)])
     except OSError as exc:
         where = str(exc.filename or root)

@@ -82,21 +82,25 @@ def generate_keypair(directory: str | Path, name: str) -> tuple[Path, Path]:
     pub_pem = private.public_key().public_bytes(serialization.Encoding.PEM,
                                                 serialization.PublicFormat.SubjectPublicKeyInfo)
     try:
-        root.mkdir(parents=True, exist_ok=True)
+        root.mkdir(mode=0o755, parents=True, exist_ok=True)  # not group-writable under umask 002
         write_all_new([(key_path, key_pem, 0o600), (pub_path, pub_pem, 0o644)])
     except OSError as exc:
         raise KeyFileError(str(exc.filename or root), f"cannot write the key pair: {exc.strerror or exc}") from exc
     return key_path, pub_path
 
 
-def write_new(path: Path, data: bytes, mode: int) -> None:
+def write_new(path: Path, data: bytes, mode: int, created: list | None = None) -> None:
     """Create ``path`` with ``data``, readable as ``mode`` allows; OSError if it exists. A write
     that fails or is interrupted leaves no file behind (a part of one would be refused as existing
-    next time)."""
+    next time). ``created``: (path, status) is appended to it as soon as the file exists, so a
+    caller can remove it again (:func:`write_all_new`)."""
     # O_EXCL: never replace a key; the mode is set at creation, so a private key is never
     # readable by others, not even for a moment (fchmod: the umask can only narrow it).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
     try:
+        status = os.fstat(fd)  # this very file, whatever the path names later
+        if created is not None:
+            created.append((path, status))
         os.fchmod(fd, mode)
         with os.fdopen(os.dup(fd), "wb") as fh:  # writes it all (a bare os.write may write part)
             fh.write(data)
@@ -109,24 +113,24 @@ def write_new(path: Path, data: bytes, mode: int) -> None:
 
 def write_all_new(files: list[tuple[Path, bytes, int]]) -> None:
     """:func:`write_new` for each (path, bytes, mode), all or none: if one fails or the run is
-    interrupted, those written are removed again (the OSError names the file that failed)."""
-    written: list[tuple[Path, os.stat_result]] = []
+    interrupted, those created are removed again (the OSError names the file that failed)."""
+    created: list[tuple[Path, os.stat_result]] = []
     try:
         for path, data, mode in files:
             try:
-                write_new(path, data, mode)
+                write_new(path, data, mode, created)
             except OSError as exc:
                 exc.filename = exc.filename or str(path)
                 raise
-            written.append((path, os.stat(path)))
     except BaseException:
-        for path, status in written:
+        for path, status in created:
             _remove_if_same(path, status)
         raise
 
 
 def _remove_if_same(path: Path, status: os.stat_result) -> None:
-    """Remove ``path`` if it is still the file of ``status`` (a file put there since is another's)."""
+    """Remove ``path`` if it is still the file of ``status`` (a file put there since is another's;
+    errors are ignored: the error that made this necessary is the one to report)."""
     with contextlib.suppress(OSError):
         now = os.lstat(path)
         if (now.st_dev, now.st_ino) == (status.st_dev, status.st_ino):

@@ -4,11 +4,13 @@ trusted key signed exactly its content; every other case is refused, naming why.
 from __future__ import annotations
 
 import json
+import os
 import stat
 
 import pytest
 from click.testing import CliRunner
 
+import protocol.signing as signing
 from fieldloop_cli.main import cli
 from protocol.coefficients import (
     CoefficientError,
@@ -203,6 +205,23 @@ def test_a_private_key_in_the_trusted_directory_is_refused(tmp_path, keys):
     (tmp_path / "oops.pub").write_bytes(keys[0].read_bytes())
     with pytest.raises(KeyFileError, match="not a PEM public key"):
         TrustedKeys.load(tmp_path)
+
+
+def test_an_undone_write_never_removes_a_file_put_in_the_place_of_one_it_wrote(tmp_path, monkeypatch):
+    ours, failing, theirs = tmp_path / "a.pem", tmp_path / "b.pem", tmp_path / "theirs"
+    real = signing.write_new
+
+    def replaced_then_failing(path, data, mode, created=None):
+        if path == failing:
+            theirs.write_bytes(b"theirs")
+            os.replace(theirs, ours)  # another process renames its file over the one written
+            raise OSError(28, "No space left on device")
+        real(path, data, mode, created)
+
+    monkeypatch.setattr(signing, "write_new", replaced_then_failing)
+    with pytest.raises(OSError):
+        signing.write_all_new([(ours, b"ours", 0o644), (failing, b"ours", 0o644)])
+    assert ours.read_bytes() == b"theirs"
 
 
 # --- commands -------------------------------------------------------------------------------

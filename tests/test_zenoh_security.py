@@ -377,23 +377,23 @@ def test_certs_new_refuses_a_ca_key_file_inside_the_bench_directory_or_nowhere_w
     assert not out.exists() and not (tmp_path / "elsewhere").exists()
 
 
-@pytest.mark.parametrize("failure", [OSError(28, "No space left on device"), KeyboardInterrupt()],
+@pytest.mark.parametrize("failure", [lambda: OSError(28, "No space left on device"), KeyboardInterrupt],
                          ids=["a write fails", "the run is interrupted"])
 def test_certs_new_that_stops_midway_leaves_nothing_written(tmp_path, monkeypatch, failure):
     out, ca_key = tmp_path / "out", tmp_path / "ca.key"
     real, calls = signing.write_new, []
 
-    def stops_at_the_fourth(path, data, mode):
+    def stops_at_the_fourth(path, data, mode, created=None):
         calls.append(path)
         if len(calls) == 4:
-            raise failure
-        real(path, data, mode)
+            raise failure()
+        real(path, data, mode, created)
 
     monkeypatch.setattr(signing, "write_new", stops_at_the_fourth)
     with pytest.raises((ValueError, KeyboardInterrupt)) as err:
         bench_certs.new_bench_certs(out, ca_key=ca_key)
     assert not ca_key.exists() and list(out.iterdir()) == []
-    if isinstance(failure, OSError):
+    if err.type is not KeyboardInterrupt:
         assert err.value.field == str(calls[3]) and "No space left on device" in err.value.reason
     monkeypatch.setattr(signing, "write_new", real)
     assert ca_key in bench_certs.new_bench_certs(out, ca_key=ca_key)  # the next try is not refused as existing
