@@ -116,13 +116,17 @@ def test_a_client_without_a_certificate_cannot_connect(db, cert_dir, endpoint):
         assert _mode(sup, "FiringRate") == "AUTO"
 
 
-def test_a_tls_key_the_group_or_others_may_read_is_refused_before_zenoh_opens(tmp_path):
+@pytest.mark.parametrize(("file", "mode", "why"), [
+    ("key", 0o640, "mode 0640 lets other accounts read or replace it"),  # the group may read it
+    ("ca", 0o664, "mode 0664 lets other accounts replace it (chmod go-w)"),  # the group may put its own CA there
+])
+def test_a_bench_identity_file_others_may_read_or_replace_is_refused_before_zenoh_opens(tmp_path, file, mode, why):
     new_bench_certs(tmp_path)
-    key = role_files(tmp_path, "runtime").key
-    key.chmod(0o640)
+    path = getattr(role_files(tmp_path, "runtime"), file)
+    path.chmod(mode)
     with pytest.raises(ValueError) as err:
         secure_config("runtime", tmp_path, listen=[f"tls/127.0.0.1:{free_port()}"])
-    assert str(key) in str(err.value) and "mode 0640" in str(err.value)
+    assert str(err.value).startswith(f"{path}: {why}")
 
 
 def _tls_config(path, identity, side="listen") -> None:
@@ -291,24 +295,15 @@ def test_a_ca_certificate_others_may_replace_is_refused_and_one_all_may_read_is_
                                 f"other accounts replace it (chmod go-w)")
 
 
-@pytest.mark.parametrize(("auth", "why"), [
-    ({"usrpwd": {"dictionary_file": "users.txt"}}, "Zenoh would read it again after any check"),
-    ({"pubkey": {"known_keys_file": "known.txt"}}, "Zenoh 1.x ignores it: pubkey authentication would admit any key"),
+@pytest.mark.parametrize(("method", "option", "why"), [
+    ("usrpwd", "dictionary_file", "Zenoh would read it again after any check"),
+    ("pubkey", "known_keys_file", "Zenoh 1.x ignores it: pubkey authentication would admit any key"),
 ])
-def test_file_options_zenoh_would_read_again_or_ignore_are_refused_saying_why(tmp_path, auth, why):
+def test_file_options_zenoh_would_read_again_or_ignore_are_refused_saying_why(tmp_path, method, option, why):
     config = tmp_path / "runtime.json5"
-    config.write_text(json.dumps({"transport": {"auth": auth}}))
-    option = f"transport/auth/{next(iter(auth))}/{next(iter(next(iter(auth.values()))))}"
-    assert _refusal(config).startswith(f"{config}: {option}: not supported: {why}")
+    config.write_text(json.dumps({"transport": {"auth": {method: {option: "a-file.txt"}}}}))
+    assert _refusal(config).startswith(f"{config}: transport/auth/{method}/{option}: not supported: {why}")
 
-
-def test_with_certificates_a_ca_others_may_replace_is_refused_before_zenoh_opens(tmp_path):
-    new_bench_certs(tmp_path)
-    ca = role_files(tmp_path, "runtime").ca
-    ca.chmod(0o664)
-    with pytest.raises(ValueError) as err:
-        secure_config("runtime", tmp_path, listen=[f"tls/127.0.0.1:{free_port()}"])
-    assert str(err.value) == f"{ca}: mode 0664 lets other accounts replace it (chmod go-w)"
 
 
 def test_pubkey_key_files_a_users_zenoh_config_names_go_in_inline(tmp_path):
