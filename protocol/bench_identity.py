@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.errors import ConfigurationError
-from protocol.key_files import exposure
 
 ROLES = ("operator", "runtime", "plant")
 CN_PREFIX = "fieldloop-"
@@ -48,19 +47,14 @@ def role_files(directory: str | Path, role: str) -> RoleFiles:
 
 
 def existing_role_files(directory: str | Path, role: str) -> RoleFiles:
-    """:func:`role_files`, each of them an existing file (else one line naming the missing one),
-    the key its owner's alone (protocol.key_files: else one line naming it)."""
+    """:func:`role_files`, each of them an existing file (else one line naming the missing one);
+    who may read or change them is judged where they are read (runtime.zenoh_link.secure_config)."""
     files = role_files(directory, role)
     for path in (files.ca, files.certificate, files.key):
         if not path.is_file():
             raise CertificateError(str(path), f"missing: no {role} identity in {directory} (a bench's identities "
                                               f"are issued together: fieldloop certs new --out NEW_DIR, and every "
                                               f"host takes its files from NEW_DIR)")
-    # By path, to refuse early; the file read for the session is judged again as read
-    # (runtime.zenoh_link.secure_config).
-    exposed = exposure(files.key.stat())
-    if exposed is not None:
-        raise CertificateError(str(files.key), exposed)
     return files
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import re
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,18 +33,14 @@ class StrictJsonError(ValueError):
     """The file is not a JSON document we accept; the message says why (no field path)."""
 
 
-def read_bounded(path: str | os.PathLike[str], max_bytes: int,
-                 check: Callable[[os.stat_result], None] | None = None) -> bytes:
+def read_bounded(path: str | os.PathLike[str], max_bytes: int) -> bytes:
     """The bytes of the file at ``path``, refused (StrictJsonError) past ``max_bytes``: the size
     is checked before reading and the read itself is bounded (a pipe or device has no size).
-    ``check``: given the status of the file opened, before anything is read; it raises to
-    refuse the file (the status of the file read, not of whatever the path names later)."""
+    Files that are judged by who may change them (keys, certificates) are read by
+    protocol.key_files.read_regular_file instead."""
     try:
         with open(path, "rb") as f:
-            status = os.fstat(f.fileno())
-            if check is not None:
-                check(status)
-            size = status.st_size
+            size = os.fstat(f.fileno()).st_size
             if size > max_bytes:
                 raise StrictJsonError(f"{size} bytes: larger than {max_bytes} bytes")
             data = f.read(max_bytes + 1)
