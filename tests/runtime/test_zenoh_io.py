@@ -2,6 +2,7 @@
 cycle exactly as over CAN, corrupted samples reach the supervisor as integrity errors, and the
 E2E checks refuse a frame sealed as another message's as on CAN."""
 
+import contextlib
 import datetime
 import queue
 import threading
@@ -108,12 +109,21 @@ def test_corrupted_samples_become_integrity_errors_on_their_loop(db, sessions):
     assert faults and "INTEGRITY" in faults[0].detail
 
 
-def _put_once_heard(session, key, payload):
-    """``payload`` on ``key`` once a subscriber for it is known (a put before is lost)."""
+@contextlib.contextmanager
+def _publisher(session, key):
+    """A publisher on ``key`` once a subscriber for it is known (a put before is lost)."""
     publisher = session.declare_publisher(key)
-    _until(lambda: publisher.matching_status.matching)
-    publisher.put(payload)
-    publisher.undeclare()
+    try:
+        _until(lambda: publisher.matching_status.matching)
+        yield publisher
+    finally:
+        publisher.undeclare()
+
+
+def _put_once_heard(session, key, payload):
+    """``payload`` on ``key`` once a subscriber for it is known."""
+    with _publisher(session, key) as publisher:
+        publisher.put(payload)
 
 
 def _runtime_bus_receiving(db, sessions, bench, puts, frames_expected):
@@ -269,13 +279,10 @@ def test_the_reader_keeps_going_when_a_sample_it_saw_was_dropped_meanwhile(db, s
     bus = ZenohBus(sessions[1], db, "zd", "Runtime", threading.Condition())
     bus._arrived = _DrainedMeanwhile()  # the race, made certain
     try:
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8)), (0x101, bytes(8))]))
+        _put_once_heard(sessions[0], key, encode_cycle(key, 1, [(0x100, bytes(8)), (0x101, bytes(8))]))
         _until(lambda: bus.holds(0x100, 0x101))
         assert bus.holds(0x100, 0x101) and [bus.recv().arbitration_id, bus.recv().arbitration_id] == [0x100, 0x101]
         assert bus.recv(0.0) is None
-        publisher.undeclare()
     finally:
         bus.shutdown()
 
@@ -331,15 +338,9 @@ def test_a_wait_ends_when_the_frame_comes_long_before_its_timeout(db, sessions):
     bus = ZenohBus(sessions[1], db, "zv", "Runtime")
     try:
         assert bus.recv(timeout=0.05) is None  # the timer has run once: its stale deadline is past
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        sender = threading.Timer(0.1, publisher.put, (encode_cycle(key, 1, [(0x100, bytes(8))]),))
-        start = time.monotonic()
-        sender.start()
-        assert bus.wait_frame(0x100, 60.0) and time.monotonic() - start < 30.0
+        got, waited = _recv_with_a_put_after(bus, sessions[0], key, 0x100, 0.1, lambda: bus.wait_frame(0x100, 60.0))
+        assert got and waited < 30.0
         assert bus.recv().arbitration_id == 0x100
-        sender.join()
-        publisher.undeclare()
     finally:
         bus.shutdown()
 
@@ -348,15 +349,13 @@ def test_a_delete_carries_no_frames_and_is_no_bad_sample_but_an_empty_put_is_one
     key = "fieldloop/ze/plant/cycle"
     bus = ZenohBus(sessions[1], db, "ze", "Runtime")
     try:
-        publisher = sessions[0].declare_publisher(key)
-        _until(lambda: publisher.matching_status.matching)
-        publisher.delete()
-        publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
-        assert bus.wait_frame(0x100, 10.0) and [m.arbitration_id for m in _drain(bus)] == [0x100]
-        assert bus.bad_samples == 0
-        publisher.put(b"")
-        assert bus.wait_frame(0x100, 10.0) and bus.bad_samples == 1  # refused: its protected frames come empty
-        publisher.undeclare()
+        with _publisher(sessions[0], key) as publisher:
+            publisher.delete()
+            publisher.put(encode_cycle(key, 1, [(0x100, bytes(8))]))
+            assert bus.wait_frame(0x100, 10.0) and [m.arbitration_id for m in _drain(bus)] == [0x100]
+            assert bus.bad_samples == 0
+            publisher.put(b"")
+            assert bus.wait_frame(0x100, 10.0) and bus.bad_samples == 1  # refused: its protected frames come empty
     finally:
         bus.shutdown()
 
@@ -386,11 +385,10 @@ def _listening(session, key) -> threading.Event:
 
 def _put_after_a_look(bus, session, publisher, **put_options):
     """(before, looked, frame): ``bus`` looks at its channels between ``before`` and ``looked``
-    (time.time()) and finds nothing; then ``publisher`` puts one sensor frame, which reaches
-    ``session`` (the bus's) before the bus takes it."""
+    (time.time()) and finds nothing; then ``publisher`` (matched) puts one sensor frame, which
+    reaches ``session`` (the bus's) before the bus takes it."""
     key = str(publisher.key_expr)
     heard = _listening(session, key)
-    _until(lambda: publisher.matching_status.matching)
     before = time.time()
     assert bus.recv(timeout=0.0) is None
     looked = time.time()
@@ -413,14 +411,13 @@ def test_a_frame_from_a_sender_that_does_not_stamp_is_stamped_on_arrival_or_with
         key = "fieldloop/zu/plant/cycle"
         bus = ZenohBus(own, db, "zu", "Runtime")
         try:
-            publisher = foreign.declare_publisher(key)
-            before, looked, msg = _put_after_a_look(bus, own, publisher)
+            with _publisher(foreign, key) as publisher:
+                before, looked, msg = _put_after_a_look(bus, own, publisher)
             assert msg is not None
             if own_stamps:  # this node's session stamps what reaches it unstamped: its arrival
                 assert looked <= msg.timestamp <= looked + 0.25
             else:  # nobody stamps: the earliest it can have come
                 assert before <= msg.timestamp <= looked
-            publisher.undeclare()
         finally:
             bus.shutdown()
 
@@ -429,12 +426,11 @@ def test_a_stamp_from_a_clock_ahead_of_this_hosts_is_not_used(db, sessions):
     key = "fieldloop/zl2/plant/cycle"
     bus = ZenohBus(sessions[1], db, "zl2", "Runtime")
     try:
-        publisher = sessions[0].declare_publisher(key)
         now = sessions[0].new_timestamp()
         ahead = zenoh.Timestamp(now.get_time() + datetime.timedelta(seconds=0.3), now.get_id())
-        before, looked, msg = _put_after_a_look(bus, sessions[1], publisher, timestamp=ahead)
+        with _publisher(sessions[0], key) as publisher:
+            before, looked, msg = _put_after_a_look(bus, sessions[1], publisher, timestamp=ahead)
         assert msg is not None and before <= msg.timestamp <= looked  # its age cannot be told: the earliest instead
-        publisher.undeclare()
     finally:
         bus.shutdown()
 
@@ -476,9 +472,7 @@ def test_after_a_stall_the_backlog_that_waited_in_the_channel_is_not_taken_for_f
 def _recv_with_a_put_after(bus, session, key, frame_id, delay_s, recv):
     """What ``recv()`` returns while ``session`` puts a sample of one ``frame_id`` frame on
     ``key`` after ``delay_s``, and how long it took, s."""
-    publisher = session.declare_publisher(key)
-    try:
-        _until(lambda: publisher.matching_status.matching)
+    with _publisher(session, key) as publisher:
         sender = threading.Timer(delay_s, publisher.put, (encode_cycle(key, 1, [(frame_id, bytes(8))]),))
         start = time.monotonic()
         sender.start()
@@ -486,8 +480,6 @@ def _recv_with_a_put_after(bus, session, key, frame_id, delay_s, recv):
         waited = time.monotonic() - start
         sender.join()
         return msg, waited
-    finally:
-        publisher.undeclare()
 
 
 def test_a_wait_for_the_plant_hands_on_what_the_operator_sent_meanwhile(db, sessions):
